@@ -1,0 +1,1 @@
+"""harvestd: the daemon of a 3-DOF vacuum-tube apple-harvesting robot."""

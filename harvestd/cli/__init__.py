@@ -1,0 +1,56 @@
+"""The ``harvestd`` command: parses arguments, calls the library, prints. Thin by design.
+
+Each command group lives in its own module with a ``register(subparsers)`` function.
+Exit codes: 0 success; 2 bad usage or config; 3 target unreachable; 4 a fault ended the work;
+5 daemon not reachable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from harvestd.cli.common import EXIT_USAGE, Command
+from harvestd.errors import ConfigError
+
+# Modules that add subcommands, in --help order.
+COMMAND_MODULES = (
+    "harvestd.cli.config_cmd",
+    "harvestd.cli.kinematics_cmd",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="harvestd",
+        description="Run and drive the apple-harvesting robot: a 3-DOF prismatic-pan-tilt arm "
+        "with a vacuum tube, an RGB-D camera and a Lyapunov velocity controller. With no "
+        "--config, every command uses the built-in defaults: the paper's robot on the "
+        "simulated drivers.",
+        epilog="Exit codes: 0 ok, 2 bad usage or config, 3 target unreachable, "
+        "4 a fault ended the work, 5 daemon not reachable.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    command: Command = args.func
+    try:
+        return command(args)
+    except ConfigError as exc:
+        for line in exc.errors:
+            print(line, file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""The arm: link lengths, joint limits, servo resolution and the home pose (paper, Table I).
+
+Angles in the YAML are degrees (``_deg``); the properties give radians for the math.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, Self
+
+from pydantic import Field, model_validator
+
+from harvestd.config.base import Section
+
+
+class RevoluteJointConfig(Section):
+    """A pan or tilt joint: a ClearPath servo behind a gearbox, driven by step pulses."""
+
+    min_deg: float = Field(-25.0, ge=-90.0, le=90.0, description="lower position limit")
+    max_deg: float = Field(25.0, ge=-90.0, le=90.0, description="upper position limit")
+    max_velocity_deg_s: float = Field(60.0, gt=0.0, le=600.0)
+    max_acceleration_deg_s2: float = Field(400.0, gt=0.0, le=20000.0)
+    gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
+    counts_per_rev: int = Field(800, ge=100, le=51200, description="step pulses per motor turn")
+
+    @model_validator(mode="after")
+    def _min_below_max(self) -> Self:
+        if self.min_deg >= self.max_deg:
+            raise ValueError(f"min_deg ({self.min_deg}) must be below max_deg ({self.max_deg})")
+        return self
+
+    @property
+    def min_rad(self) -> float:
+        return math.radians(self.min_deg)
+
+    @property
+    def max_rad(self) -> float:
+        return math.radians(self.max_deg)
+
+    @property
+    def max_velocity_rad_s(self) -> float:
+        return math.radians(self.max_velocity_deg_s)
+
+    @property
+    def max_acceleration_rad_s2(self) -> float:
+        return math.radians(self.max_acceleration_deg_s2)
+
+    @property
+    def counts_per_rad(self) -> float:
+        """Step pulses per radian of the joint (output side of the gearbox)."""
+        return self.counts_per_rev * self.gear_ratio / (2.0 * math.pi)
+
+
+class PanJointConfig(RevoluteJointConfig):
+    """Pan (phi): a 45:1 parallel-shaft gearbox."""
+
+    gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
+
+
+class TiltJointConfig(RevoluteJointConfig):
+    """Tilt (theta): an 80:1 worm gearbox."""
+
+    gear_ratio: float = Field(80.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
+
+
+class PrismaticPIConfig(Section):
+    """Host PI on the BTL6 reading, driving the S2 valve command voltage."""
+
+    kp_v_per_m: float = Field(30.0, gt=0.0, le=1000.0)
+    ki_v_per_m_s: float = Field(6.0, ge=0.0, le=1000.0)
+    output_min_v: float = Field(0.0, ge=-10.0, le=10.0)
+    output_max_v: float = Field(10.0, ge=-10.0, le=10.0)
+    null_v: float = Field(5.0, ge=-10.0, le=10.0, description="valve command that holds still")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        if not self.output_min_v < self.null_v < self.output_max_v:
+            raise ValueError(
+                f"need output_min_v < null_v < output_max_v, got "
+                f"{self.output_min_v} / {self.null_v} / {self.output_max_v}"
+            )
+        return self
+
+
+class PrismaticConfig(Section):
+    """The pneumatic rodless cylinder carrying the pan-tilt module (stroke 0.61 m)."""
+
+    min_m: float = Field(0.0, ge=0.0, le=2.0)
+    max_m: float = Field(0.61, ge=0.0, le=2.0)
+    mode: Literal["s2_setpoint", "host_pi"] = Field(
+        "s2_setpoint", description="the S2's own set-point loop, or a host PI on the BTL6"
+    )
+    transducer_fitted: bool = True
+    pi: PrismaticPIConfig = PrismaticPIConfig()
+
+    @model_validator(mode="after")
+    def _min_below_max(self) -> Self:
+        if self.min_m >= self.max_m:
+            raise ValueError(f"min_m ({self.min_m}) must be below max_m ({self.max_m})")
+        if self.mode == "host_pi" and not self.transducer_fitted:
+            raise ValueError("mode host_pi needs transducer_fitted: true (it closes on the BTL6)")
+        return self
+
+
+class HomeConfig(Section):
+    """Where the arm waits between picks and releases the apple."""
+
+    pan_deg: float = Field(0.0, ge=-90.0, le=90.0)
+    tilt_deg: float = Field(0.0, ge=-90.0, le=90.0)
+    prismatic_m: float = Field(0.0, ge=0.0, le=2.0)
+
+
+class ArmConfig(Section):
+    """Links d1, d2, d3 of eq. 1, the three joints and the home pose."""
+
+    d1_m: float = Field(0.0635, gt=0.0, le=2.0)
+    d2_m: float = Field(0.0889, ge=-2.0, le=2.0)
+    d3_m: float = Field(0.6985, gt=0.0, le=3.0)
+    pan: PanJointConfig = PanJointConfig()
+    tilt: TiltJointConfig = TiltJointConfig()
+    prismatic: PrismaticConfig = PrismaticConfig()
+    home: HomeConfig = HomeConfig()
+    max_step_rate_hz: float = Field(
+        40000.0, gt=0.0, le=500000.0, description="highest pulse rate the pulse board produces"
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Self:
+        problems: list[str] = []
+        for name, joint in (("pan", self.pan), ("tilt", self.tilt)):
+            rate = joint.max_velocity_rad_s * joint.counts_per_rad
+            if rate > self.max_step_rate_hz:
+                problems.append(
+                    f"{name}: max_velocity_deg_s {joint.max_velocity_deg_s} needs {rate:.0f} "
+                    f"steps/s, above max_step_rate_hz {self.max_step_rate_hz:.0f}"
+                )
+        home = self.home
+        for name, value, lo, hi in (
+            ("pan_deg", home.pan_deg, self.pan.min_deg, self.pan.max_deg),
+            ("tilt_deg", home.tilt_deg, self.tilt.min_deg, self.tilt.max_deg),
+            ("prismatic_m", home.prismatic_m, self.prismatic.min_m, self.prismatic.max_m),
+        ):
+            if not lo <= value <= hi:
+                problems.append(f"home.{name} {value} is outside the joint's limits [{lo}, {hi}]")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self

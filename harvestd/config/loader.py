@@ -1,0 +1,91 @@
+"""Reading a YAML file into ``HarvestdConfig``, with every error reported as
+``file:line: field.path: message`` at once."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from harvestd.config.model import HarvestdConfig
+from harvestd.errors import ConfigError
+
+Loc = tuple[str | int, ...]
+
+
+def _node_lines(node: yaml.Node, loc: Loc = ()) -> Iterator[tuple[Loc, int]]:
+    """Yield (path, 1-based line) for every node under ``node``, keys at their key's line."""
+    yield loc, node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        for key, value in node.value:
+            child = (*loc, str(key.value))
+            yield child, key.start_mark.line + 1
+            for path, line in _node_lines(value, child):
+                if path != child:
+                    yield path, line
+    elif isinstance(node, yaml.SequenceNode):
+        for index, item in enumerate(node.value):
+            yield from _node_lines(item, (*loc, index))
+
+
+def _line_for(lines: dict[Loc, int], loc: Loc) -> int:
+    """The line of ``loc``, or of its nearest ancestor that the file has (a missing key)."""
+    for cut in range(len(loc), -1, -1):
+        if loc[:cut] in lines:
+            return lines[loc[:cut]]
+    return 1
+
+
+def _format(source: str, lines: dict[Loc, int], error: Any) -> tuple[str, str]:
+    # Pydantic puts union members and validator names in loc; keep only the YAML path.
+    loc: Loc = tuple(part for part in error["loc"] if isinstance(part, int) or part in _keys(lines))
+    path = ".".join(str(part) for part in loc) or "(top level)"
+    message = str(error["msg"]).removeprefix("Value error, ")
+    return f"{source}:{_line_for(lines, loc)}: {path}", message
+
+
+def _keys(lines: dict[Loc, int]) -> set[str | int]:
+    return {part for loc in lines for part in loc}
+
+
+def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
+    """Validate YAML ``text``; ``source`` names it in error messages."""
+    try:
+        root = yaml.compose(text)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else 1
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError([f"{source}:{line}: (yaml): {problem}"]) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError([f"{source}:1: (top level): expected a mapping of sections"])
+    lines = dict(_node_lines(root)) if root is not None else {}
+    try:
+        return HarvestdConfig.model_validate(data)
+    except ValidationError as exc:
+        # A union field fails once per member: fold those into one line.
+        messages: dict[str, list[str]] = {}
+        for err in exc.errors():
+            where, message = _format(source, lines, err)
+            messages.setdefault(where, []).append(message)
+        raise ConfigError(
+            [f"{where}: {' or '.join(msgs)}" for where, msgs in messages.items()]
+        ) from None
+
+
+def load_config(path: str | Path | None = None) -> HarvestdConfig:
+    """Load ``path``, or the built-in defaults (the paper's robot, simulated) when None."""
+    if path is None:
+        return HarvestdConfig()
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError([f"{file}:0: (file): {exc.strerror or exc}"]) from None
+    return parse_config(text, str(file))

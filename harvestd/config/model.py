@@ -1,0 +1,25 @@
+"""The whole YAML file as one model. With no file, every default is the paper's robot on the
+simulated drivers."""
+
+from __future__ import annotations
+
+from harvestd.config.arm import ArmConfig
+from harvestd.config.base import Section
+from harvestd.config.camera import CameraConfig
+from harvestd.config.control import ControlConfig
+from harvestd.config.drivers import DriversConfig
+from harvestd.config.perception import PerceptionConfig
+from harvestd.config.pick import PickConfig
+from harvestd.config.sim import SimConfig
+
+
+class HarvestdConfig(Section):
+    """Root of ``configs/*.yaml``."""
+
+    arm: ArmConfig = ArmConfig()
+    control: ControlConfig = ControlConfig()
+    pick: PickConfig = PickConfig()
+    camera: CameraConfig = CameraConfig()
+    perception: PerceptionConfig = PerceptionConfig()
+    drivers: DriversConfig = DriversConfig()
+    sim: SimConfig = SimConfig()

@@ -1,0 +1,53 @@
+"""The pick cycle: detaching with the vacuum, releasing, the harvest loop and phase timeouts."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from harvestd.config.base import Section
+
+
+class DetachConfig(Section):
+    """How the apple is taken off the tree once the tube mouth is on it."""
+
+    mode: Literal["open_loop", "pressure"] = Field(
+        "open_loop", description="vacuum for hold_s (paper), or judged from the pressure trace"
+    )
+    hold_s: float = Field(1.0, gt=0.0, le=10.0, description="vacuum time before pulling back")
+    seal_timeout_s: float = Field(0.6, gt=0.0, le=10.0, description="pressure: wait for a seal")
+    seal_kpa: float = Field(6.0, gt=0.0, le=50.0, description="pressure: vacuum that means sealed")
+    pull_back_m: float = Field(0.08, gt=0.0, le=0.5, description="carriage travel while pulling")
+    held_kpa: float = Field(4.0, gt=0.0, le=50.0, description="pressure: vacuum while holding")
+    retries: int = Field(1, ge=0, le=5, description="extra attempts after no_seal or slipped")
+
+
+class VacuumConfig(Section):
+    """The shop vacuum behind the tube."""
+
+    safe_state: Literal["off", "on"] = Field("off", description="state on any fault or stop")
+    pressure_sensor_fitted: bool = True
+    release_s: float = Field(0.5, gt=0.0, le=10.0, description="vacuum off at home before next")
+
+
+class PhaseTimeoutsConfig(Section):
+    """Longest time each active state may take before it is a fault."""
+
+    homing_s: float = Field(10.0, gt=0.0, le=120.0)
+    detecting_s: float = Field(5.0, gt=0.0, le=120.0)
+    planning_s: float = Field(2.0, gt=0.0, le=120.0)
+    approaching_s: float = Field(10.0, gt=0.0, le=120.0)
+    detaching_s: float = Field(10.0, gt=0.0, le=120.0)
+    returning_s: float = Field(10.0, gt=0.0, le=120.0)
+    releasing_s: float = Field(5.0, gt=0.0, le=120.0)
+
+
+class PickConfig(Section):
+    """The harvest loop."""
+
+    detach: DetachConfig = DetachConfig()
+    vacuum: VacuumConfig = VacuumConfig()
+    timeouts: PhaseTimeoutsConfig = PhaseTimeoutsConfig()
+    max_attempts_per_apple: int = Field(2, ge=1, le=10)
+    max_picks: int = Field(1000, ge=1, le=100000, description="a harvest stops after this many")

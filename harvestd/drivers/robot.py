@@ -1,0 +1,76 @@
+"""The robot as a bundle of devices, opened as one transaction through a lazy backend registry.
+
+``drivers.kind`` in the YAML names the backend. Backends are imported only when asked for, so
+the simulator never imports pyserial or pyrealsense2.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import AsyncIterator, Callable
+from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
+from dataclasses import dataclass
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers.interfaces import (
+    Camera,
+    Device,
+    PrismaticAxis,
+    PulseCounter,
+    RevoluteServos,
+    Vacuum,
+)
+from harvestd.errors import ConfigError
+
+Backend = Callable[[HarvestdConfig], AbstractAsyncContextManager["Robot"]]
+
+# name -> "module:callable"; the callable takes the config and returns an async context manager
+# that yields a Robot whose devices are open.
+BACKENDS: dict[str, str] = {
+    "sim": "harvestd.drivers.sim.backend:open_sim_robot",
+    "serial": "harvestd.drivers.serial.backend:open_serial_robot",
+    "emulated": "harvestd.drivers.sim.emulated:open_emulated_robot",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Robot:
+    """Every device the pick cycle drives."""
+
+    servos: RevoluteServos
+    counter: PulseCounter
+    prismatic: PrismaticAxis
+    vacuum: Vacuum
+    camera: Camera
+
+    def devices(self) -> tuple[Device, ...]:
+        """In opening order; closing runs in reverse."""
+        return (self.counter, self.servos, self.prismatic, self.vacuum, self.camera)
+
+
+async def open_devices(stack: AsyncExitStack, robot: Robot) -> Robot:
+    """Enter every device on ``stack`` in order. If one fails, the caller's stack closes those
+    already open, in reverse, so a failed bring-up leaves nothing running."""
+    for device in robot.devices():
+        await stack.enter_async_context(device)
+    return robot
+
+
+def load_backend(kind: str) -> Backend:
+    """The backend named ``kind``, imported now."""
+    try:
+        target = BACKENDS[kind]
+    except KeyError:
+        known = ", ".join(sorted(BACKENDS))
+        raise ConfigError([f"drivers.kind: unknown backend {kind!r} (known: {known})"]) from None
+    module_name, _, attr = target.partition(":")
+    module = importlib.import_module(module_name)
+    backend: Backend = getattr(module, attr)
+    return backend
+
+
+@asynccontextmanager
+async def open_robot(config: HarvestdConfig) -> AsyncIterator[Robot]:
+    """Bring up the configured robot; on exit every device is closed in reverse order."""
+    async with load_backend(config.drivers.kind)(config) as robot:
+        yield robot
