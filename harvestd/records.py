@@ -6,8 +6,8 @@ frame each field names; joint values are degrees (pan, tilt) and metres (prismat
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass, field, fields
+from typing import Literal, get_args
 
 Outcome = Literal[
     "picked",  # detached, carried home and released
@@ -86,3 +86,58 @@ class SessionRecord:
     picks_attempted: int = 0
     picked: int = 0
     fault: str | None = None
+
+
+# --- plain-JSON forms (the pick log's trace column, the control socket's records) -------------
+
+
+TRACE_SERIES: tuple[str, ...] = tuple(f.name for f in fields(Trace))
+
+
+def trace_to_dict(trace: Trace) -> dict[str, list[float]]:
+    """The trace as a mapping of equal-length lists (JSON-ready)."""
+    return {name: list(getattr(trace, name)) for name in TRACE_SERIES}
+
+
+def trace_from_dict(data: dict[str, list[float]]) -> Trace:
+    """Inverse of ``trace_to_dict``; raises ValueError if a series is missing or lengths differ."""
+    names = TRACE_SERIES
+    missing = [name for name in names if name not in data]
+    if missing:
+        raise ValueError(f"trace lacks {', '.join(missing)}")
+    lengths = {len(data[name]) for name in names}
+    if len(lengths) > 1:
+        raise ValueError(f"trace series differ in length: {sorted(lengths)}")
+    return Trace(**{name: [float(v) for v in data[name]] for name in names})
+
+
+def _list(value: XYZ | None) -> list[float] | None:
+    return None if value is None else list(value)
+
+
+def pick_to_dict(record: PickRecord, *, include_trace: bool = True) -> dict[str, object]:
+    """Every field of ``record`` as JSON-ready values; tuples become lists."""
+    out: dict[str, object] = {
+        "pick_id": record.pick_id,
+        "session_id": record.session_id,
+        "wall_time": record.wall_time,
+        "outcome": record.outcome,
+        "attempt": record.attempt,
+        "law": record.law,
+        "target_camera_m": _list(record.target_camera_m),
+        "target_base_m": _list(record.target_base_m),
+        "detection_score": record.detection_score,
+        "joints_target": _list(record.joints_target),
+        "joints_final": _list(record.joints_final),
+        "approach_error_m": record.approach_error_m,
+        "phases_s": dict(record.phases_s),
+        "cycle_s": record.cycle_s,
+        "fault": record.fault,
+    }
+    if include_trace:
+        out["trace"] = trace_to_dict(record.trace) if record.trace is not None else None
+    return out
+
+
+# Every outcome, in the order reports list them.
+OUTCOMES: tuple[Outcome, ...] = get_args(Outcome)

@@ -7,6 +7,7 @@ from harvestd.config.arm import ArmConfig
 from harvestd.config.base import Section
 from harvestd.config.camera import CameraConfig
 from harvestd.config.control import ControlConfig
+from harvestd.config.daemon import DaemonConfig
 from harvestd.config.drivers import DriversConfig
 from harvestd.config.perception import PerceptionConfig
 from harvestd.config.pick import PickConfig
@@ -23,3 +24,4 @@ class HarvestdConfig(Section):
     perception: PerceptionConfig = PerceptionConfig()
     drivers: DriversConfig = DriversConfig()
     sim: SimConfig = SimConfig()
+    daemon: DaemonConfig = DaemonConfig()

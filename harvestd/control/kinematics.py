@@ -134,20 +134,25 @@ def jacobian_yz(links: Links, pan_rad: float, tilt_rad: float) -> tuple[tuple[fl
     )
 
 
+# Round-off of eq. 2 at a limit must not refuse a target exactly on it (rad or m).
+_LIMIT_SLACK = 1e-9
+
+
 def check_limits(model: ArmModel, q: Joints) -> Joints:
     """Return ``q`` if every joint is within its limits; else raise naming the first offender."""
     for name, value, lower, upper in (
         ("pan", q.pan_rad, model.pan.lower, model.pan.upper),
         ("tilt", q.tilt_rad, model.tilt.lower, model.tilt.upper),
     ):
-        if not lower <= value <= upper:
+        if not lower - _LIMIT_SLACK <= value <= upper + _LIMIT_SLACK:
             raise UnreachableError(
                 name,
                 math.degrees(value),
                 f"[{math.degrees(lower):.2f}, {math.degrees(upper):.2f}] deg",
                 unit="deg",
             )
-    if not model.prismatic_lower_m <= q.prismatic_m <= model.prismatic_upper_m:
+    lower_m, upper_m = model.prismatic_lower_m, model.prismatic_upper_m
+    if not lower_m - _LIMIT_SLACK <= q.prismatic_m <= upper_m + _LIMIT_SLACK:
         raise UnreachableError(
             "prismatic",
             q.prismatic_m,

@@ -1,0 +1,242 @@
+"""Approach and return: the carriage set-point goes out while, concurrently, the velocity loop
+drives pan and tilt so the tube mouth's (y, z) tracks a quintic reference (paper Section III).
+
+Feedback is the step-pulse counter (joint angle = home angle + counts / counts_per_rad) and, when
+fitted, the carriage transducer. Base frame, metres, radians, seconds on the loop clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass
+
+from harvestd.config import HarvestdConfig
+from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
+from harvestd.control.laws import JointVelocity, lyapunov, open_loop, saturate, tracking_error
+from harvestd.control.loop import Ticker
+from harvestd.control.prismatic import PrismaticPI
+from harvestd.control.trajectory import QuinticYZ, fastest_duration
+from harvestd.drivers import Robot
+from harvestd.errors import HarvestdError
+from harvestd.records import Trace
+
+# A carriage whose reading moved less than this over the window has stopped (S2 steady error).
+_CARRIAGE_STILL_M = 0.001
+_CARRIAGE_STILL_WINDOW_S = 0.1
+
+
+class MotionFault(HarvestdError):
+    """The motion cannot go on safely; ``kind`` names the fault for the record."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        self.kind = kind
+        super().__init__(f"{kind}: {message}")
+
+
+@dataclass(frozen=True, slots=True)
+class MotionResult:
+    """How a move ended. ``error_m`` is the tube mouth's distance from the target as measured
+    (pan/tilt from the counter, carriage from the transducer or else its set-point)."""
+
+    target: Point
+    joints_target: Joints
+    joints_final: Joints
+    error_m: float
+    yz_error_m: float
+    duration_s: float
+    settled: bool
+    trace: Trace | None
+
+
+class Feedback:
+    """Joint angles from the pulse counter, the carriage from the transducer when fitted."""
+
+    def __init__(self, config: HarvestdConfig, robot: Robot) -> None:
+        self._robot = robot
+        arm = config.arm
+        self._pan_cpr = arm.pan.counts_per_rad
+        self._tilt_cpr = arm.tilt.counts_per_rad
+        self._pan0 = math.radians(arm.home.pan_deg)
+        self._tilt0 = math.radians(arm.home.tilt_deg)
+        self._stale_s = config.control.feedback_timeout_periods * config.control.period_s
+        self.has_transducer = arm.prismatic.transducer_fitted and robot.prismatic.has_transducer
+        self.carriage_setpoint_m = arm.home.prismatic_m
+
+    async def zero_at_home(self) -> None:
+        """Declare the present pose the home pose (the counter has no absolute reference)."""
+        await self._robot.counter.zero()
+
+    async def revolute(self, now_s: float) -> tuple[float, float]:
+        """(pan, tilt) in radians; ``MotionFault('stale_feedback')`` if the reading is old."""
+        reading = await self._robot.counter.read()
+        age = now_s - reading.stamp_s
+        if age > self._stale_s:
+            raise MotionFault("stale_feedback", f"counter reading is {age * 1e3:.1f} ms old")
+        return (
+            self._pan0 + reading.pan_counts / self._pan_cpr,
+            self._tilt0 + reading.tilt_counts / self._tilt_cpr,
+        )
+
+    async def carriage(self) -> float:
+        """The carriage position: measured if a transducer is fitted, else the last set-point."""
+        if not self.has_transducer:
+            return self.carriage_setpoint_m
+        return (await self._robot.prismatic.read_position()).position_m
+
+    async def joints(self, now_s: float) -> Joints:
+        pan, tilt = await self.revolute(now_s)
+        return Joints(pan, tilt, await self.carriage())
+
+
+class _Carriage:
+    """Drives the carriage to D_d in the configured mode and says when it has arrived."""
+
+    def __init__(self, config: HarvestdConfig, robot: Robot, feedback: Feedback) -> None:
+        self._robot = robot
+        self._feedback = feedback
+        self._mode = config.arm.prismatic.mode
+        self._tolerance = config.control.prismatic_tolerance_m
+        self._pi = PrismaticPI.from_config(config.arm.prismatic.pi)
+        self._target = feedback.carriage_setpoint_m
+        self._history: list[tuple[float, float]] = []
+        self._blind_done_s = 0.0
+        self.position_m = feedback.carriage_setpoint_m
+
+    async def start(self, target_m: float, now_s: float) -> None:
+        travel = abs(target_m - self._feedback.carriage_setpoint_m)
+        self._target = target_m
+        self._feedback.carriage_setpoint_m = target_m
+        self._history.clear()
+        self._pi.reset()
+        # Without a transducer, all we know is that the S2 settles a full stroke within ~1 s.
+        self._blind_done_s = now_s + 0.2 + 1.3 * travel
+        if self._mode == "s2_setpoint":
+            await self._robot.prismatic.set_target(target_m)
+
+    async def tick(self, now_s: float, dt_s: float) -> bool:
+        """One control period; True once the carriage is at its target (or has stopped there)."""
+        if not self._feedback.has_transducer:
+            return now_s >= self._blind_done_s
+        self.position_m = position = await self._feedback.carriage()
+        if self._mode == "host_pi":
+            await self._robot.prismatic.set_valve(self._pi.step(self._target, position, dt_s))
+        self._history.append((now_s, position))
+        while self._history and self._history[0][0] < now_s - _CARRIAGE_STILL_WINDOW_S:
+            self._history.pop(0)
+        if abs(position - self._target) <= self._tolerance:
+            return True
+        span = self._history[-1][0] - self._history[0][0]
+        moved = max(p for _, p in self._history) - min(p for _, p in self._history)
+        near = abs(position - self._target) <= 3 * self._tolerance
+        return near and span >= 0.9 * _CARRIAGE_STILL_WINDOW_S and moved < _CARRIAGE_STILL_M
+
+    async def finish(self) -> None:
+        if self._mode == "host_pi":
+            await self._robot.prismatic.hold()
+
+
+async def move_to(
+    config: HarvestdConfig,
+    robot: Robot,
+    feedback: Feedback,
+    target: Point,
+    *,
+    law: str | None = None,
+    record_trace: bool = False,
+) -> MotionResult:
+    """Move the tube mouth to ``target`` (base frame) with the configured (or given) law.
+
+    Raises ``UnreachableError`` before anything moves if a joint limit forbids the target, and
+    ``MotionFault`` on stale feedback or a tracking error beyond its bound. Whatever happens, the
+    servos are commanded to zero before this returns or raises.
+    """
+    model = ArmModel.from_config(config.arm)
+    joints_target = solve(model, target)
+    law = law or config.control.law
+    control = config.control
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    pan, tilt = await feedback.revolute(t0)
+    y0, z0 = forward_yz(model.links, pan, tilt)
+    duration = control.trajectory.duration_s
+    if duration == "fastest":
+        duration = fastest_duration(
+            model, y0, z0, target.y_m, target.z_m, floor_s=control.trajectory.min_duration_s
+        )
+    reference = QuinticYZ(y0, z0, target.y_m, target.z_m, duration)
+    trace = Trace() if record_trace else None
+    carriage = _Carriage(config, robot, feedback)
+    command = JointVelocity(0.0, 0.0)
+    settled = False
+    carriage_done = False
+    yz_error = math.inf
+    try:
+        await carriage.start(joints_target.prismatic_m, t0)
+        if law == "position":
+            await robot.servos.move_to(joints_target.pan_rad, joints_target.tilt_rad)
+        async with Ticker(control.period_s, control.max_overruns_in_row) as ticker:
+            while True:
+                tick = await ticker.next()
+                t = tick.now_s - t0
+                pan, tilt = await feedback.revolute(tick.now_s)
+                ref = reference.sample(t)
+                e_y, e_z = tracking_error(model.links, pan, tilt, ref)
+                if law != "position" and math.hypot(e_y, e_z) > control.tracking_error_limit_m:
+                    raise MotionFault(
+                        "tracking_error",
+                        f"(y, z) is {math.hypot(e_y, e_z) * 1e3:.1f} mm off the reference "
+                        f"(limit {control.tracking_error_limit_m * 1e3:.0f} mm)",
+                    )
+                if law == "lyapunov":
+                    wanted = lyapunov(
+                        model.links, pan, tilt, ref, control.k1_per_s, control.k2_per_s
+                    )
+                elif law == "open_loop":
+                    wanted = open_loop(model.links, pan, tilt, ref)
+                else:
+                    wanted = None
+                if wanted is not None:
+                    command = saturate(
+                        model.pan, model.tilt, pan, tilt, wanted, command, control.period_s
+                    )
+                    await robot.servos.set_velocity(command.pan_rad_s, command.tilt_rad_s)
+                carriage_done = carriage_done or await carriage.tick(tick.now_s, control.period_s)
+                y, z = forward_yz(model.links, pan, tilt)
+                yz_error = math.hypot(y - target.y_m, z - target.z_m)
+                if trace is not None:
+                    trace.append(t, y, z, ref.y_m, ref.z_m, command.pan_rad_s, command.tilt_rad_s)
+                if t >= duration:
+                    if yz_error <= control.tolerance_m and carriage_done:
+                        settled = True
+                        break
+                    if t >= duration + control.settle_timeout_s:
+                        break
+    finally:
+        await robot.servos.stop()
+    await carriage.finish()
+    final = Joints(
+        pan, tilt, carriage.position_m if feedback.has_transducer else joints_target.prismatic_m
+    )
+    reached = forward(model.links, final)
+    error = math.dist((reached.x_m, reached.y_m, reached.z_m), (target.x_m, target.y_m, target.z_m))
+    return MotionResult(
+        target=target,
+        joints_target=joints_target,
+        joints_final=final,
+        error_m=error,
+        yz_error_m=yz_error,
+        duration_s=loop.time() - t0,
+        settled=settled,
+        trace=trace,
+    )
+
+
+def home_point(config: HarvestdConfig) -> Point:
+    """The tube mouth at the home pose, base frame."""
+    home = config.arm.home
+    model = ArmModel.from_config(config.arm)
+    return forward(
+        model.links,
+        Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m),
+    )

@@ -1,0 +1,1 @@
+"""Apple detection and localisation: pure functions and small classes over arrays."""

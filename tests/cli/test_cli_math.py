@@ -1,0 +1,78 @@
+"""The CLI's ik, fk and check-config commands, run as a user would run them."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from harvestd.cli import main
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "harvestd.cli", *args], capture_output=True, text=True, check=False
+    )
+
+
+def test_ik_json_for_case_1() -> None:
+    done = _run("ik", "0.6876", "-0.0505", "0.011", "--json")
+    assert done.returncode == 0, done.stderr
+    q = json.loads(done.stdout)
+    assert q["pan_deg"] == pytest.approx(-11.51, abs=0.01)
+    assert q["tilt_deg"] == pytest.approx(4.40, abs=0.01)
+    assert q["prismatic_m"] == pytest.approx(0.0052, abs=1e-4)
+
+
+def test_ik_unreachable_exits_3_and_names_the_joint() -> None:
+    done = _run("ik", "0.5874", "-0.1483", "0.3695")
+    assert done.returncode == 3
+    assert "tilt needs -27.759 deg" in done.stderr
+    assert done.stdout == ""
+
+
+def test_fk_json_inverts_ik(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["fk", "-11.511844653717066", "4.399140971324747", "0.005167849526416246", "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)
+    assert (p["x_m"], p["y_m"], p["z_m"]) == pytest.approx((0.6876, -0.0505, 0.011), abs=1e-9)
+
+
+def test_fk_home_is_the_links() -> None:
+    done = _run("fk", "0", "0", "0")
+    assert done.returncode == 0
+    assert done.stdout.strip() == "x 0.6985 m  y 0.0889 m  z 0.0635 m"
+
+
+def test_ik_with_a_config_uses_its_limits(tmp_path: Path) -> None:
+    cfg = tmp_path / "wide.yaml"
+    cfg.write_text("arm:\n  tilt:\n    min_deg: -30\n    max_deg: 30\n")
+    done = _run("ik", "0.5874", "-0.1483", "0.3695", "--config", str(cfg), "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["tilt_deg"] == pytest.approx(-27.76, abs=0.01)
+    assert math.isfinite(json.loads(done.stdout)["prismatic_m"])
+
+
+def test_check_config_good_and_bad(tmp_path: Path) -> None:
+    good = tmp_path / "good.yaml"
+    good.write_text("control:\n  k1_per_s: 5.0\n")
+    assert _run("check-config", str(good)).returncode == 0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("control:\n  k1_per_s: -5.0\n  wat: 1\narm:\n  pan:\n    min_deg: 30\n    max_deg: 10\n")
+    done = _run("check-config", str(bad))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert f"{bad}:2: control.k1_per_s: Input should be greater than 0" in lines
+    assert f"{bad}:3: control.wat: Extra inputs are not permitted" in lines
+    assert any(line.startswith(f"{bad}:5: arm.pan: min_deg") for line in lines)
+
+
+def test_a_bad_config_moves_nothing_and_exits_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("arm:\n  d3_m: -1\n")
+    done = _run("ik", "0.8", "0.1", "0.1", "--config", str(bad))
+    assert done.returncode == 2
+    assert "arm.d3_m" in done.stderr
