@@ -25,15 +25,14 @@ def new_loop(realtime: bool) -> asyncio.AbstractEventLoop:
 
 
 def run(main: Coroutine[Any, Any, T], *, realtime: bool) -> T:
-    """Run ``main`` to completion on a fresh loop, then close the loop."""
+    """Run ``main`` to completion on a fresh loop, then close the loop. The loop is not made the
+    thread's current loop, so whatever loop a caller (or a test runner) had stays untouched."""
     loop = new_loop(realtime)
     try:
-        asyncio.set_event_loop(loop)
         return loop.run_until_complete(main)
     finally:
         try:
             loop.run_until_complete(loop.shutdown_asyncgens())
             loop.run_until_complete(loop.shutdown_default_executor())
         finally:
-            asyncio.set_event_loop(None)
             loop.close()

@@ -11,6 +11,7 @@ from harvestd.config.daemon import DaemonConfig
 from harvestd.config.drivers import DriversConfig
 from harvestd.config.perception import PerceptionConfig
 from harvestd.config.pick import PickConfig
+from harvestd.config.planner import PlannerConfig
 from harvestd.config.sim import SimConfig
 
 
@@ -20,6 +21,7 @@ class HarvestdConfig(Section):
     arm: ArmConfig = ArmConfig()
     control: ControlConfig = ControlConfig()
     pick: PickConfig = PickConfig()
+    planner: PlannerConfig = PlannerConfig()
     camera: CameraConfig = CameraConfig()
     perception: PerceptionConfig = PerceptionConfig()
     drivers: DriversConfig = DriversConfig()

@@ -46,6 +46,11 @@ class PhaseTimeoutsConfig(Section):
 class PickConfig(Section):
     """The harvest loop."""
 
+    release_carriage: Literal["home", "stay"] = Field(
+        "home",
+        description="home: return the whole arm home to release (paper); stay: pan and tilt go "
+        "home and the carriage stays, for a bin that rides the carriage",
+    )
     detach: DetachConfig = DetachConfig()
     vacuum: VacuumConfig = VacuumConfig()
     timeouts: PhaseTimeoutsConfig = PhaseTimeoutsConfig()

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from harvestd.control.kinematics import JointLimits, Links, forward_yz
 from harvestd.control.trajectory import ReferenceSample
 
+LAWS = ("lyapunov", "open_loop", "position")
+
 # cos(pan) or cos(tilt) below this makes eq. 8 singular; the joint limits keep us far from it.
 _MIN_COS = 0.05
 

@@ -178,3 +178,13 @@ class Camera(Device):
     @abstractmethod
     async def capture(self) -> Frame:
         """The newest frame; ``DeviceTimeout`` if none arrives within the configured time."""
+
+
+class Platform(Device):
+    """The vehicle the arm rides on, moved along the row between tree sections."""
+
+    name = "platform"
+
+    @abstractmethod
+    async def advance(self) -> None:
+        """Move on to the next section of the row; returns once the platform stands still."""

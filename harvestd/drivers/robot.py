@@ -15,6 +15,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import (
     Camera,
     Device,
+    Platform,
     PrismaticAxis,
     PulseCounter,
     RevoluteServos,
@@ -42,10 +43,18 @@ class Robot:
     prismatic: PrismaticAxis
     vacuum: Vacuum
     camera: Camera
+    platform: Platform | None = None  # None: the operator moves the robot along the row
 
     def devices(self) -> tuple[Device, ...]:
         """In opening order; closing runs in reverse."""
-        return (self.counter, self.servos, self.prismatic, self.vacuum, self.camera)
+        devices: tuple[Device, ...] = (
+            self.counter,
+            self.servos,
+            self.prismatic,
+            self.vacuum,
+            self.camera,
+        )
+        return devices if self.platform is None else (*devices, self.platform)
 
 
 async def open_devices(stack: AsyncExitStack, robot: Robot) -> Robot:

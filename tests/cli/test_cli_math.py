@@ -36,7 +36,10 @@ def test_ik_unreachable_exits_3_and_names_the_joint() -> None:
 
 
 def test_fk_json_inverts_ik(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["fk", "-11.511844653717066", "4.399140971324747", "0.005167849526416246", "--json"]) == 0
+    assert (
+        main(["fk", "-11.511844653717066", "4.399140971324747", "0.005167849526416246", "--json"])
+        == 0
+    )
     p = json.loads(capsys.readouterr().out)
     assert (p["x_m"], p["y_m"], p["z_m"]) == pytest.approx((0.6876, -0.0505, 0.011), abs=1e-9)
 
@@ -61,7 +64,9 @@ def test_check_config_good_and_bad(tmp_path: Path) -> None:
     good.write_text("control:\n  k1_per_s: 5.0\n")
     assert _run("check-config", str(good)).returncode == 0
     bad = tmp_path / "bad.yaml"
-    bad.write_text("control:\n  k1_per_s: -5.0\n  wat: 1\narm:\n  pan:\n    min_deg: 30\n    max_deg: 10\n")
+    bad.write_text(
+        "control:\n  k1_per_s: -5.0\n  wat: 1\narm:\n  pan:\n    min_deg: 30\n    max_deg: 10\n"
+    )
     done = _run("check-config", str(bad))
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()

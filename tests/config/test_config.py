@@ -95,11 +95,12 @@ def test_home_outside_limits_is_refused() -> None:
 def test_not_a_mapping_and_broken_yaml() -> None:
     assert _errors("- 1\n- 2\n") == ["bad.yaml:1: (top level): expected a mapping of sections"]
     (error,) = _errors("arm: [1,\n")
-    assert error.startswith("bad.yaml:") and "(yaml)" in error
+    assert error.startswith("bad.yaml:")
+    assert "(yaml)" in error
 
 
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="no-such.yaml"):
+    with pytest.raises(ConfigError, match=r"no-such\.yaml"):
         load_config(tmp_path / "no-such.yaml")
 
 

@@ -58,7 +58,9 @@ PAPER_CASES = [
 
 
 @pytest.mark.parametrize(("target", "pan_deg", "tilt_deg"), PAPER_CASES)
-def test_paper_cases_follow_eq2(target: tuple[float, float, float], pan_deg: float, tilt_deg: float) -> None:
+def test_paper_cases_follow_eq2(
+    target: tuple[float, float, float], pan_deg: float, tilt_deg: float
+) -> None:
     q = inverse(LINKS, Point(*target))
     assert math.degrees(q.pan_rad) == pytest.approx(pan_deg, abs=0.01)
     assert math.degrees(q.tilt_rad) == pytest.approx(tilt_deg, abs=0.01)

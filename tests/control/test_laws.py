@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -49,15 +50,19 @@ def _run(
 
 
 @pytest.mark.parametrize(("pan0_deg", "tilt0_deg"), [(5.0, -4.0), (-10.0, 8.0), (0.0, 12.0)])
-def test_lyapunov_drives_v_down_monotonically_from_offset_starts(pan0_deg: float, tilt0_deg: float) -> None:
+def test_lyapunov_drives_v_down_monotonically_from_offset_starts(
+    pan0_deg: float, tilt0_deg: float
+) -> None:
     y_goal, z_goal = forward_yz(LINKS, math.radians(-8.0), math.radians(6.0))
     # The reference starts at the home (y, z); the arm starts away from it.
     ref = QuinticYZ(LINKS.d2_m, LINKS.d1_m, y_goal, z_goal, 1.5)
-    lyap, final = _run("lyapunov", math.radians(pan0_deg), math.radians(tilt0_deg), ref, (0.0, 0.0), 3.0)
+    lyap, final = _run(
+        "lyapunov", math.radians(pan0_deg), math.radians(tilt0_deg), ref, (0.0, 0.0), 3.0
+    )
     assert lyap[0] > 1e-4
     # Monotone down to the Euler discretisation floor (V = 1e-9, an error of 45 um), where the
     # O(dt^2) curvature of eq. 1 that continuous-time Lyapunov analysis ignores takes over.
-    steps = [(a, b) for a, b in zip(lyap, lyap[1:], strict=False) if a > 1e-9]
+    steps = [(a, b) for a, b in itertools.pairwise(lyap) if a > 1e-9]
     assert len(steps) > 100
     assert all(b < a for a, b in steps)
     assert final < 1e-5
@@ -90,7 +95,9 @@ LIMITS = JointLimits(math.radians(-25), math.radians(25), math.radians(60), math
     st.floats(-50.0, 50.0),
     st.floats(-1.0, 1.0),
 )
-def test_saturation_bounds_velocity_acceleration_and_position(q: float, v: float, prev: float) -> None:
+def test_saturation_bounds_velocity_acceleration_and_position(
+    q: float, v: float, prev: float
+) -> None:
     dt = 0.005
     out = saturate_joint(LIMITS, q, v, prev, dt)
     assert abs(out) <= LIMITS.max_velocity + 1e-12
@@ -111,6 +118,10 @@ def test_saturation_at_the_limit_refuses_to_push_outward() -> None:
 
 
 def test_saturate_applies_to_both_joints() -> None:
-    out = saturate(LIMITS, LIMITS, 0.0, 0.0, JointVelocity(10.0, -10.0), JointVelocity(1.0, -1.0), 0.005)
-    assert out.pan_rad_s == pytest.approx(min(LIMITS.max_velocity, 1.0 + LIMITS.max_acceleration * 0.005))
+    out = saturate(
+        LIMITS, LIMITS, 0.0, 0.0, JointVelocity(10.0, -10.0), JointVelocity(1.0, -1.0), 0.005
+    )
+    assert out.pan_rad_s == pytest.approx(
+        min(LIMITS.max_velocity, 1.0 + LIMITS.max_acceleration * 0.005)
+    )
     assert out.tilt_rad_s == pytest.approx(-out.pan_rad_s)

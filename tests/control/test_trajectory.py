@@ -22,7 +22,10 @@ MODEL = ArmModel.from_config(HarvestdConfig().arm)
 
 
 @given(
-    st.floats(-0.2, 0.35), st.floats(-0.2, 0.3), st.floats(-0.2, 0.35), st.floats(-0.2, 0.3),
+    st.floats(-0.2, 0.35),
+    st.floats(-0.2, 0.3),
+    st.floats(-0.2, 0.35),
+    st.floats(-0.2, 0.3),
     st.floats(0.2, 5.0),
 )
 def test_six_boundary_conditions(y0: float, z0: float, y1: float, z1: float, tf: float) -> None:
@@ -41,7 +44,9 @@ def test_samples_agree_with_the_polynomial_coefficients() -> None:
         s = q.sample(float(t))
         assert s.y_m == pytest.approx(sum(a * t**i for i, a in enumerate(ay)), abs=1e-12)
         assert s.z_m == pytest.approx(sum(a * t**i for i, a in enumerate(az)), abs=1e-12)
-        assert s.vy_m_s == pytest.approx(sum(i * a * t ** (i - 1) for i, a in enumerate(ay) if i), abs=1e-12)
+        assert s.vy_m_s == pytest.approx(
+            sum(i * a * t ** (i - 1) for i, a in enumerate(ay) if i), abs=1e-12
+        )
 
 
 def test_peak_velocity_and_acceleration_factors() -> None:
@@ -57,7 +62,9 @@ def test_peak_velocity_and_acceleration_factors() -> None:
 def _joint_peaks(q: QuinticYZ, samples: int = 8001) -> tuple[list[float], list[float]]:
     """Joint velocity/acceleration peaks by differentiating the joint path in time."""
     ts = np.linspace(0.0, q.duration_s, samples)
-    path = np.array([inverse_yz(MODEL.links, q.sample(float(t)).y_m, q.sample(float(t)).z_m) for t in ts])
+    path = np.array(
+        [inverse_yz(MODEL.links, q.sample(float(t)).y_m, q.sample(float(t)).z_m) for t in ts]
+    )
     dt = ts[1] - ts[0]
     vel = np.gradient(path, dt, axis=0, edge_order=2)
     acc = np.gradient(vel, dt, axis=0, edge_order=2)
@@ -66,7 +73,11 @@ def _joint_peaks(q: QuinticYZ, samples: int = 8001) -> tuple[list[float], list[f
 
 @pytest.mark.parametrize(
     ("start", "end"),
-    [((0.0889, 0.0635), (-0.0505, 0.011)), ((0.0889, 0.0635), (0.30, -0.15)), ((-0.1, 0.2), (0.3, 0.2))],
+    [
+        ((0.0889, 0.0635), (-0.0505, 0.011)),
+        ((0.0889, 0.0635), (0.30, -0.15)),
+        ((-0.1, 0.2), (0.3, 0.2)),
+    ],
 )
 def test_fastest_duration_reaches_and_never_exceeds_a_limit(
     start: tuple[float, float], end: tuple[float, float]
@@ -83,12 +94,15 @@ def test_fastest_duration_reaches_and_never_exceeds_a_limit(
     assert max(ratios) >= 0.99  # and really reaches one limit
     # Any faster and a limit is broken.
     v_fast, a_fast = _joint_peaks(QuinticYZ(*start, *end, tf * 0.97))
-    assert max(
-        v_fast[0] / MODEL.pan.max_velocity,
-        v_fast[1] / MODEL.tilt.max_velocity,
-        a_fast[0] / MODEL.pan.max_acceleration,
-        a_fast[1] / MODEL.tilt.max_acceleration,
-    ) > 1.0
+    assert (
+        max(
+            v_fast[0] / MODEL.pan.max_velocity,
+            v_fast[1] / MODEL.tilt.max_velocity,
+            a_fast[0] / MODEL.pan.max_acceleration,
+            a_fast[1] / MODEL.tilt.max_acceleration,
+        )
+        > 1.0
+    )
 
 
 def test_fastest_duration_floor() -> None:

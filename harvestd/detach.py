@@ -1,0 +1,79 @@
+"""Taking the apple off the tree with the vacuum, once the tube mouth is on it.
+
+``open_loop`` (the paper): vacuum on for ``hold_s``, then the return pulls the apple off.
+``pressure``: vacuum on, wait for the seal, pull the carriage back, and judge from the pressure
+trace whether the apple came with the tube.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+from typing import Literal
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers import Robot
+
+DetachOutcome = Literal["detached", "no_seal", "slipped", "timeout"]
+
+
+@dataclass(slots=True)
+class DetachResult:
+    """How the detach ended, and the pressure samples it saw (loop seconds, kPa)."""
+
+    outcome: DetachOutcome
+    duration_s: float
+    peak_kpa: float | None = None
+    pressure: list[tuple[float, float]] = field(default_factory=list)
+
+
+async def _pressure(robot: Robot) -> float:
+    return (await robot.vacuum.read_pressure()).vacuum_kpa
+
+
+async def detach(config: HarvestdConfig, robot: Robot, carriage_at_m: float) -> DetachResult:
+    """Run the configured detach with the tube mouth at the apple; the vacuum is left ON on
+    ``detached`` (it holds the apple for the return) and OFF otherwise."""
+    rules = config.pick.detach
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    period = config.control.period_s
+    await robot.vacuum.set(True)
+    if rules.mode == "open_loop":
+        await asyncio.sleep(rules.hold_s)
+        return DetachResult("detached", loop.time() - t0)
+
+    samples: list[tuple[float, float]] = []
+
+    async def sample() -> float:
+        kpa = await _pressure(robot)
+        samples.append((loop.time() - t0, kpa))
+        return kpa
+
+    def result(outcome: DetachOutcome) -> DetachResult:
+        peak = max((k for _, k in samples), default=None)
+        return DetachResult(outcome, loop.time() - t0, peak, samples)
+
+    # 1. The seal: vacuum builds only once the mouth is closed by the apple.
+    while await sample() < rules.seal_kpa:
+        if loop.time() - t0 > rules.seal_timeout_s:
+            await robot.vacuum.set(False)
+            return result("no_seal")
+        await asyncio.sleep(period)
+    # 2. Pull back along the carriage; an apple that stays on the mouth keeps the vacuum up.
+    pull_to = max(config.arm.prismatic.min_m, carriage_at_m - rules.pull_back_m)
+    await robot.prismatic.set_target(pull_to)
+    pull_until = loop.time() + max(rules.hold_s, 0.2 + rules.pull_back_m / 0.3)
+    while loop.time() < pull_until:
+        await asyncio.sleep(period)
+        if await sample() < rules.held_kpa:
+            await robot.vacuum.set(False)
+            return result("slipped")
+    return result("detached")
+
+
+async def holding(config: HarvestdConfig, robot: Robot) -> bool | None:
+    """Whether the tube holds an apple, from the pressure sensor; None without one."""
+    if not (config.pick.vacuum.pressure_sensor_fitted and robot.vacuum.has_pressure_sensor):
+        return None
+    return await _pressure(robot) >= config.pick.detach.held_kpa

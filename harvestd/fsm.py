@@ -1,0 +1,528 @@
+"""The pick-cycle state machine and the harvest session.
+
+States: idle, homing, detecting, planning, approaching, detaching, returning, releasing, faulted,
+stopped. Motions run as tasks the session owns; triggers only report their outcomes (never
+cancel or time out a trigger: transitions' AsyncMachine swallows that). Every active state has a
+timeout (``AsyncTimeout``) that cancels the owned task and ends in ``faulted``. Any fault: servos
+to zero, carriage holding, vacuum to its safe state, ``faulted`` with the reason, a record.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+import time
+import uuid
+from collections import deque
+from collections.abc import Awaitable, Callable, Coroutine
+from dataclasses import dataclass, field
+from typing import Any, Protocol, TypeVar
+
+import structlog
+from transitions.extensions.asyncio import AsyncMachine, AsyncTimeout
+from transitions.extensions.states import add_state_features
+
+from harvestd.config import HarvestdConfig
+from harvestd.control.kinematics import ArmModel, Joints, Point, forward, solve
+from harvestd.detach import detach, holding
+from harvestd.drivers import Frame, Robot
+from harvestd.errors import DriverError, HarvestdError, UnreachableError
+from harvestd.motion import Feedback, MotionFault, MotionResult, move_to
+from harvestd.planner import Plan, Sighting, Target, plan
+from harvestd.records import PickRecord, SessionRecord
+from harvestd.safety import make_safe
+
+log = structlog.get_logger(__name__)
+T = TypeVar("T")
+
+ACTIVE_STATES = (
+    "homing",
+    "detecting",
+    "planning",
+    "approaching",
+    "detaching",
+    "returning",
+    "releasing",
+)
+STATES = ("idle", *ACTIVE_STATES, "faulted", "stopped")
+
+# (trigger, sources, destination)
+TRANSITIONS: tuple[tuple[str, tuple[str, ...] | str, str], ...] = (
+    ("home", ("idle", "stopped"), "homing"),
+    ("homed", "homing", "idle"),
+    ("detect", "idle", "detecting"),
+    ("detected", "detecting", "planning"),
+    ("planned", "planning", "idle"),
+    ("approach", "idle", "approaching"),
+    ("arrived", "approaching", "detaching"),
+    ("detach_done", "detaching", "returning"),
+    ("returned", "returning", "releasing"),
+    ("released", "releasing", "idle"),
+    ("fault", (*ACTIVE_STATES, "idle", "stopped"), "faulted"),
+    ("stop", ACTIVE_STATES, "stopped"),
+    ("reset", ("faulted", "stopped"), "idle"),
+)
+
+
+def check_table(
+    states: tuple[str, ...],
+    transitions: tuple[tuple[str, tuple[str, ...] | str, str], ...],
+    initial: str,
+    active: tuple[str, ...],
+) -> None:
+    """Raise ``ValueError`` unless every state is reachable from ``initial`` and ``faulted`` is
+    reachable in one step from every active state."""
+    edges: dict[str, set[str]] = {s: set() for s in states}
+    for _, sources, dest in transitions:
+        for src in (sources,) if isinstance(sources, str) else sources:
+            if src not in edges or dest not in edges:
+                raise ValueError(f"transition {src} -> {dest} names an unknown state")
+            edges[src].add(dest)
+    seen = {initial}
+    frontier = [initial]
+    while frontier:
+        for nxt in edges[frontier.pop()]:
+            if nxt not in seen:
+                seen.add(nxt)
+                frontier.append(nxt)
+    unreachable = sorted(set(states) - seen)
+    if unreachable:
+        raise ValueError(f"states unreachable from {initial}: {', '.join(unreachable)}")
+    trapped = sorted(s for s in active if "faulted" not in edges[s])
+    if trapped:
+        raise ValueError(f"no path to faulted from: {', '.join(trapped)}")
+
+
+def mermaid() -> str:
+    """The transition table as a mermaid state diagram."""
+    lines = ["stateDiagram-v2", "    [*] --> idle"]
+    for trigger, sources, dest in TRANSITIONS:
+        for src in (sources,) if isinstance(sources, str) else sources:
+            lines.append(f"    {src} --> {dest}: {trigger}")
+    return "\n".join(lines) + "\n"
+
+
+@add_state_features(AsyncTimeout)
+class _Machine(AsyncMachine):
+    pass
+
+
+class Locator(Protocol):
+    """Frame -> sighted apples (base and camera frames); runs perception off the event loop."""
+
+    async def __call__(self, frame: Frame) -> list[Sighting]: ...
+
+
+class PickLogWriter(Protocol):
+    def write_pick(self, record: PickRecord) -> None: ...
+
+    def write_session(self, record: SessionRecord) -> None: ...
+
+
+class Fault(HarvestdError):
+    """A fault that ended the work; ``reason`` is what the state and the record say."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(reason)
+
+
+class Stopped(HarvestdError):
+    """The operator stopped the work (stop, SIGTERM)."""
+
+
+@dataclass(slots=True)
+class HarvestSummary:
+    session: SessionRecord
+    records: list[PickRecord] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+
+
+Event = dict[str, Any]
+
+
+class PickSession:
+    """Owns the robot's motions for one session: homing, single picks, whole harvests."""
+
+    def __init__(
+        self,
+        config: HarvestdConfig,
+        robot: Robot,
+        locate: Locator,
+        *,
+        log_writer: PickLogWriter | None = None,
+        on_event: Callable[[Event], None] | None = None,
+        config_source: str = "(built-in)",
+        record_traces: bool = False,
+    ) -> None:
+        self.config = config
+        self.robot = robot
+        self.model = ArmModel.from_config(config.arm)
+        self.feedback = Feedback(config, robot)
+        self._locate = locate
+        self._log = log_writer
+        self._on_event = on_event
+        self._record_traces = record_traces
+        self.state = "idle"
+        self.fault_reason: str | None = None
+        self._motion: asyncio.Task[Any] | None = None
+        self._cancel_reason: str | None = None
+        self._homed = False
+        self._counter_zeroed = False
+        self._pick_seq = itertools.count(1)
+        self.records: deque[PickRecord] = deque(maxlen=1000)
+        timeouts = config.pick.timeouts
+        limits = {
+            "homing": timeouts.homing_s,
+            "detecting": timeouts.detecting_s,
+            "planning": timeouts.planning_s,
+            "approaching": timeouts.approaching_s,
+            "detaching": timeouts.detaching_s,
+            "returning": timeouts.returning_s,
+            "releasing": timeouts.releasing_s,
+        }
+        check_table(STATES, TRANSITIONS, "idle", ACTIVE_STATES)
+        states = [
+            {"name": s, "timeout": limits[s], "on_timeout": "_on_state_timeout"}
+            if s in limits
+            else {"name": s}
+            for s in STATES
+        ]
+        self._machine = _Machine(
+            model=self,
+            states=states,
+            transitions=[
+                {"trigger": t, "source": list(src) if isinstance(src, tuple) else src, "dest": d}
+                for t, src, d in TRANSITIONS
+            ],
+            initial="idle",
+            queued="model",
+            send_event=False,
+            auto_transitions=False,
+            after_state_change="_after_state_change",
+        )
+        self.session = SessionRecord(
+            session_id=uuid.uuid4().hex[:12],
+            wall_time=time.time(),
+            config_source=config_source,
+            law=config.control.law,
+            seed=config.sim.seed if config.drivers.kind != "serial" else None,
+        )
+        if log_writer is not None:
+            log_writer.write_session(self.session)
+
+    # -- plumbing -------------------------------------------------------------------------------
+
+    trigger: Callable[..., Awaitable[bool]]  # bound by the machine
+
+    def _emit(self, event: Event) -> None:
+        if self._on_event is not None:
+            self._on_event(event)
+
+    async def _after_state_change(self) -> None:
+        structlog.contextvars.bind_contextvars(state=self.state)
+        self._emit({"event": "state", "state": self.state, "fault": self.fault_reason})
+
+    async def _on_state_timeout(self) -> None:
+        self._cancel(f"timeout in {self.state}")
+
+    def _cancel(self, reason: str) -> None:
+        if self._motion is not None and not self._motion.done():
+            self._cancel_reason = reason
+            self._motion.cancel()
+
+    async def _fire(self, trigger: str) -> None:
+        if not await self.trigger(trigger):
+            raise HarvestdError(f"transition {trigger!r} refused in state {self.state}")
+
+    async def _run(self, phase: str, work: Coroutine[Any, Any, T]) -> T:
+        """Run ``work`` as the owned motion task; a cancel (timeout, stop, e-stop) or an error in
+        it becomes ``Fault`` or ``Stopped``, after the robot is made safe."""
+        task: asyncio.Task[T] = asyncio.create_task(work, name=f"harvestd-{phase}")
+        self._motion = task
+        self._emit({"event": "phase", "phase": phase, "status": "start"})
+        try:
+            await asyncio.wait({task})
+        except asyncio.CancelledError:
+            task.cancel()
+            await asyncio.wait({task})
+            raise
+        finally:
+            self._motion = None
+        if task.cancelled():
+            reason, self._cancel_reason = self._cancel_reason or "cancelled", None
+            if reason.startswith("stop"):
+                raise Stopped(reason)
+            raise Fault(reason)
+        exc = task.exception()
+        if isinstance(exc, MotionFault):
+            raise Fault(str(exc)) from exc
+        if isinstance(exc, DriverError):
+            raise Fault(f"{type(exc).__name__}: {exc}") from exc
+        if exc is not None and not isinstance(exc, UnreachableError):
+            raise Fault(f"internal: {type(exc).__name__}: {exc}") from exc
+        self._emit({"event": "phase", "phase": phase, "status": "end"})
+        return task.result()
+
+    async def _enter_fault(self, reason: str) -> None:
+        failures = await make_safe(self.robot, self.config)
+        if failures:
+            reason = f"{reason} (safe state incomplete: {'; '.join(failures)})"
+        self.fault_reason = reason
+        self.session.fault = reason
+        if self.state != "faulted":
+            await self.trigger("fault")
+        log.error("faulted", reason=reason)
+
+    async def _enter_stopped(self, reason: str) -> None:
+        await make_safe(self.robot, self.config)
+        if self.state in ACTIVE_STATES:
+            await self.trigger("stop")
+        log.warning("stopped", reason=reason)
+
+    def _write(self, record: PickRecord) -> None:
+        self.records.append(record)
+        self.session.picks_attempted += 1
+        if record.outcome == "picked":
+            self.session.picked += 1
+        if self._log is not None:
+            self._log.write_pick(record)
+        self._emit({"event": "record", "pick_id": record.pick_id, "outcome": record.outcome})
+
+    # -- operator commands ----------------------------------------------------------------------
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Stop the current motion safely (vacuum to its safe state); the session ends stopped."""
+        self._cancel(f"stop: {reason}")
+
+    def request_estop(self, reason: str = "e-stop") -> None:
+        """Cancel the current motion at once; the session ends faulted."""
+        self._cancel(f"estop: {reason}")
+
+    async def estop(self, reason: str = "e-stop") -> None:
+        """E-stop: cancel any motion, make safe, and fault, even when idle."""
+        self.request_estop(reason)
+        if self._motion is None and self.state != "faulted":
+            await self._enter_fault(f"estop: {reason}")
+
+    async def reset(self) -> None:
+        """From faulted or stopped back to idle; the arm must be homed again before it picks."""
+        if self.state not in ("faulted", "stopped"):
+            raise HarvestdError(f"reset only from faulted or stopped, not {self.state}")
+        self.fault_reason = None
+        self._homed = False
+        await self._fire("reset")
+
+    # -- the cycle ------------------------------------------------------------------------------
+
+    async def home(self) -> None:
+        """Bring the arm home. The first time, the present pose is declared home (the counter
+        has no absolute reference); later, the arm is driven home."""
+        await self._fire("home")
+        try:
+            await self._run("home", self._go_home())
+        except Fault as exc:
+            await self._enter_fault(exc.reason)
+            raise
+        except Stopped as exc:
+            await self._enter_stopped(str(exc))
+            raise
+        self._homed = True
+        await self._fire("homed")
+
+    async def _go_home(self) -> None:
+        await self.robot.vacuum.set(self.config.pick.vacuum.safe_state == "on")
+        if not self._counter_zeroed:
+            await self.feedback.zero_at_home()
+            await self.robot.prismatic.set_target(self.config.arm.home.prismatic_m)
+            self._counter_zeroed = True
+            return
+        await move_to(self.config, self.robot, self.feedback, self._home_point())
+
+    def _home_point(self) -> Point:
+        home = self.config.arm.home
+        q = Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m)
+        return forward(self.model.links, q)
+
+    def _release_point(self, carriage_m: float) -> Point:
+        home = self.config.arm.home
+        d = home.prismatic_m if self.config.pick.release_carriage == "home" else carriage_m
+        q = Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), d)
+        return forward(self.model.links, q)
+
+    def _release_after(self, q: Joints) -> Joints:
+        home = self.config.arm.home
+        d = home.prismatic_m if self.config.pick.release_carriage == "home" else q.prismatic_m
+        return Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), d)
+
+    async def _require_ready(self) -> None:
+        if self.state != "idle":
+            raise HarvestdError(f"busy: state is {self.state}")
+        if not self._homed:
+            await self.home()
+
+    async def survey(self) -> Plan:
+        """Detect and plan from one frame: the pick queue and what was rejected."""
+        await self._require_ready()
+        try:
+            await self._fire("detect")
+            sightings = await self._run("detect", self._sight())
+            await self._fire("detected")
+            here = await self.feedback.joints(asyncio.get_running_loop().time())
+            result = await self._run("plan", self._plan(sightings, here))
+            await self._fire("planned")
+        except Fault as exc:
+            await self._enter_fault(exc.reason)
+            raise
+        except Stopped as exc:
+            await self._enter_stopped(str(exc))
+            raise
+        for r in result.rejected:
+            log.info("target_rejected", centre=r.sighting.centre_base_m, reason=r.reason)
+        return result
+
+    async def _sight(self) -> list[Sighting]:
+        frame = await self.robot.camera.capture()
+        return await self._locate(frame)
+
+    async def _plan(self, sightings: list[Sighting], here: Joints) -> Plan:
+        return plan(self.config, sightings, here, self._release_after)
+
+    async def pick_at(self, point: Point, *, target: Target | None = None) -> PickRecord:
+        """Pick with the tube mouth sent to ``point`` (base frame). Raises ``UnreachableError``
+        before anything moves; a fault ends in ``faulted`` with a record written."""
+        solve(self.model, point)  # refuse before moving (and before homing)
+        await self._require_ready()
+        pick_id = f"{self.session.session_id}-{next(self._pick_seq):04d}"
+        record = PickRecord(
+            pick_id=pick_id,
+            session_id=self.session.session_id,
+            wall_time=time.time(),
+            outcome="fault",
+            law=self.config.control.law,
+            target_base_m=(point.x_m, point.y_m, point.z_m),
+        )
+        if target is not None:
+            record.target_camera_m = target.sighting.centre_camera_m
+            record.detection_score = target.sighting.score
+        with structlog.contextvars.bound_contextvars(pick_id=pick_id):
+            try:
+                await self._pick_attempts(point, record)
+            except Fault as exc:
+                record.outcome = "fault"
+                record.fault = exc.reason
+                await self._enter_fault(exc.reason)
+                self._write(record)
+                raise
+            except Stopped as exc:
+                record.outcome = "stopped"
+                record.fault = str(exc)
+                await self._enter_stopped(str(exc))
+                self._write(record)
+                raise
+            self._write(record)
+        return record
+
+    async def _timed(self, record: PickRecord, phase: str, work: Coroutine[Any, Any, T]) -> T:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        try:
+            return await self._run(phase, work)
+        finally:
+            record.phases_s[phase] = record.phases_s.get(phase, 0.0) + loop.time() - t0
+
+    async def _pick_attempts(self, point: Point, record: PickRecord) -> None:
+        rules = self.config.pick
+        for attempt in range(1, rules.detach.retries + 2):
+            record.attempt = attempt
+            await self._fire("approach")
+            motion: MotionResult = await self._timed(
+                record,
+                "approach",
+                move_to(
+                    self.config, self.robot, self.feedback, point, record_trace=self._record_traces
+                ),
+            )
+            record.joints_target = _joints_tuple(motion.joints_target)
+            record.joints_final = _joints_tuple(motion.joints_final)
+            record.approach_error_m = motion.error_m
+            record.trace = motion.trace
+            await self._fire("arrived")
+            result = await self._timed(
+                record, "detach", detach(self.config, self.robot, motion.joints_final.prismatic_m)
+            )
+            await self._fire("detach_done")
+            carriage = motion.joints_final.prismatic_m
+            await self._timed(
+                record,
+                "return",
+                move_to(self.config, self.robot, self.feedback, self._release_point(carriage)),
+            )
+            await self._fire("returned")
+            outcome = result.outcome
+            if outcome == "detached":
+                held = await holding(self.config, self.robot)
+                outcome = "slipped" if held is False else "detached"
+            await self._timed(record, "release", self._release())
+            await self._fire("released")
+            if outcome == "detached":
+                record.outcome = "picked"
+                return
+            record.outcome = outcome  # no_seal, slipped or timeout
+            if outcome == "timeout":
+                return
+            log.info("pick_retry", outcome=outcome, attempt=attempt)
+
+    async def _release(self) -> None:
+        await self.robot.vacuum.set(False)
+        await asyncio.sleep(self.config.pick.vacuum.release_s)
+
+    async def harvest(self, max_picks: int | None = None) -> HarvestSummary:
+        """Detect, plan and pick until nothing reachable is left or ``max_picks`` attempts."""
+        limit = max_picks if max_picks is not None else self.config.pick.max_picks
+        summary = HarvestSummary(self.session)
+        loop = asyncio.get_running_loop()
+        try:
+            while self.session.picks_attempted < limit:
+                t0 = loop.time()
+                survey = await self.survey()
+                survey_s = loop.time() - t0
+                summary.rejected.extend(r.reason for r in survey.rejected)
+                if not survey.queue:
+                    break
+                queue = survey.queue[: limit - self.session.picks_attempted]
+                for target in queue:
+                    try:
+                        record = await self.pick_at(target.point, target=target)
+                    except UnreachableError as exc:
+                        log.info("target_unreachable", reason=str(exc))
+                        continue
+                    # The survey served the whole queue: charge each pick its share.
+                    record.phases_s["detect"] = survey_s * 0.6 / len(queue)
+                    record.phases_s["plan"] = survey_s * 0.4 / len(queue)
+                    summary.records.append(record)
+        except (Fault, Stopped):
+            pass
+        finally:
+            self.session.ended_wall_time = time.time()
+            if self._log is not None:
+                self._log.write_session(self.session)
+        return summary
+
+
+def _joints_tuple(q: Joints) -> tuple[float, float, float]:
+    return (math.degrees(q.pan_rad), math.degrees(q.tilt_rad), q.prismatic_m)
+
+
+__all__ = [
+    "STATES",
+    "TRANSITIONS",
+    "Fault",
+    "HarvestSummary",
+    "Locator",
+    "PickSession",
+    "Stopped",
+    "check_table",
+    "mermaid",
+]

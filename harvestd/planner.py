@@ -1,0 +1,158 @@
+"""From sighted apples to a pick queue: tube-mouth targets in the base frame, the unreachable
+dropped with a reason, duplicates merged, the rest ordered to shorten the harvest."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from harvestd.config import HarvestdConfig
+from harvestd.control.kinematics import ArmModel, Joints, Point, solve
+from harvestd.control.trajectory import QUINTIC_PEAK_ACCELERATION, QUINTIC_PEAK_VELOCITY
+from harvestd.errors import UnreachableError
+
+XYZ = tuple[float, float, float]
+
+# Fixed-point iterations for the stand-off along the tube axis (converges in 2-3).
+_STANDOFF_ITERATIONS = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Sighting:
+    """One localised apple: its centre in the camera and base frames (metres), and its score."""
+
+    centre_camera_m: XYZ
+    centre_base_m: XYZ
+    score: float
+    radius_m: float = 0.04
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """Where the tube mouth goes for one apple (base frame) and the joints that put it there."""
+
+    sighting: Sighting
+    point: Point
+    joints: Joints
+
+
+@dataclass(frozen=True, slots=True)
+class Rejected:
+    sighting: Sighting
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    queue: list[Target]
+    rejected: list[Rejected]
+
+
+def tube_axis(joints: Joints) -> XYZ:
+    """Unit vector of the tube, pointing out of the mouth, base frame (d/d3 of eq. 1)."""
+    cp, sp = math.cos(joints.pan_rad), math.sin(joints.pan_rad)
+    ct, st = math.cos(joints.tilt_rad), math.sin(joints.tilt_rad)
+    return (ct * cp, sp, -st * cp)
+
+
+def mouth_target(model: ArmModel, centre: XYZ, radius_m: float, standoff_m: float) -> Target | str:
+    """The tube-mouth point ``radius + standoff`` short of ``centre`` along the tube axis at that
+    pose, with its joints; or the reason no such pose is within the limits."""
+    back = radius_m + standoff_m
+    point = Point(*centre)
+    joints: Joints | None = None
+    try:
+        for _ in range(_STANDOFF_ITERATIONS):
+            axis = tube_axis(solve(model, point) if joints is None else joints)
+            point = Point(*(c - back * a for c, a in zip(centre, axis, strict=True)))
+            joints = solve(model, point)
+    except UnreachableError as exc:
+        return str(exc)
+    assert joints is not None
+    return Target(Sighting(centre, centre, 0.0, radius_m), point, joints)
+
+
+def merge_duplicates(sightings: list[Sighting], distance_m: float) -> list[Sighting]:
+    """Sightings whose centres are closer than ``distance_m`` are one apple: keep the best."""
+    kept: list[Sighting] = []
+    for s in sorted(sightings, key=lambda s: -s.score):
+        if all(math.dist(s.centre_base_m, k.centre_base_m) >= distance_m for k in kept):
+            kept.append(s)
+    return kept
+
+
+def move_time_s(model: ArmModel, a: Joints, b: Joints, carriage_speed_m_s: float) -> float:
+    """Estimated time from ``a`` to ``b``: the slowest joint, each on a quintic at its velocity
+    and acceleration limits (peak 1.875 D/T and 5.774 D/T^2), the carriage at its mean speed."""
+    times = [abs(a.prismatic_m - b.prismatic_m) / carriage_speed_m_s]
+    for limits, d in ((model.pan, b.pan_rad - a.pan_rad), (model.tilt, b.tilt_rad - a.tilt_rad)):
+        d = abs(d)
+        times.append(
+            max(
+                QUINTIC_PEAK_VELOCITY * d / limits.max_velocity,
+                math.sqrt(QUINTIC_PEAK_ACCELERATION * d / limits.max_acceleration),
+            )
+        )
+    return max(times)
+
+
+def order_queue(
+    model: ArmModel,
+    targets: list[Target],
+    start: Joints,
+    release_after: Callable[[Joints], Joints],
+    carriage_speed_m_s: float,
+) -> list[Target]:
+    """Order targets to shorten the harvest: nearest-next by estimated move time, then 2-opt.
+
+    After each pick the arm goes to ``release_after(target joints)``; the next approach starts
+    there. With a fixed release pose every order costs the same and the detection order is kept.
+    """
+    n = len(targets)
+    if n < 2:
+        return list(targets)
+    poses = [t.joints for t in targets]
+    first = [move_time_s(model, start, p, carriage_speed_m_s) for p in poses]
+    after = [release_after(p) for p in poses]
+    step = [[move_time_s(model, after[i], p, carriage_speed_m_s) for p in poses] for i in range(n)]
+
+    def tour(seq: list[int]) -> float:
+        return first[seq[0]] + sum(step[i][j] for i, j in itertools.pairwise(seq))
+
+    order = [min(range(n), key=lambda j: first[j])]
+    while len(order) < n:
+        here = order[-1]
+        order.append(min((j for j in range(n) if j not in order), key=lambda j: step[here][j]))
+    improved = True
+    while improved:
+        improved = False
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                candidate = order[:i] + order[i : j + 1][::-1] + order[j + 1 :]
+                if tour(candidate) < tour(order) - 1e-9:
+                    order, improved = candidate, True
+    if tour(order) >= tour(list(range(n))) - 1e-9:
+        return list(targets)  # nothing to gain: keep the detection order
+    return [targets[i] for i in order]
+
+
+def plan(
+    config: HarvestdConfig,
+    sightings: list[Sighting],
+    start: Joints,
+    release_after: Callable[[Joints], Joints],
+) -> Plan:
+    """Targets for ``sightings``, unreachable ones rejected with the reason, in pick order."""
+    model = ArmModel.from_config(config.arm)
+    rules = config.planner
+    queue: list[Target] = []
+    rejected: list[Rejected] = []
+    for s in merge_duplicates(sightings, rules.merge_distance_m):
+        found = mouth_target(model, s.centre_base_m, s.radius_m, rules.standoff_m)
+        if isinstance(found, str):
+            rejected.append(Rejected(s, found))
+        else:
+            queue.append(Target(s, found.point, found.joints))
+    return Plan(order_queue(model, queue, start, release_after, rules.carriage_speed_m_s), rejected)
