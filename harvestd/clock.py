@@ -24,6 +24,11 @@ def new_loop(realtime: bool) -> asyncio.AbstractEventLoop:
     return looptime.new_event_loop(start=0.0, noop_cycles=0)
 
 
+def is_virtual(loop: asyncio.AbstractEventLoop) -> bool:
+    """Whether ``loop`` runs on virtual time."""
+    return isinstance(loop, looptime.LoopTimeEventLoop)
+
+
 def run(main: Coroutine[Any, Any, T], *, realtime: bool) -> T:
     """Run ``main`` to completion on a fresh loop, then close the loop. The loop is not made the
     thread's current loop, so whatever loop a caller (or a test runner) had stays untouched."""

@@ -19,6 +19,9 @@ from harvestd.errors import ConfigError
 COMMAND_MODULES = (
     "harvestd.cli.config_cmd",
     "harvestd.cli.kinematics_cmd",
+    "harvestd.cli.sim_cmd",
+    "harvestd.cli.diagram_cmd",
+    "harvestd.cli.report_cmd",
 )
 
 

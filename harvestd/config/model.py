@@ -13,6 +13,7 @@ from harvestd.config.perception import PerceptionConfig
 from harvestd.config.pick import PickConfig
 from harvestd.config.planner import PlannerConfig
 from harvestd.config.sim import SimConfig
+from harvestd.config.vision import VisionConfig
 
 
 class HarvestdConfig(Section):
@@ -24,6 +25,7 @@ class HarvestdConfig(Section):
     planner: PlannerConfig = PlannerConfig()
     camera: CameraConfig = CameraConfig()
     perception: PerceptionConfig = PerceptionConfig()
+    vision: VisionConfig = VisionConfig()
     drivers: DriversConfig = DriversConfig()
     sim: SimConfig = SimConfig()
     daemon: DaemonConfig = DaemonConfig()

@@ -1,8 +1,12 @@
-"""The simulated robot's parameters (docs/simulation.md says what each one models)."""
+"""The simulated robot's parameters (docs/simulation.md says what each one models).
+
+Every plant effect has a field here with a documented default. Angles are degrees in the YAML,
+positions metres, times seconds, pressures kPa below ambient.
+"""
 
 from __future__ import annotations
 
-from typing import Self
+from typing import Annotated, Literal, Self
 
 from pydantic import Field, model_validator
 
@@ -22,6 +26,17 @@ class SceneConfig(Section):
     radius_min_m: float = Field(0.035, gt=0.0, le=0.1)
     radius_max_m: float = Field(0.045, gt=0.0, le=0.1)
     min_spacing_m: float = Field(0.10, ge=0.0, le=1.0, description="centre-to-centre floor")
+    sway_fraction: float = Field(
+        0.0, ge=0.0, le=1.0, description="share of apples that sway (wind, the platform)"
+    )
+    sway_amplitude_m: float = Field(0.01, ge=0.0, le=0.2, description="peak sway of a swayer")
+    sway_hz: float = Field(0.6, ge=0.0, le=10.0, description="pendulum frequency of the sway")
+    stem_hold_median_s: float = Field(
+        0.75, gt=0.0, le=30.0, description="vacuum time at full seal that breaks a median stem"
+    )
+    stem_hold_sigma: float = Field(
+        0.5, ge=0.0, le=3.0, description="log-normal spread of the stem strength"
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> Self:
@@ -38,9 +53,221 @@ class SceneConfig(Section):
         return self
 
 
+class LinkSimConfig(Section):
+    """Timing of the simulated USB-serial links (the watchdog, heartbeat and reply timeout are
+    ``drivers.link``: the host configures the boards with them, simulated or real)."""
+
+    command_latency_s: float = Field(
+        0.003, ge=0.0, le=0.5, description="host write until the board acts on it"
+    )
+    read_latency_s: float = Field(
+        0.001, ge=0.0, le=0.5, description="request until the reply is back at the host"
+    )
+
+
+class ServoSimConfig(Section):
+    """Pulse generation on the Uno, the ClearPath following it, the gearbox after it."""
+
+    timer_hz: float = Field(16.0e6, gt=0.0, le=1.0e9, description="the Uno's clock")
+    timer_prescaler: int = Field(8, ge=1, le=1024, description="pulse timer prescaler")
+    timer_bits: int = Field(16, ge=8, le=32, description="pulse timer width (Timer1)")
+    max_rate_hz: float = Field(50000.0, gt=0.0, le=500000.0, description="fastest pulse train")
+    follow_lag_s: float = Field(
+        0.012, gt=0.0, le=1.0, description="ClearPath's lag behind the pulse position"
+    )
+    shaft_accel_limit_rev_s2: float = Field(
+        2000.0, gt=0.0, le=100000.0, description="motor acceleration limit (torque, inertia)"
+    )
+    shaft_speed_limit_rpm: float = Field(4000.0, gt=0.0, le=10000.0, description="motor speed")
+    pan_backlash_deg: float = Field(
+        0.10, ge=0.0, le=5.0, description="pan gearbox backlash, joint side"
+    )
+    tilt_backlash_deg: float = Field(
+        0.20, ge=0.0, le=5.0, description="tilt worm gearbox backlash, joint side"
+    )
+
+
+class CarriageSimConfig(Section):
+    """The pneumatic carriage on the S2 valve and its BTL6 transducer."""
+
+    max_speed_m_s: float = Field(1.0, gt=0.0, le=10.0, description="flow-limited speed")
+    max_accel_m_s2: float = Field(6.0, gt=0.0, le=100.0, description="force-limited accel")
+    s2_gain_per_s: float = Field(
+        8.0, gt=0.0, le=200.0, description="S2 set-point loop: speed per metre of error"
+    )
+    s2_deadband_m: float = Field(
+        0.003, ge=0.0, le=0.05, description="S2 closes the valve within this of its goal"
+    )
+    s2_overrun_m: float = Field(
+        0.013, ge=0.0, le=0.1, description="steady error, in the direction of travel"
+    )
+    s2_overrun_spread_m: float = Field(
+        0.0015, ge=0.0, le=0.05, description="uniform spread of the steady error per move"
+    )
+    null_v: float = Field(5.0, ge=-10.0, le=10.0, description="valve voltage that holds")
+    volts_deadband_v: float = Field(0.25, ge=0.0, le=5.0, description="no flow within this")
+    speed_per_volt_m_s: float = Field(
+        0.25, gt=0.0, le=10.0, description="speed per volt beyond the dead band"
+    )
+    transducer_noise_m: float = Field(0.0002, ge=0.0, le=0.01, description="BTL6 noise, 1 sigma")
+    transducer_resolution_m: float = Field(
+        0.0006, ge=0.0, le=0.01, description="reading step (10-bit ADC over the stroke)"
+    )
+    air_loss_sag_m_s: float = Field(
+        -0.02, ge=-1.0, le=1.0, description="drift without air (negative: toward the base)"
+    )
+
+
+class VacuumSimConfig(Section):
+    """The shop vacuum, the tube mouth's seal on an apple, detachment and slip."""
+
+    open_kpa: float = Field(1.0, ge=0.0, le=50.0, description="vacuum at an open tube")
+    sealed_kpa: float = Field(12.0, gt=0.0, le=80.0, description="vacuum with a perfect seal")
+    rise_tau_s: float = Field(0.15, gt=0.0, le=10.0, description="pressure rise (spin-up, hose)")
+    fall_tau_s: float = Field(0.08, gt=0.0, le=10.0, description="pressure fall (leak, off)")
+    capture_m: float = Field(
+        0.02, gt=0.0, le=0.2, description="approach error within which a seal forms"
+    )
+    edge_quality: float = Field(
+        0.85, gt=0.0, le=1.0, description="seal quality at the capture distance (1 at centre)"
+    )
+    stem_stretch_m: float = Field(
+        0.03, gt=0.0, le=0.5, description="pull on an attached apple beyond this breaks the seal"
+    )
+    pull_credit_s: float = Field(
+        0.5, ge=0.0, le=30.0, description="vacuum time a full-stretch pull is worth to the stem"
+    )
+    detach_dip_s: float = Field(
+        0.06, ge=0.0, le=1.0, description="leak while the detached apple seats in the mouth"
+    )
+    hold_min_kpa: float = Field(
+        2.5, gt=0.0, le=50.0, description="below this a held apple falls out"
+    )
+    slip_rate_per_s: float = Field(
+        0.01, ge=0.0, le=100.0, description="hazard of a held apple slipping, good seal"
+    )
+    home_radius_m: float = Field(
+        0.06, gt=0.0, le=1.0, description="release within this of home lands in the bin"
+    )
+
+
+# --- faults ---------------------------------------------------------------------------------
+
+
+class _Fault(Section):
+    start_s: float = Field(0.0, ge=0.0, le=1.0e7, description="loop time it begins")
+    duration_s: float | None = Field(None, gt=0.0, le=1.0e7, description="None: until cleared")
+
+
+Board = Literal["pulse", "counter", "both"]
+Axis = Literal["pan", "tilt", "both"]
+
+
+class LinkLossFault(_Fault):
+    """A board stops answering: calls raise LinkLost, its watchdog makes it safe."""
+
+    name: Literal["link-loss"]
+    board: Board = "both"
+
+
+class CounterStallFault(_Fault):
+    """The counter stops counting while the pulses (and the shaft) go on."""
+
+    name: Literal["counter-stall"]
+    axis: Axis = "both"
+
+
+class LostStepsFault(_Fault):
+    """A share of the pulses does not move the shaft (noise on the line, a slipping servo)."""
+
+    name: Literal["lost-steps"]
+    axis: Axis = "both"
+    fraction: float = Field(0.05, ge=0.0, le=1.0)
+
+
+class ValveStuckFault(_Fault):
+    """The S2 spool sticks at its present opening; valve commands have no effect."""
+
+    name: Literal["valve-stuck"]
+
+
+class AirLossFault(_Fault):
+    """The supply pressure is gone: the carriage sags and ignores the valve."""
+
+    name: Literal["air-loss"]
+
+
+class VacuumFailFault(_Fault):
+    """The vacuum does not run when switched on."""
+
+    name: Literal["vacuum-fail"]
+
+
+class SealLeakFault(_Fault):
+    """A torn foam lip: a share of the seal's vacuum is lost and held apples slip more."""
+
+    name: Literal["seal-leak"]
+    leak_fraction: float = Field(0.6, ge=0.0, le=1.0)
+    slip_rate_per_s: float = Field(0.8, ge=0.0, le=100.0)
+
+
+class CameraTimeoutFault(_Fault):
+    """The camera delivers no frames."""
+
+    name: Literal["camera-timeout"]
+
+
+class AppleSwayFault(_Fault):
+    """Wind or the platform moving: every apple on the tree swings."""
+
+    name: Literal["apple-sway"]
+    amplitude_m: float = Field(0.03, ge=0.0, le=0.5)
+    hz: float = Field(1.0, gt=0.0, le=20.0)
+
+
+FaultConfig = Annotated[
+    LinkLossFault
+    | CounterStallFault
+    | LostStepsFault
+    | ValveStuckFault
+    | AirLossFault
+    | VacuumFailFault
+    | SealLeakFault
+    | CameraTimeoutFault
+    | AppleSwayFault,
+    Field(discriminator="name"),
+]
+
+FAULT_NAMES: tuple[str, ...] = (
+    "link-loss",
+    "counter-stall",
+    "lost-steps",
+    "valve-stuck",
+    "air-loss",
+    "vacuum-fail",
+    "seal-leak",
+    "camera-timeout",
+    "apple-sway",
+)
+
+
 class SimConfig(Section):
     """Seed, pacing and the plant models of the simulated robot."""
 
     seed: int = Field(1, ge=0, le=2**32 - 1)
     realtime: bool = Field(False, description="pace to the wall clock instead of virtual time")
+    substep_s: float = Field(
+        0.001, ge=1.0e-5, le=0.01, description="fixed integration step of the plant"
+    )
+    platform_move_s: float = Field(
+        3.0, ge=0.0, le=600.0, description="moving the platform on to the next tree section"
+    )
+    trace_len: int = Field(20000, ge=0, le=10_000_000, description="plant samples kept")
     scene: SceneConfig = SceneConfig()
+    link: LinkSimConfig = LinkSimConfig()
+    servos: ServoSimConfig = ServoSimConfig()
+    carriage: CarriageSimConfig = CarriageSimConfig()
+    vacuum: VacuumSimConfig = VacuumSimConfig()
+    faults: tuple[FaultConfig, ...] = Field(
+        (), strict=False, description="faults on a schedule, by name (a YAML list)"
+    )

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Self
 
+from harvestd import clock
 from harvestd.errors import HarvestdError
 
 _STATS_CAPACITY = 200_000  # ticks kept for percentiles (1000 s at 200 Hz)
@@ -110,13 +111,6 @@ class _Timerfd:
         os.close(self.fd)
 
 
-def _uses_wall_clock(loop: asyncio.AbstractEventLoop) -> bool:
-    """True on an ordinary loop; False on the virtual-time loop (its clock is not monotonic)."""
-    import looptime
-
-    return not isinstance(loop, looptime.LoopTimeEventLoop)
-
-
 @dataclass(frozen=True, slots=True)
 class Tick:
     """One control tick: its index, its deadline and when it really woke (loop clock, s)."""
@@ -153,7 +147,7 @@ class Ticker:
         self._loop = loop
         use_timerfd = self._want_timerfd
         if use_timerfd is None:
-            use_timerfd = sys.platform == "linux" and _uses_wall_clock(loop)
+            use_timerfd = sys.platform == "linux" and not clock.is_virtual(loop)
         if use_timerfd:
             self._timer = _Timerfd(loop)
         self._due = loop.time()

@@ -35,6 +35,10 @@ class Apple:
     sway_amplitude_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     sway_hz: float = 0.0
     sway_phase_rad: float = 0.0
+    # Unit direction an ``apple-sway`` fault swings it along (mostly sideways, like wind).
+    sway_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    # Vacuum time at a perfect seal that breaks the stem, seconds (seeded per apple).
+    stem_hold_s: float = 0.5
 
     def __post_init__(self) -> None:
         self.centre_m = np.array(self.rest_m, dtype=np.float64)
@@ -75,4 +79,15 @@ def generate_scene(config: SceneConfig, rng: np.random.Generator, first_id: int 
         radius = float(rng.uniform(config.radius_min_m, config.radius_max_m))
         colour = _PALETTE[int(rng.integers(len(_PALETTE)))]
         apples.append(Apple(first_id + len(apples), centre, radius, colour))
+    # Drawn after the placement so that the positions depend only on the placement draws.
+    for apple in apples:
+        axis = np.array([0.3 * rng.standard_normal(), 1.0, 0.3 * rng.standard_normal()])
+        apple.sway_axis = axis / np.linalg.norm(axis)
+        apple.sway_phase_rad = float(rng.uniform(0.0, 2.0 * np.pi))
+        if rng.random() < config.sway_fraction:
+            apple.sway_amplitude_m = config.sway_amplitude_m * apple.sway_axis
+            apple.sway_hz = config.sway_hz * float(rng.uniform(0.8, 1.25))
+        apple.stem_hold_s = config.stem_hold_median_s * float(
+            np.exp(config.stem_hold_sigma * rng.standard_normal())
+        )
     return Scene(apples)

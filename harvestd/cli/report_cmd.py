@@ -1,0 +1,112 @@
+"""``harvestd report``: the pick log's figures as text, JSON or a PNG; one pick's tracking."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from harvestd.cli.common import EXIT_OK, EXIT_USAGE, add_config_option, add_json_option, print_json
+from harvestd.config import load_config
+from harvestd.config.daemon import db_path
+from harvestd.picklog import PickLog, PickLogError
+from harvestd.records import pick_to_dict
+from harvestd.report import format_text, summarize, to_json
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "report",
+        help="figures of the pick log",
+        description="Success rate, cycle time (mean, p50, p95), mean phase durations, "
+        "approach-error histogram and outcomes of the attempts in the pick log. With --trace, "
+        "one pick's tracking (y, z against the reference, joint velocities).",
+    )
+    p.add_argument(
+        "--db",
+        metavar="FILE",
+        help="pick log (default: daemon.db_path of --config, else $STATE_DIRECTORY/picks.db, "
+        "else /var/lib/harvestd/picks.db)",
+    )
+    p.add_argument("--session", metavar="ID", help="only the attempts of this session")
+    p.add_argument(
+        "--bin-mm", type=float, default=2.0, metavar="MM", help="histogram bin width (2 mm)"
+    )
+    p.add_argument(
+        "--plot", metavar="FILE.png", help="also draw the figures to this PNG (needs [plot])"
+    )
+    p.add_argument(
+        "--trace",
+        metavar="PICK_ID",
+        help="draw this pick's tracking instead (to --plot, default PICK_ID.png); its last "
+        "attempt if it had several",
+    )
+    add_config_option(p)
+    add_json_option(p)
+    p.set_defaults(func=_report)
+
+
+def _fail(message: str) -> int:
+    print(f"report: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _report(args: argparse.Namespace) -> int:
+    if not args.bin_mm > 0.0:
+        return _fail(f"--bin-mm must be positive, got {args.bin_mm}")
+    path = Path(args.db) if args.db else db_path(load_config(args.config).daemon)
+    try:
+        with PickLog(path, readonly=True) as log:
+            if args.trace is not None:
+                return _trace(log, args)
+            records = log.picks(args.session)
+            sessions = len(log.sessions())
+    except PickLogError as exc:
+        return _fail(str(exc))
+    if args.session and not records:
+        return _fail(f"{path}: no attempts in session {args.session!r}")
+    report = summarize(records, bin_mm=args.bin_mm, sessions=sessions)
+    if args.plot:
+        plots = _plots()
+        if plots is None:
+            return _fail("--plot needs matplotlib: pip install 'harvestd[plot]'")
+        plots.plot_report(records, report, args.plot)
+    if args.json:
+        print_json({"db": str(path), **to_json(report)})
+    else:
+        print(f"{path}")
+        print(format_text(report))
+        if args.plot:
+            print(f"figure: {args.plot}")
+    return EXIT_OK
+
+
+def _trace(log: PickLog, args: argparse.Namespace) -> int:
+    record = log.pick(args.trace)
+    if record.trace is None or not record.trace.t_s:
+        return _fail(f"{log.path}: pick {args.trace!r} has no trace saved")
+    plots = _plots()
+    if plots is None:
+        return _fail("--trace needs matplotlib: pip install 'harvestd[plot]'")
+    out = plots.plot_trace(record, args.plot or f"{args.trace}.png")
+    if args.json:
+        print_json({"figure": str(out), "record": pick_to_dict(record, include_trace=False)})
+    else:
+        error = record.approach_error_m
+        shown = "-" if error is None else f"{1000 * error:.1f} mm"
+        print(
+            f"pick {record.pick_id} attempt {record.attempt}: {record.outcome}, "
+            f"{len(record.trace.t_s)} ticks, approach error {shown}"
+        )
+        print(f"figure: {out}")
+    return EXIT_OK
+
+
+def _plots() -> Any:
+    """The plotting module, or None without matplotlib (imported only when a figure is wanted)."""
+    try:
+        from harvestd import plots
+    except ImportError:
+        return None
+    return plots

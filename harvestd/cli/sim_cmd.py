@@ -1,0 +1,142 @@
+"""``harvestd sim``: a harvest on the simulated robot, on virtual time unless --realtime."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import time
+from typing import Any
+
+from harvestd import clock
+from harvestd.cli.common import (
+    EXIT_FAULT,
+    EXIT_OK,
+    add_config_option,
+    add_json_option,
+    config_from,
+    print_json,
+)
+from harvestd.config import HarvestdConfig
+from harvestd.config.overrides import with_overrides
+from harvestd.control.laws import LAWS
+from harvestd.drivers import open_robot
+from harvestd.fsm import PickSession
+from harvestd.records import PHASES
+from harvestd.summary import summarize
+from harvestd.vision import PerceptionRunner
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "sim",
+        help="run a harvest on the simulated robot",
+        description="Harvest the simulated tree with the same code that drives the robot: "
+        "detect, plan, approach, detach, return, release, until N picks have been attempted. "
+        "Runs on virtual time (as fast as the CPU allows, reproducible from the seed) unless "
+        "--realtime. Exit 4 if a fault ended the harvest.",
+    )
+    add_config_option(p)
+    p.add_argument("--picks", type=int, default=20, metavar="N", help="attempts (default 20)")
+    p.add_argument("--seed", type=int, metavar="S", help="scene and noise seed (default: config)")
+    p.add_argument("--law", choices=LAWS, help="pan/tilt control law (default: config)")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="inject a named simulator fault from the start (repeatable); see docs/simulation.md",
+    )
+    p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    p.add_argument("--db", metavar="FILE", help="write the pick log (SQLite) to FILE")
+    add_json_option(p)
+    p.set_defaults(func=_sim)
+
+
+def sim_config(args: argparse.Namespace) -> HarvestdConfig:
+    """The configuration with the command line's overrides applied (and validated)."""
+    config = config_from(args)
+    update: dict[str, Any] = {"sim": {}}
+    if args.seed is not None:
+        update["sim"]["seed"] = args.seed
+    if args.realtime:
+        update["sim"]["realtime"] = True
+    if args.fault:
+        existing = [f.model_dump() for f in config.sim.faults]
+        update["sim"]["faults"] = existing + [{"name": name} for name in args.fault]
+    if args.law is not None:
+        update["control"] = {"law": args.law}
+    return with_overrides(config, update)
+
+
+async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[str, Any]:
+    """One harvest; returns the summary of ``harvestd sim --json``."""
+    loop = asyncio.get_running_loop()
+    wall0 = time.perf_counter()
+    t0 = loop.time()
+    log_writer = None
+    if db is not None:
+        from harvestd.picklog import PickLog
+
+        log_writer = PickLog(db)
+    try:
+        async with open_robot(config) as robot, PerceptionRunner(config) as locate:
+            session = PickSession(config, robot, locate, log_writer=log_writer)
+            harvest = await session.harvest(picks)
+    finally:
+        if log_writer is not None:
+            log_writer.close()
+    result = summarize(harvest.records)
+    result.update(
+        {
+            "faults": [r.fault for r in harvest.records if r.fault]
+            or ([harvest.session.fault] if harvest.session.fault else []),
+            "final_state": session.state,
+            "seed": config.sim.seed,
+            "law": config.control.law,
+            "sim_time_s": loop.time() - t0,
+            "wall_time_s": time.perf_counter() - wall0,
+            "rejected_targets": len(harvest.rejected),
+        }
+    )
+    return result
+
+
+def _sim(args: argparse.Namespace) -> int:
+    config = sim_config(args)
+    result = clock.run(run_sim(config, args.picks, args.db), realtime=config.sim.realtime)
+    if args.json:
+        print_json(result)
+    else:
+        print(format_summary(result))
+    return EXIT_FAULT if result["final_state"] == "faulted" else EXIT_OK
+
+
+def _fmt(value: float | None, unit: str, scale: float = 1.0) -> str:
+    return "-" if value is None else f"{value * scale:.2f} {unit}"
+
+
+def format_summary(r: dict[str, Any]) -> str:
+    """The summary as a small table for a person."""
+    err = r["approach_error_mm"]
+    rows = [
+        ("law / seed", f"{r['law']} / {r['seed']}"),
+        ("picks attempted", str(r["picks_attempted"])),
+        ("picked", f"{r['picked']} ({r['success_rate'] * 100:.1f}%)"),
+        ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items())) or "-"),
+        (
+            "cycle mean / p95",
+            f"{_fmt(r['cycle_s']['mean'], 's')} / {_fmt(r['cycle_s']['p95'], 's')}",
+        ),
+        (
+            "approach error mean / p95 / max",
+            f"{_fmt(err['mean'], 'mm')} / {_fmt(err['p95'], 'mm')} / {_fmt(err['max'], 'mm')}",
+        ),
+    ]
+    rows += [(f"  {p}", _fmt(r["phases_s"][p], "s")) for p in PHASES]
+    rows += [
+        ("final state", r["final_state"]),
+        ("faults", "; ".join(r["faults"]) or "none"),
+        ("simulated / wall time", f"{r['sim_time_s']:.1f} s / {r['wall_time_s']:.1f} s"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)

@@ -1,0 +1,58 @@
+"""The ``sim`` backend: the simulated robot, in process, on the running loop's clock.
+
+``open_sim_robot(config)`` yields a ``SimRobot``: the ``Robot`` bundle with every device open,
+plus ``world``, the plant behind them (ground truth, the firmware API, faults) for tests,
+benchmarks and the ``harvestd sim`` command. The world starts at the loop's time when the
+robot is opened, so the same code runs on virtual time and on the wall clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from contextlib import AsyncExitStack, asynccontextmanager
+from dataclasses import dataclass, field
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers.robot import Robot, open_devices
+from harvestd.drivers.sim.camera import SimCamera
+from harvestd.drivers.sim.devices import (
+    HostLink,
+    SimCounter,
+    SimPlatform,
+    SimPrismatic,
+    SimServos,
+    SimVacuum,
+)
+from harvestd.drivers.sim.world import World
+
+
+@dataclass(frozen=True, slots=True)
+class SimRobot(Robot):
+    """The simulated robot's devices and the world they act on."""
+
+    world: World = field(kw_only=True)
+
+
+def build_sim_robot(config: HarvestdConfig, world: World) -> SimRobot:
+    """The devices on ``world``, not yet open."""
+    line = HostLink(world, config)  # servos, carriage and vacuum share the pulse board's line
+    return SimRobot(
+        servos=SimServos(world, config, line),
+        counter=SimCounter(world, config),
+        prismatic=SimPrismatic(world, config, line),
+        vacuum=SimVacuum(world, config, line),
+        camera=SimCamera(world, config),
+        platform=SimPlatform(world, config),
+        world=world,
+    )
+
+
+@asynccontextmanager
+async def open_sim_robot(config: HarvestdConfig) -> AsyncIterator[SimRobot]:
+    """A world starting now and the robot on it, every device open; all closed on exit."""
+    world = World(config, start_s=asyncio.get_running_loop().time())
+    robot = build_sim_robot(config, world)
+    async with AsyncExitStack() as stack:
+        await open_devices(stack, robot)
+        yield robot

@@ -1,0 +1,80 @@
+"""The simulated RGB-D camera: renders the world's tree as a D435i would see it.
+
+It reads only a small part of the simulated world (``CameraWorld``): the scene, the clock hook,
+the fault switchboard and a per-subsystem random generator. Frames are stamped on the running
+loop's clock, so they are the same on virtual and on real time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Protocol
+
+import numpy as np
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers.interfaces import Camera, Frame, Intrinsics
+from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
+from harvestd.drivers.sim.scene import Scene
+from harvestd.errors import DeviceTimeout, DriverError
+
+
+class FaultSwitches(Protocol):
+    def active(self, name: str) -> bool: ...
+
+
+class CameraWorld(Protocol):
+    """What the camera needs from the simulated world."""
+
+    @property
+    def scene(self) -> Scene: ...
+
+    @property
+    def faults(self) -> FaultSwitches: ...
+
+    def advance_to(self, t_s: float) -> None: ...
+
+    def rng_for(self, name: str) -> np.random.Generator: ...
+
+
+class SimCamera(Camera):
+    """``capture()`` advances the world to now and renders it. ``last_truth`` holds the truth
+    of the latest frame (apple ids, centres, visible masks) for tests and benchmarks."""
+
+    def __init__(self, world: CameraWorld, config: HarvestdConfig) -> None:
+        self._world = world
+        self._timeout_s = config.camera.capture_timeout_s
+        self._renderer = Renderer(config.camera, world.rng_for("camera"))
+        self._open = False
+        self.last_rendering: Rendering | None = None
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self._renderer.intrinsics
+
+    @property
+    def last_truth(self) -> tuple[AppleTruth, ...]:
+        return self.last_rendering.truth if self.last_rendering is not None else ()
+
+    async def open(self) -> None:
+        self._open = True
+
+    async def close(self) -> None:
+        self._open = False
+
+    async def capture(self) -> Frame:
+        if not self._open:
+            raise DriverError("camera: capture() before open()")
+        if self._world.faults.active("camera-timeout"):
+            await asyncio.sleep(self._timeout_s)
+            raise DeviceTimeout(f"camera: no frame within {self._timeout_s:.3f} s")
+        now = asyncio.get_running_loop().time()
+        self._world.advance_to(now)
+        rendering = self._renderer.render(self._world.scene)
+        self.last_rendering = rendering
+        return Frame(
+            rgb=rendering.rgb,
+            depth_m=rendering.depth_m,
+            intrinsics=self._renderer.intrinsics,
+            stamp_s=now,
+        )

@@ -1,0 +1,592 @@
+"""The synthetic RGB-D picture: a pinhole camera looking at a tree section (pure numpy, no I/O).
+
+Layers, nearest wins per pixel (a z-buffer in optical-frame depth, metres, 0 = nothing):
+background (sky, the ground plane, the next tree row as a textured wall), branches (tapered
+capsules), leaves (pointed ellipses at depths in front of and among the apples), and the apples
+(ray-traced spheres: Lambert shading, a specular highlight, a ground-colour patch and streaks).
+The first three are static: they are built once per scene and cached. Apples are traced only
+inside their bounding boxes, and the whole clean picture is reused while no apple moved.
+
+The depth map then gets the D435's errors: Gaussian noise with sigma growing as z^2, a band of
+missing pixels around each depth discontinuity, random dropouts, and nothing outside the
+camera's range. Noise is drawn from banks made once, at a random offset per frame.
+
+Every rendering carries the truth per apple (``AppleTruth``) so tests can score perception.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from harvestd.config.camera import CameraConfig, RenderConfig
+from harvestd.drivers.interfaces import Intrinsics
+from harvestd.drivers.sim.scene import Apple, AppleState, Scene
+from harvestd.perception.geometry import (
+    RigidTransform,
+    base_to_camera,
+    camera_to_base,
+    intrinsics_from_config,
+    ray_directions,
+)
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+Bool = npt.NDArray[np.bool_]
+
+DRAWN_STATES = frozenset({AppleState.ON_TREE, AppleState.HELD})
+
+# Towards the sun, optical frame (x right, y down, z forward): above, left, behind the camera.
+_SUN = np.array([-0.35, -0.75, -0.55]) / np.linalg.norm([-0.35, -0.75, -0.55])
+_NOISE_PAD = 97  # noise banks are this much larger than the frame; windows start at random
+_EDGE_REL = 0.04  # a depth step larger than this fraction of the nearer depth is an edge
+_APPLE_GROUND_RGB = np.array([205.0, 185.0, 85.0])  # the yellow-green under the blush
+
+
+@dataclass(frozen=True, slots=True)
+class AppleTruth:
+    """What the renderer knows about one drawn apple.
+
+    ``mask`` covers the apple's silhouette box, whose top-left pixel is ``mask_origin``
+    (column, row); it marks the pixels where this apple is the nearest surface. ``bbox`` is the
+    tight box of those pixels as (x0, y0, x1, y1) with exclusive ends (slice convention), or
+    None if none is visible. ``projected_px`` counts the silhouette's pixels inside the image
+    as if nothing occluded it.
+    """
+
+    apple_id: int
+    centre_cam_m: F64  # (3,) optical frame
+    radius_m: float
+    centre_px: tuple[float, float]  # (u, v) where the centre projects
+    projected_px: int
+    visible_px: int
+    mask_origin: tuple[int, int]
+    mask: Bool
+    bbox: tuple[int, int, int, int] | None
+
+    @property
+    def visible_fraction(self) -> float:
+        return self.visible_px / self.projected_px if self.projected_px else 0.0
+
+    def full_mask(self, height_px: int, width_px: int) -> Bool:
+        out = np.zeros((height_px, width_px), dtype=np.bool_)
+        x0, y0 = self.mask_origin
+        h, w = self.mask.shape
+        out[y0 : y0 + h, x0 : x0 + w] = self.mask
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Rendering:
+    """One picture. ``rgb`` (H, W, 3) uint8 and ``clean_depth_m`` (H, W) float32 (the true
+    optical-frame z, 0 where nothing is hit) are read-only and may be shared between frames;
+    ``depth_m`` is the measured depth (noise, holes = 0) and belongs to the caller."""
+
+    rgb: U8
+    depth_m: F32
+    clean_depth_m: F32
+    truth: tuple[AppleTruth, ...]
+
+
+@dataclass(slots=True)
+class _Layer:
+    """A picture being composed: colour, z-buffer (0 = nothing) and missing-depth mask."""
+
+    rgb: U8
+    depth: F32
+    holes: Bool
+
+
+@dataclass(slots=True)
+class _Look:
+    """An apple's fixed appearance, drawn from its id."""
+
+    ground_dir: F64  # unit vector: where the yellow-green patch faces
+    ground_amount: float
+    streak_hz: float
+    streak_phase: float
+
+
+@dataclass(slots=True)
+class _Clean:
+    """The noise-free picture of one apple layout, reused while nothing moves."""
+
+    signature: tuple[tuple[int, str, bytes], ...]
+    rgb: U8
+    depth: F32
+    holes: Bool
+    truth: tuple[AppleTruth, ...]
+    sigma: F32  # depth noise sigma per metre of depth: k * z
+
+
+class Renderer:
+    """Renders a ``Scene`` as the configured camera sees it. Deterministic for a given ``rng``
+    and sequence of calls."""
+
+    def __init__(self, camera: CameraConfig, rng: np.random.Generator) -> None:
+        self._camera = camera
+        self._cfg: RenderConfig = camera.render
+        self.intrinsics: Intrinsics = intrinsics_from_config(camera.intrinsics)
+        self._to_cam: RigidTransform = base_to_camera(camera.extrinsics)
+        self._to_base: RigidTransform = camera_to_base(camera.extrinsics)
+        self._xs, self._ys = ray_directions(self.intrinsics)
+        self._rng = rng
+        self._seed = int(rng.integers(2**32))
+        h, w = self.intrinsics.height_px, self.intrinsics.width_px
+        bank_rng = np.random.default_rng([self._seed, 1])
+        self._depth_bank: F32 = bank_rng.standard_normal(
+            (h + _NOISE_PAD, w + _NOISE_PAD), dtype=np.float32
+        )
+        self._dropout_bank: Bool = bank_rng.random((h + _NOISE_PAD, w + _NOISE_PAD)) < (
+            self._cfg.depth_dropout
+        )
+        self._grain: F32 = bank_rng.uniform(-1.0, 1.0, (h, w)).astype(np.float32)
+        self._static: _Layer | None = None
+        self._static_scene: Scene | None = None
+        self._clean: _Clean | None = None
+        self._looks: dict[int, _Look] = {}
+
+    # -- public ------------------------------------------------------------------------------
+
+    def render(self, scene: Scene) -> Rendering:
+        """The picture of ``scene`` now: apples on the tree or held by the tube."""
+        if scene is not self._static_scene or self._static is None:
+            self._static = self._build_static(scene)
+            self._static_scene = scene
+            self._clean = None
+        drawn = [a for a in scene.apples if a.state in DRAWN_STATES]
+        signature = tuple(
+            (a.apple_id, a.state.value, np.round(a.centre_m, 5).tobytes()) for a in drawn
+        )
+        if self._clean is None or self._clean.signature != signature:
+            self._clean = self._compose(signature, drawn, self._static)
+        return Rendering(
+            rgb=self._clean.rgb,
+            depth_m=self._measure(self._clean),
+            clean_depth_m=self._clean.depth,
+            truth=self._clean.truth,
+        )
+
+    # -- the apples (per layout) -------------------------------------------------------------
+
+    def _compose(
+        self, signature: tuple[tuple[int, str, bytes], ...], apples: Sequence[Apple], base: _Layer
+    ) -> _Clean:
+        layer = _Layer(base.rgb.copy(), base.depth.copy(), base.holes.copy())
+        ids = np.full(layer.depth.shape, -1, dtype=np.int32)
+        drawn: list[tuple[int, Apple, F64, tuple[int, int, int, int], int]] = []
+        for index, apple in enumerate(apples):
+            centre = self._to_cam.apply(apple.centre_m)
+            box = self._sphere_box(centre, apple.radius_m)
+            if box is None:
+                continue
+            projected = self._draw_apple(apple, centre, box, layer, ids, index)
+            drawn.append((index, apple, centre, box, projected))
+        truth = []
+        pad = self._cfg.edge_hole_px + 1
+        h, w = layer.depth.shape
+        for index, apple, centre, (u0, v0, u1, v1), projected in drawn:
+            mask = ids[v0:v1, u0:u1] == index
+            truth.append(self._truth(apple, centre, (u0, v0), mask, projected))
+            # Depth edges around this apple, now that every apple is in place.
+            eu0, ev0, eu1, ev1 = (
+                max(u0 - pad, 0),
+                max(v0 - pad, 0),
+                min(u1 + pad, w),
+                min(v1 + pad, h),
+            )
+            band = _edge_band(layer.depth[ev0:ev1, eu0:eu1], self._cfg.edge_hole_px)
+            layer.holes[v0:v1, u0:u1] = band[v0 - ev0 : v1 - ev0, u0 - eu0 : u1 - eu0]
+        layer.rgb.flags.writeable = False
+        layer.depth.flags.writeable = False
+        k = np.float32(self._cfg.depth_noise_m_per_m2)
+        return _Clean(signature, layer.rgb, layer.depth, layer.holes, tuple(truth), k * layer.depth)
+
+    def _sphere_box(self, centre: F64, radius_m: float) -> tuple[int, int, int, int] | None:
+        """The silhouette's pixel box (u0, v0, u1, v1), exclusive ends, clipped to the image;
+        None if the sphere is behind the camera, touches its centre or falls outside."""
+        cx, cy, cz = (float(c) for c in centre)
+        if (
+            cz <= radius_m * 1.05
+            or math.hypot(cx, cz) <= radius_m
+            or math.hypot(cy, cz) <= radius_m
+        ):
+            return None
+        k = self.intrinsics
+
+        def extent(c: float, f: float, pc: float) -> tuple[float, float]:
+            alpha = math.atan2(c, cz)
+            beta = math.asin(radius_m / math.hypot(c, cz))
+            if abs(alpha) + beta >= math.pi / 2:
+                return -math.inf, math.inf
+            return f * math.tan(alpha - beta) + pc, f * math.tan(alpha + beta) + pc
+
+        ulo, uhi = extent(cx, k.fx_px, k.cx_px)
+        vlo, vhi = extent(cy, k.fy_px, k.cy_px)
+        u0, u1 = max(math.floor(ulo), 0), min(math.ceil(uhi) + 1, k.width_px)
+        v0, v1 = max(math.floor(vlo), 0), min(math.ceil(vhi) + 1, k.height_px)
+        if u0 >= u1 or v0 >= v1:
+            return None
+        return u0, v0, u1, v1
+
+    def _draw_apple(
+        self,
+        apple: Apple,
+        c: F64,
+        box: tuple[int, int, int, int],
+        layer: _Layer,
+        ids: npt.NDArray[np.int32],
+        index: int,
+    ) -> int:
+        """Ray-trace one sphere into ``layer`` inside ``box``; returns its silhouette pixels."""
+        u0, v0, u1, v1 = box
+        r = apple.radius_m
+        xs = self._xs[u0:u1][None, :]
+        ys = self._ys[v0:v1][:, None]
+        a = xs * xs + ys * ys + 1.0
+        b = xs * c[0] + ys * c[1] + c[2]
+        disc = b * b - a * (float(c @ c) - r * r)
+        inside = disc > 0.0
+        t = (b - np.sqrt(np.maximum(disc, 0.0))) / a  # optical z of the near surface
+        zbuf = layer.depth[v0:v1, u0:u1]
+        wins = inside & ((t < zbuf) | (zbuf == 0.0))
+        nx = (t * xs - c[0]) / r
+        ny = (t * ys - c[1]) / r
+        nz = (t - c[2]) / r
+        colour = self._apple_colour(apple, c, nx, ny, nz, self._grain[v0:v1, u0:u1])
+        zbuf[wins] = t[wins]
+        layer.rgb[v0:v1, u0:u1][wins] = colour[wins]
+        ids[v0:v1, u0:u1][wins] = index
+        return int(np.count_nonzero(inside))
+
+    def _apple_colour(self, apple: Apple, c: F64, nx: F64, ny: F64, nz: F64, grain: F32) -> U8:
+        look = self._look(apple.apple_id)
+        lambert = np.maximum(nx * _SUN[0] + ny * _SUN[1] + nz * _SUN[2], 0.0)
+        view = -c / np.linalg.norm(c)
+        half = _SUN + view
+        half /= np.linalg.norm(half)
+        spec = np.maximum(nx * half[0] + ny * half[1] + nz * half[2], 0.0) ** 40
+        g = look.ground_dir
+        ground = np.clip((nx * g[0] + ny * g[1] + nz * g[2] - 0.1) * 1.6, 0.0, 1.0)
+        ground *= look.ground_amount
+        streak = 1.0 + 0.05 * np.sin(look.streak_hz * np.arctan2(nx, ny) + look.streak_phase)
+        base = np.asarray(apple.colour_rgb, dtype=np.float64)
+        ambient = self._cfg.ambient
+        light = (ambient + (1.0 - ambient) * lambert) * streak * (1.0 + 0.05 * grain)
+        rgb = (base * (1.0 - ground[..., None]) + _APPLE_GROUND_RGB * ground[..., None]) * light[
+            ..., None
+        ]
+        rgb += 150.0 * spec[..., None]
+        out: U8 = np.clip(rgb, 0.0, 255.0).astype(np.uint8)
+        return out
+
+    def _look(self, apple_id: int) -> _Look:
+        look = self._looks.get(apple_id)
+        if look is None:
+            rng = np.random.default_rng([self._seed, 2, apple_id])
+            d = rng.standard_normal(3)
+            look = _Look(
+                ground_dir=d / np.linalg.norm(d),
+                ground_amount=float(rng.uniform(0.2, 0.7)),
+                streak_hz=float(rng.integers(5, 11)),
+                streak_phase=float(rng.uniform(0.0, 2.0 * math.pi)),
+            )
+            self._looks[apple_id] = look
+        return look
+
+    def _truth(
+        self,
+        apple: Apple,
+        centre: F64,
+        origin: tuple[int, int],
+        mask: Bool,
+        projected: int,
+    ) -> AppleTruth:
+        k = self.intrinsics
+        u = k.fx_px * centre[0] / centre[2] + k.cx_px
+        v = k.fy_px * centre[1] / centre[2] + k.cy_px
+        rows = np.flatnonzero(mask.any(axis=1))
+        cols = np.flatnonzero(mask.any(axis=0))
+        bbox = None
+        if rows.size:
+            x0, y0 = origin
+            bbox = (
+                x0 + int(cols[0]),
+                y0 + int(rows[0]),
+                x0 + int(cols[-1]) + 1,
+                y0 + int(rows[-1]) + 1,
+            )
+        return AppleTruth(
+            apple_id=apple.apple_id,
+            centre_cam_m=centre,
+            radius_m=apple.radius_m,
+            centre_px=(float(u), float(v)),
+            projected_px=projected,
+            visible_px=int(np.count_nonzero(mask)),
+            mask_origin=origin,
+            mask=mask,
+            bbox=bbox,
+        )
+
+    # -- the depth sensor (per frame) --------------------------------------------------------
+
+    def _measure(self, clean: _Clean) -> F32:
+        oy, ox = (int(o) for o in self._rng.integers(_NOISE_PAD, size=2))
+        h, w = clean.depth.shape
+        noise = self._depth_bank[oy : oy + h, ox : ox + w]
+        depth: F32 = clean.depth + clean.sigma * clean.depth * noise
+        missing = clean.holes | self._dropout_bank[oy : oy + h, ox : ox + w]
+        missing |= depth < self._camera.min_depth_m
+        missing |= depth > self._camera.max_depth_m
+        depth[missing] = 0.0
+        return depth
+
+    # -- the static layers (per scene) -------------------------------------------------------
+
+    def _build_static(self, scene: Scene) -> _Layer:
+        rng = np.random.default_rng([self._seed, 3])
+        layer = self._background(rng)
+        lo, hi = _canopy_box(scene)
+        for segment in _branch_segments(rng, lo, hi, self._cfg):
+            self._draw_capsule(layer, *segment)
+        for leaf in _leaves(rng, scene, lo, hi, self._cfg):
+            self._draw_leaf(layer, leaf, rng)
+        layer.holes = _edge_band(layer.depth, self._cfg.edge_hole_px)
+        return layer
+
+    def _background(self, rng: np.random.Generator) -> _Layer:
+        """Sky, ground plane and the next row's canopy wall."""
+        cfg = self._cfg
+        h, w = self.intrinsics.height_px, self.intrinsics.width_px
+        rot = self._to_base.rotation
+        origin = self._to_base.translation
+        # Base-frame direction of each pixel's ray, scaled so its optical z is 1.
+        dx = rot[0, 0] * self._xs[None, :] + rot[0, 1] * self._ys[:, None] + rot[0, 2]
+        dz = rot[2, 0] * self._xs[None, :] + rot[2, 1] * self._ys[:, None] + rot[2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_ground = np.where(dz < -1e-6, (cfg.ground_z_m - origin[2]) / dz, np.inf)
+            t_wall = np.where(dx > 1e-6, (cfg.far_canopy_x_m - origin[0]) / dx, np.inf)
+        wall_z = origin[2] + t_wall * dz
+        t_wall = np.where(wall_z <= cfg.far_canopy_top_z_m, t_wall, np.inf)
+        relief = _smooth_noise(rng, (h, w), 40.0)
+        t_wall = t_wall + 0.15 * relief
+        wall = t_wall < t_ground
+        depth = np.where(wall, t_wall, t_ground)
+        depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
+
+        rgb = np.empty((h, w, 3), dtype=np.float64)
+        rows = np.linspace(0.0, 1.0, h)[:, None, None]
+        rgb[:] = (
+            np.array([120.0, 170.0, 230.0]) * (1 - rows) + np.array([210.0, 225.0, 240.0]) * rows
+        )
+        n1, n2, n3 = (_smooth_noise(rng, (h, w), s) for s in (24.0, 6.0, 2.0))
+        foliage = (
+            np.array([55.0, 85.0, 35.0])[None, None, :]
+            * (0.75 + 0.18 * n1 + 0.12 * n2 + 0.06 * n3)[..., None]
+        )
+        sunlit = np.clip(n2 - 0.9, 0.0, 1.0)[..., None]
+        foliage = foliage * (1 - sunlit) + np.array([130.0, 160.0, 70.0]) * sunlit
+        gap = np.clip(-n1 - 1.2, 0.0, 1.0)[..., None]
+        foliage = foliage * (1 - gap) + np.array([25.0, 32.0, 18.0]) * gap
+        grass = (
+            np.array([95.0, 115.0, 55.0])[None, None, :] * (0.85 + 0.1 * n2 + 0.08 * n3)[..., None]
+        )
+        ground = ~wall & np.isfinite(t_ground)
+        rgb[wall] = foliage[wall]
+        rgb[ground] = grass[ground]
+        rgb_u8 = np.clip(rgb, 0.0, 255.0).astype(np.uint8)
+        return _Layer(rgb_u8, depth, np.zeros((h, w), dtype=np.bool_))
+
+    def _draw_capsule(
+        self, layer: _Layer, p0: F64, p1: F64, r0: float, r1: float, colour: F64
+    ) -> None:
+        """A tapered cylinder from ``p0`` to ``p1`` (base frame), radii ``r0``..``r1``."""
+        k = self.intrinsics
+        a, b = self._to_cam.apply(p0), self._to_cam.apply(p1)
+        if a[2] < 0.1 or b[2] < 0.1:
+            return
+        ua = np.array([k.fx_px * a[0] / a[2] + k.cx_px, k.fy_px * a[1] / a[2] + k.cy_px])
+        ub = np.array([k.fx_px * b[0] / b[2] + k.cx_px, k.fy_px * b[1] / b[2] + k.cy_px])
+        wa, wb = k.fx_px * r0 / a[2], k.fx_px * r1 / b[2]
+        margin = max(wa, wb) + 1.0
+        u0 = max(math.floor(min(ua[0], ub[0]) - margin), 0)
+        u1 = min(math.ceil(max(ua[0], ub[0]) + margin) + 1, k.width_px)
+        v0 = max(math.floor(min(ua[1], ub[1]) - margin), 0)
+        v1 = min(math.ceil(max(ua[1], ub[1]) + margin) + 1, k.height_px)
+        if u0 >= u1 or v0 >= v1:
+            return
+        uu = np.arange(u0, u1, dtype=np.float64)[None, :]
+        vv = np.arange(v0, v1, dtype=np.float64)[:, None]
+        seg = ub - ua
+        length2 = float(seg @ seg) or 1e-9
+        s = np.clip(((uu - ua[0]) * seg[0] + (vv - ua[1]) * seg[1]) / length2, 0.0, 1.0)
+        du = uu - (ua[0] + s * seg[0])
+        dv = vv - (ua[1] + s * seg[1])
+        half = wa + (wb - wa) * s
+        across = np.sqrt(du * du + dv * dv) / np.maximum(half, 0.5)
+        inside = across < 1.0
+        bulge = np.sqrt(np.clip(1.0 - across * across, 0.0, 1.0))
+        z = a[2] + (b[2] - a[2]) * s - (r0 + (r1 - r0) * s) * bulge
+        zbuf = layer.depth[v0:v1, u0:u1]
+        wins = inside & ((z < zbuf) | (zbuf == 0.0))
+        # Lit from the upper left: brighter on the side facing it.
+        side = np.clip(0.5 - 0.5 * (du * _SUN[0] + dv * _SUN[1]) / np.maximum(half, 0.5), 0, 1)
+        shade = self._cfg.ambient + (1 - self._cfg.ambient) * (0.3 + 0.7 * side) * bulge
+        grain = 1.0 + 0.12 * self._grain[v0:v1, u0:u1]
+        rgb = np.clip(colour * (shade * grain)[..., None], 0, 255).astype(np.uint8)
+        zbuf[wins] = z[wins]
+        layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
+
+    def _draw_leaf(self, layer: _Layer, leaf: _Leaf, rng: np.random.Generator) -> None:
+        k = self.intrinsics
+        c = self._to_cam.apply(leaf.centre_m)
+        if c[2] < 0.1:
+            return
+        u_c = k.fx_px * c[0] / c[2] + k.cx_px
+        v_c = k.fy_px * c[1] / c[2] + k.cy_px
+        half_len = k.fx_px * leaf.length_m / 2.0 / c[2]
+        half_wid = half_len * leaf.width_ratio
+        u0 = max(math.floor(u_c - half_len) - 1, 0)
+        u1 = min(math.ceil(u_c + half_len) + 2, k.width_px)
+        v0 = max(math.floor(v_c - half_len) - 1, 0)
+        v1 = min(math.ceil(v_c + half_len) + 2, k.height_px)
+        if u0 >= u1 or v0 >= v1:
+            return
+        ca, sa = math.cos(leaf.angle_rad), math.sin(leaf.angle_rad)
+        du = np.arange(u0, u1, dtype=np.float64)[None, :] - u_c
+        dv = np.arange(v0, v1, dtype=np.float64)[:, None] - v_c
+        s = (du * ca + dv * sa) / half_len  # along the midrib, -1 (stalk) .. 1 (tip)
+        q = (-du * sa + dv * ca) / max(half_wid, 0.5)  # across, -1 .. 1 at the widest
+        profile = np.clip(1.0 - s * s, 0.0, None) ** 0.6 * (1.0 + 0.25 * s * (s < 0))
+        inside = (np.abs(s) < 1.0) & (np.abs(q) < profile)
+        z = c[2] + leaf.tilt * s * leaf.length_m / 2.0
+        zbuf = layer.depth[v0:v1, u0:u1]
+        wins = inside & ((z < zbuf) | (zbuf == 0.0))
+        rib = np.abs(q) < 0.08
+        shade = leaf.shade * (1.0 + 0.12 * rib) * (1.0 - 0.15 * np.abs(q))
+        shade = shade * (1.0 + 0.06 * self._grain[v0:v1, u0:u1])
+        rgb = np.clip(leaf.colour * shade[..., None], 0, 255).astype(np.uint8)
+        zbuf[wins] = z[wins]
+        layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
+        del rng
+
+
+@dataclass(frozen=True, slots=True)
+class _Leaf:
+    centre_m: F64  # base frame
+    length_m: float
+    width_ratio: float
+    angle_rad: float  # of the midrib in the image
+    tilt: float  # depth change along the midrib, per half-length
+    shade: float
+    colour: F64
+
+
+_LEAF_GREENS = np.array(
+    [[70.0, 120.0, 40.0], [90.0, 140.0, 50.0], [60.0, 100.0, 35.0], [110.0, 150.0, 60.0]]
+)
+
+
+def _canopy_box(scene: Scene) -> tuple[F64, F64]:
+    """Where foliage goes: around the apples' rest positions (base frame, metres)."""
+    if scene.apples:
+        rest = np.array([a.rest_m for a in scene.apples])
+        lo, hi = rest.min(axis=0), rest.max(axis=0)
+    else:
+        lo, hi = np.array([0.9, -0.3, -0.3]), np.array([1.3, 0.45, 0.4])
+    return lo + np.array([-0.12, -0.3, -0.3]), hi + np.array([0.12, 0.3, 0.3])
+
+
+def _leaves(
+    rng: np.random.Generator, scene: Scene, lo: F64, hi: F64, cfg: RenderConfig
+) -> list[_Leaf]:
+    centres = [lo + (hi - lo) * rng.random(3) for _ in range(cfg.leaves)]
+    for apple in scene.apples:
+        for _ in range(cfg.leaves_per_apple):
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            reach = apple.radius_m * rng.uniform(1.1, 2.4)
+            offset = np.array(
+                [
+                    rng.uniform(-1.6, 0.5) * apple.radius_m,
+                    reach * math.cos(angle),
+                    reach * math.sin(angle),
+                ]
+            )
+            centres.append(apple.rest_m + offset)
+    leaves = []
+    for centre in centres:
+        yellow = rng.random() < 0.08
+        colour = np.array([150.0, 155.0, 60.0]) if yellow else _LEAF_GREENS[rng.integers(4)]
+        leaves.append(
+            _Leaf(
+                centre_m=np.asarray(centre, dtype=np.float64),
+                length_m=float(rng.uniform(cfg.leaf_length_min_m, cfg.leaf_length_max_m)),
+                width_ratio=float(rng.uniform(0.2, 0.45)),
+                angle_rad=float(rng.uniform(0.0, 2.0 * math.pi)),
+                tilt=float(rng.uniform(-0.6, 0.6)),
+                shade=float(rng.uniform(0.55, 1.15)),
+                colour=colour * rng.uniform(0.9, 1.1, 3),
+            )
+        )
+    return leaves
+
+
+def _branch_segments(
+    rng: np.random.Generator, lo: F64, hi: F64, cfg: RenderConfig
+) -> list[tuple[F64, F64, float, float, F64]]:
+    """Capsules (p0, p1, r0, r1, colour) of a trunk behind the apples and limbs off it."""
+    bark = np.array([105.0, 85.0, 62.0])
+    segments: list[tuple[F64, F64, float, float, F64]] = []
+    trunk_x = hi[0] + 0.05
+    trunk_y = float(rng.uniform(lo[1] + 0.3, hi[1] - 0.3))
+    if cfg.branches:
+        foot = np.array([trunk_x, trunk_y, cfg.ground_z_m])
+        top = np.array([trunk_x, trunk_y + rng.uniform(-0.1, 0.1), hi[2] + 0.4])
+        segments.append((foot, top, 0.045, 0.03, bark))
+    for _ in range(cfg.branches):
+        z = float(rng.uniform(lo[2], hi[2]))
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        point = np.array([trunk_x, trunk_y, z])
+        radius = float(rng.uniform(0.012, 0.02))
+        heading = np.array([rng.uniform(-0.5, 0.1), side, rng.uniform(-0.1, 0.35)])
+        for _ in range(6):
+            heading = heading + rng.normal(0.0, 0.15, 3)
+            heading[2] -= 0.05  # droop
+            step = heading / np.linalg.norm(heading) * rng.uniform(0.08, 0.14)
+            nxt = point + step
+            nxt[0] = min(nxt[0], trunk_x)
+            segments.append((point, nxt, radius, radius * 0.85, bark * rng.uniform(0.85, 1.1)))
+            point, radius = nxt, radius * 0.85
+    return segments
+
+
+def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> F64:
+    """Unit-variance noise with features about ``scale_px`` wide."""
+    h, w = shape
+    small = rng.standard_normal((math.ceil(h / scale_px) + 2, math.ceil(w / scale_px) + 2))
+    big = ndimage.zoom(small, scale_px, order=1)[:h, :w]
+    out: F64 = (big - big.mean()) / (big.std() + 1e-9)
+    return out
+
+
+def _edge_band(depth: F32, band_px: int) -> Bool:
+    """Pixels within ``band_px`` of a depth discontinuity (0 counts as far)."""
+    out = np.zeros(depth.shape, dtype=np.bool_)
+    if band_px == 0:
+        return out
+    z = np.where(depth > 0.0, depth, np.float32(1e4))
+    step_x = np.abs(np.diff(z, axis=1)) > _EDGE_REL * np.minimum(z[:, 1:], z[:, :-1])
+    step_y = np.abs(np.diff(z, axis=0)) > _EDGE_REL * np.minimum(z[1:, :], z[:-1, :])
+    out[:, 1:] |= step_x
+    out[:, :-1] |= step_x
+    out[1:, :] |= step_y
+    out[:-1, :] |= step_y
+    if band_px > 1:
+        out = ndimage.binary_dilation(out, iterations=band_px - 1)
+    return out

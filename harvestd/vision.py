@@ -1,0 +1,78 @@
+"""Runs perception off the event loop: frame -> sighted apples in the camera and base frames.
+
+On the wall clock the work goes to worker processes, so the control loop never waits on the GIL
+(DESIGN.md: a thread pool costs the loop 2-6 ms p99). On virtual time a worker's wall time is
+invisible to the clock and would break determinism, so the work runs inline and the clock is
+charged a modeled latency instead.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from types import TracebackType
+from typing import Self
+
+from harvestd import clock
+from harvestd.config import HarvestdConfig
+from harvestd.drivers import Frame
+from harvestd.perception.colour import detect_apples
+from harvestd.perception.geometry import camera_to_base
+from harvestd.perception.localize import localize
+from harvestd.planner import Sighting
+
+
+def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
+    """Detect apples in ``frame`` and localise each; pure, picklable, CPU-bound."""
+    rules = config.perception
+    to_base = camera_to_base(config.camera.extrinsics)
+    sightings: list[Sighting] = []
+    for det in detect_apples(frame.rgb, rules.colour, rules.min_score):
+        centre = localize(
+            frame.depth_m, frame.intrinsics, det, rules.localization, rules.apple_radius_m
+        )
+        if centre is None:
+            continue
+        base = to_base.apply(centre)
+        sightings.append(
+            Sighting(
+                centre_camera_m=(float(centre[0]), float(centre[1]), float(centre[2])),
+                centre_base_m=(float(base[0]), float(base[1]), float(base[2])),
+                score=det.score,
+                radius_m=rules.apple_radius_m,
+            )
+        )
+    return sightings
+
+
+class PerceptionRunner:
+    """``await runner(frame)`` -> sightings. Use as ``async with PerceptionRunner(config)``."""
+
+    def __init__(self, config: HarvestdConfig) -> None:
+        self._config = config
+        self._pool: ProcessPoolExecutor | None = None
+        self._virtual = True
+
+    async def __aenter__(self) -> Self:
+        self._virtual = clock.is_virtual(asyncio.get_running_loop())
+        if not self._virtual:
+            # forkserver: workers do not inherit the daemon's threads, sockets or serial ports.
+            context = multiprocessing.get_context("forkserver")
+            self._pool = ProcessPoolExecutor(self._config.vision.workers, mp_context=context)
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    async def __call__(self, frame: Frame) -> list[Sighting]:
+        if self._pool is None:
+            sightings = sight_apples(frame, self._config)
+            await asyncio.sleep(self._config.vision.modeled_latency_s)
+            return sightings
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(self._pool, sight_apples, frame, self._config)

@@ -1,0 +1,153 @@
+"""The pick cycle end to end on the simulated robot, through the state machine."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from harvestd import clock
+from harvestd.control.kinematics import Point
+from harvestd.errors import UnreachableError
+from harvestd.fsm import STATES, TRANSITIONS, Fault, check_table, mermaid
+from tests.pick.pickrig import config_from, rig
+
+
+def test_a_harvest_runs_every_phase_and_writes_a_record_per_attempt() -> None:
+    config = config_from("sim:\n  seed: 3\n")
+
+    async def main() -> tuple[list[str], int, int, list[str], str]:
+        async with rig(config) as r:
+            summary = await r.session.harvest(6)
+            mouths = [a.state.value for a in r.robot.world.scene.apples]
+            return r.states(), len(summary.records), summary.session.picked, mouths, r.session.state
+
+    states, records, picked, apples, final = clock.run(main(), realtime=False)
+    assert records == 6
+    assert final == "idle"
+    for state in (
+        "homing",
+        "detecting",
+        "planning",
+        "approaching",
+        "detaching",
+        "returning",
+        "releasing",
+    ):
+        assert state in states
+    # What the robot counted as picked is what the plant put in the bin.
+    assert apples.count("harvested") == picked
+    assert picked >= 5
+
+
+def test_unreachable_target_is_refused_before_anything_moves() -> None:
+    config = config_from()
+
+    async def main() -> tuple[str, float, int]:
+        async with rig(config) as r:
+            await r.session.home()
+            world = r.robot.world
+            before = (world.pan.joint_rad, world.tilt.joint_rad, len(world.trace))
+            with pytest.raises(UnreachableError) as info:
+                await r.session.pick_at(Point(0.9, 0.6, 0.0))
+            await asyncio.sleep(0.1)
+            moved = max(
+                abs(s.pan_pulse_hz) + abs(s.tilt_pulse_hz) for s in list(world.trace)[before[2] :]
+            )
+            return str(info.value), moved, len(r.session.records)
+
+    message, moved_hz, written = clock.run(main(), realtime=False)
+    assert message.startswith("pan needs")
+    assert moved_hz == 0.0
+    assert written == 0
+
+
+def _approach_point() -> Point:
+    from harvestd.config import HarvestdConfig
+    from harvestd.control.kinematics import ArmModel, Joints, forward
+
+    model = ArmModel.from_config(HarvestdConfig().arm)
+    return forward(model.links, Joints(math.radians(15.0), math.radians(-12.0), 0.25))
+
+
+def test_counter_link_loss_during_approach_stops_the_servos_within_two_periods() -> None:
+    config = config_from()
+    period = config.control.period_s
+
+    async def main() -> tuple[str, float, float, str]:
+        async with rig(config) as r:
+            await r.session.home()
+            world = r.robot.world
+            task = asyncio.create_task(r.session.pick_at(_approach_point()), name="test-pick")
+            await asyncio.sleep(0.4)  # mid-approach
+            world.faults.inject("link-loss", board="counter")
+            injected = world.now_s
+            with pytest.raises(Fault) as info:
+                await task
+            trace = [s for s in world.trace if s.t_s >= injected]
+            # The host learns of the loss when the counter's reply times out (retries included).
+            link = config.drivers.link
+            detectable = injected + link.reply_timeout_ms * 1e-3 * (1 + link.retries) + period
+            moving_after = [s.t_s for s in trace if abs(s.pan_pulse_hz) + abs(s.tilt_pulse_hz) > 0]
+            last_pulse = max(moving_after, default=injected)
+            record = r.session.records[-1]
+            return info.value.reason, last_pulse, detectable, f"{r.session.state}/{record.outcome}"
+
+    reason, last_pulse, detectable, state = clock.run(main(), realtime=False)
+    assert "LinkLost" in reason
+    assert state == "faulted/fault"
+    assert last_pulse <= detectable + 2 * period
+
+
+def test_state_timeout_faults_and_the_robot_is_made_safe() -> None:
+    config = config_from("pick:\n  timeouts:\n    approaching_s: 0.2\n")
+
+    async def main() -> tuple[str, str, bool, float]:
+        async with rig(config) as r:
+            await r.session.home()
+            with pytest.raises(Fault) as info:
+                await r.session.pick_at(_approach_point())
+            await asyncio.sleep(0.05)
+            last = r.robot.world.trace[-1]
+            return info.value.reason, r.session.state, last.vacuum_on, abs(last.pan_pulse_hz)
+
+    reason, state, vacuum_on, pulses = clock.run(main(), realtime=False)
+    assert reason == "timeout in approaching"
+    assert state == "faulted"
+    assert not vacuum_on
+    assert pulses == 0.0
+
+
+def test_reset_after_a_fault_rehomes_and_picks_again() -> None:
+    config = config_from("pick:\n  timeouts:\n    approaching_s: 0.2\n")
+
+    async def main() -> tuple[str, str]:
+        async with rig(config) as r:
+            await r.session.home()
+            with pytest.raises(Fault):
+                await r.session.pick_at(_approach_point())
+            await r.session.reset()
+            after_reset = r.session.state
+            await r.session.home()
+            return after_reset, r.session.state
+
+    assert clock.run(main(), realtime=False) == ("idle", "idle")
+
+
+def test_the_transition_table_is_checked() -> None:
+    check_table(STATES, TRANSITIONS, "idle", ("homing",))
+    with pytest.raises(ValueError, match="unreachable from idle: orphan"):
+        check_table((*STATES, "orphan"), TRANSITIONS, "idle", ())
+    others = tuple(t for t in TRANSITIONS if t[0] != "fault")
+    homing_cannot_fault = (*others, ("fault", ("idle", "approaching"), "faulted"))
+    with pytest.raises(ValueError, match="no path to faulted from: homing"):
+        check_table(STATES, homing_cannot_fault, "idle", ("homing", "approaching"))
+
+
+def test_mermaid_names_every_transition() -> None:
+    text = mermaid()
+    assert text.startswith("stateDiagram-v2")
+    for trigger, sources, dest in TRANSITIONS:
+        for src in (sources,) if isinstance(sources, str) else sources:
+            assert f"{src} --> {dest}: {trigger}" in text

@@ -1,0 +1,68 @@
+"""Shared builders for the service tests: pick records with known values, a logging reset."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+
+import pytest
+import structlog
+
+from harvestd.records import Outcome, PickRecord, Trace
+
+
+def make_trace(n: int = 50, period_s: float = 0.005) -> Trace:
+    """A tracking trace of ``n`` ticks: the reference ramps, the mouth lags it by 1 mm."""
+    trace = Trace()
+    for k in range(n):
+        t = 10.0 + k * period_s
+        y_ref, z_ref = 0.10 + 0.001 * k, 0.20 - 0.0005 * k
+        trace.append(t, y_ref - 0.001, z_ref + 0.001, y_ref, z_ref, 0.05 * k, -0.02 * k)
+    return trace
+
+
+def make_record(
+    pick_id: str,
+    outcome: Outcome = "picked",
+    *,
+    session_id: str = "s1",
+    wall_time: float = 1_700_000_000.0,
+    trace: bool = False,
+    phases: dict[str, float] | None = None,
+    error_m: float | None = 0.004,
+    fault: str | None = None,
+    attempt: int = 1,
+) -> PickRecord:
+    """A fully populated record (every field set), for round trips and reports."""
+    return PickRecord(
+        pick_id=pick_id,
+        session_id=session_id,
+        wall_time=wall_time,
+        outcome=outcome,
+        attempt=attempt,
+        law="lyapunov",
+        target_camera_m=(0.05, -0.1, 0.92),
+        target_base_m=(0.95, 0.12, 0.18),
+        detection_score=0.87,
+        joints_target=(7.5, -4.25, 0.31),
+        joints_final=(7.48, -4.2, 0.305),
+        approach_error_m=error_m,
+        phases_s=dict(phases) if phases is not None else {"detect": 0.3, "approach": 2.0},
+        fault=fault,
+        trace=make_trace() if trace else None,
+    )
+
+
+@pytest.fixture
+def clean_logging() -> Iterator[None]:
+    """Restore the root logger and structlog's defaults after a test that configures logging."""
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    library_levels = {name: logging.getLogger(name).level for name in ("transitions", "serial")}
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
+    for name, lib_level in library_levels.items():
+        logging.getLogger(name).setLevel(lib_level)
+    structlog.reset_defaults()
+    structlog.contextvars.clear_contextvars()

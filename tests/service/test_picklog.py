@@ -1,0 +1,229 @@
+"""The pick log: round trips, WAL, schema checks, the threaded writer, and kill -9."""
+
+from __future__ import annotations
+
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import structlog
+
+from harvestd.picklog import SCHEMA_VERSION, PickLog, PickLogError, ThreadedPickLog
+from harvestd.records import OUTCOMES, PHASES, SessionRecord
+
+from .conftest import make_record
+
+
+@pytest.mark.parametrize("outcome", OUTCOMES)
+@pytest.mark.parametrize("with_trace", [False, True])
+def test_every_field_of_every_outcome_round_trips(
+    tmp_path: Path, outcome: str, with_trace: bool
+) -> None:
+    fault = "LinkLost: servo board silent" if outcome == "fault" else None
+    phases = {phase: 0.1 * (i + 1) for i, phase in enumerate(PHASES)}
+    record = make_record("p1", outcome, trace=with_trace, phases=phases, fault=fault)  # type: ignore[arg-type]
+    with PickLog(tmp_path / "picks.db") as log:
+        log.write_pick(record)
+        back = log.pick("p1")
+        listed = log.picks(with_trace=True)
+    assert back == record
+    assert listed == [record]
+    assert (back.trace is not None) is with_trace
+
+
+def test_absent_values_stay_absent(tmp_path: Path) -> None:
+    # An attempt refused before anything moved has no joints, no error and few phases.
+    record = make_record("p1", "unreachable", error_m=None, phases={"detect": 0.3, "plan": 0.01})
+    record.target_camera_m = None
+    record.joints_target = None
+    record.joints_final = None
+    record.detection_score = None
+    with PickLog(tmp_path / "picks.db") as log:
+        log.write_pick(record)
+        back = log.pick("p1")
+    assert back == record
+    assert back.phases_s == {"detect": 0.3, "plan": 0.01}
+
+
+def test_phases_outside_the_standard_six_are_kept(tmp_path: Path) -> None:
+    record = make_record("p1", phases={"detect": 0.3, "homing": 4.5})
+    with PickLog(tmp_path / "picks.db") as log:
+        log.write_pick(record)
+        assert log.pick("p1").phases_s == {"detect": 0.3, "homing": 4.5}
+        (cycle,) = log._conn.execute("SELECT cycle_s FROM picks").fetchone()
+    assert cycle == pytest.approx(4.8)
+
+
+def test_sessions_are_inserted_then_updated(tmp_path: Path) -> None:
+    session = SessionRecord("s1", 1000.0, "configs/sim.yaml", "lyapunov", seed=7)
+    with PickLog(tmp_path / "picks.db") as log:
+        log.write_session(session)
+        assert log.sessions() == [session]
+        session.ended_wall_time, session.picks_attempted, session.picked = 1060.0, 5, 4
+        session.fault = "estop: operator"
+        log.write_session(session)
+        assert log.sessions() == [session]
+
+
+def test_picks_filter_by_session_and_latest_attempt_wins(tmp_path: Path) -> None:
+    with PickLog(tmp_path / "picks.db") as log:
+        log.write_pick(make_record("a", "no_seal", session_id="s1", wall_time=1.0))
+        log.write_pick(make_record("a", "picked", session_id="s1", wall_time=2.0, attempt=2))
+        log.write_pick(make_record("b", "picked", session_id="s2", wall_time=3.0))
+        assert [r.pick_id for r in log.picks("s2")] == ["b"]
+        assert [(r.pick_id, r.attempt) for r in log.picks()] == [("a", 1), ("a", 2), ("b", 1)]
+        assert log.pick("a").attempt == 2
+        assert log.pick("a", attempt=1).outcome == "no_seal"
+        with pytest.raises(PickLogError, match="already|UNIQUE"):
+            log.write_pick(make_record("a", "picked", attempt=2))
+        with pytest.raises(PickLogError, match="no pick 'zz'"):
+            log.pick("zz")
+
+
+@pytest.mark.parametrize(("synchronous", "level"), [("normal", 1), ("full", 2)])
+def test_wal_mode_and_synchronous_level(tmp_path: Path, synchronous: str, level: int) -> None:
+    path = tmp_path / "picks.db"
+    with PickLog(path, synchronous=synchronous) as log:  # type: ignore[arg-type]
+        log.write_pick(make_record("p1"))
+        assert log._conn.execute("PRAGMA synchronous").fetchone()[0] == level
+        assert (tmp_path / "picks.db-wal").exists()
+    other = sqlite3.connect(path)
+    try:
+        # WAL is a property of the file: every later connection is in WAL too.
+        assert other.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert other.execute("SELECT version FROM schema_version").fetchall() == [
+            (SCHEMA_VERSION,)
+        ]
+    finally:
+        other.close()
+
+
+def test_readonly_open_of_a_missing_file_fails_and_creates_nothing(tmp_path: Path) -> None:
+    with pytest.raises(PickLogError, match="no pick log"):
+        PickLog(tmp_path / "absent.db", readonly=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sqlite_file_that_is_not_a_pick_log_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "other.db"
+    conn = sqlite3.connect(path)
+    conn.execute("CREATE TABLE apples (n INTEGER)")
+    conn.commit()
+    conn.close()
+    with pytest.raises(PickLogError, match="not a pick log"):
+        PickLog(path)
+    with pytest.raises(PickLogError, match="not a pick log"):
+        PickLog(path, readonly=True)
+    (tmp_path / "text.db").write_text("hello, not a database\n" * 100)
+    with pytest.raises(PickLogError, match="not a pick log"):
+        PickLog(tmp_path / "text.db")
+
+
+def test_a_newer_schema_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "picks.db"
+    PickLog(path).close()
+    conn = sqlite3.connect(path)
+    conn.execute("UPDATE schema_version SET version = ?", (SCHEMA_VERSION + 1,))
+    conn.commit()
+    conn.close()
+    with pytest.raises(PickLogError, match=f"schema version {SCHEMA_VERSION + 1}"):
+        PickLog(path)
+
+
+def test_readonly_log_cannot_write(tmp_path: Path) -> None:
+    path = tmp_path / "picks.db"
+    PickLog(path).close()
+    with PickLog(path, readonly=True) as log, pytest.raises(sqlite3.OperationalError):
+        log.write_pick(make_record("p1"))
+
+
+async def test_threaded_log_writes_in_order_and_snapshots_records(tmp_path: Path) -> None:
+    log = ThreadedPickLog(tmp_path / "picks.db")
+    log.write_session(SessionRecord("s1", 1.0, "(built-in)", "lyapunov"))
+    records = [make_record(f"p{i}", wall_time=float(i), trace=True) for i in range(20)]
+    for record in records:
+        log.write_pick(record)
+    expected = [make_record(f"p{i}", wall_time=float(i), trace=True) for i in range(20)]
+    # The session may go on mutating its records: what was handed over is what is stored.
+    records[0].outcome = "fault"
+    assert records[0].trace is not None
+    records[0].trace.y_m[0] = 99.0
+    await log.drain()
+    await log.aclose()
+    await log.aclose()  # idempotent
+    with PickLog(tmp_path / "picks.db", readonly=True) as reader:
+        assert reader.picks(with_trace=True) == expected
+        assert len(reader.sessions()) == 1
+    with pytest.raises(PickLogError, match="closed"):
+        log.write_pick(make_record("late"))
+
+
+async def test_threaded_log_counts_and_logs_a_failed_write_and_goes_on(tmp_path: Path) -> None:
+    log = ThreadedPickLog(tmp_path / "picks.db")
+    with structlog.testing.capture_logs() as logs:
+        log.write_pick(make_record("p1"))
+        log.write_pick(make_record("p1"))  # same pick and attempt: refused by the schema
+        log.write_pick(make_record("p2"))
+        await log.drain()
+    await log.aclose()
+    assert log.failures == 1
+    assert [e["event"] for e in logs if e["log_level"] == "error"] == ["pick log write failed"]
+    with PickLog(tmp_path / "picks.db", readonly=True) as reader:
+        assert [r.pick_id for r in reader.picks()] == ["p1", "p2"]
+
+
+_WRITER = textwrap.dedent(
+    """
+    import sys
+    from harvestd.picklog import PickLog
+    from harvestd.records import PickRecord, Trace
+
+    log = PickLog(sys.argv[1], synchronous=sys.argv[2])
+    trace = Trace()
+    for k in range(400):
+        trace.append(k * 0.005, 0.1, 0.2, 0.1, 0.2, 0.3, -0.1)
+    i = 0
+    while True:
+        log.write_pick(PickRecord(f"p{i}", "s", float(i), "picked", trace=trace,
+                                  phases_s={"approach": 2.0}))
+        i += 1
+        print(i, flush=True)  # after the commit: i rows are committed
+    """
+)
+
+
+@pytest.mark.parametrize("synchronous", ["normal", "full"])
+def test_kill_9_loses_no_committed_row(tmp_path: Path, synchronous: str) -> None:
+    path = tmp_path / "picks.db"
+    child = subprocess.Popen(
+        [sys.executable, "-c", _WRITER, str(path), synchronous],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert child.stdout is not None
+    committed = 0
+    try:
+        for line in child.stdout:
+            committed = int(line)
+            if committed >= 200:
+                break
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=10)
+        child.stdout.close()
+    assert child.returncode == -signal.SIGKILL
+    assert committed >= 200
+    conn = sqlite3.connect(path)
+    try:
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        (rows,) = conn.execute("SELECT count(*) FROM picks").fetchone()
+    finally:
+        conn.close()
+    # Every row the child reported committed is there (it may have committed one more).
+    assert committed <= rows <= committed + 1
+    with PickLog(path, readonly=True) as log:
+        assert log.pick(f"p{committed - 1}").trace is not None
