@@ -49,7 +49,7 @@ STATES = ("idle", *ACTIVE_STATES, "faulted", "stopped")
 
 # (trigger, sources, destination)
 TRANSITIONS: tuple[tuple[str, tuple[str, ...] | str, str], ...] = (
-    ("home", ("idle", "stopped"), "homing"),
+    ("go_home", ("idle", "stopped"), "homing"),
     ("homed", "homing", "idle"),
     ("detect", "idle", "detecting"),
     ("detected", "detecting", "planning"),
@@ -61,7 +61,7 @@ TRANSITIONS: tuple[tuple[str, tuple[str, ...] | str, str], ...] = (
     ("released", "releasing", "idle"),
     ("fault", (*ACTIVE_STATES, "idle", "stopped"), "faulted"),
     ("stop", ACTIVE_STATES, "stopped"),
-    ("reset", ("faulted", "stopped"), "idle"),
+    ("clear", ("faulted", "stopped"), "idle"),
 )
 
 
@@ -312,14 +312,14 @@ class PickSession:
             raise HarvestdError(f"reset only from faulted or stopped, not {self.state}")
         self.fault_reason = None
         self._homed = False
-        await self._fire("reset")
+        await self._fire("clear")
 
     # -- the cycle ------------------------------------------------------------------------------
 
     async def home(self) -> None:
         """Bring the arm home. The first time, the present pose is declared home (the counter
         has no absolute reference); later, the arm is driven home."""
-        await self._fire("home")
+        await self._fire("go_home")
         try:
             await self._run("home", self._go_home())
         except Fault as exc:

@@ -24,6 +24,8 @@ from harvestd.records import Trace
 # A carriage whose reading moved less than this over the window has stopped (S2 steady error).
 _CARRIAGE_STILL_M = 0.001
 _CARRIAGE_STILL_WINDOW_S = 0.1
+# Set-point corrections for the S2's steady error, when the transducer shows it.
+_SETPOINT_TRIMS = 2
 
 
 class MotionFault(HarvestdError):
@@ -101,11 +103,14 @@ class _Carriage:
         self._target = feedback.carriage_setpoint_m
         self._history: list[tuple[float, float]] = []
         self._blind_done_s = 0.0
+        self._command_m = self._target
+        self._trims_left = 0
         self.position_m = feedback.carriage_setpoint_m
 
     async def start(self, target_m: float, now_s: float) -> None:
         travel = abs(target_m - self._feedback.carriage_setpoint_m)
-        self._target = target_m
+        self._target = self._command_m = target_m
+        self._trims_left = _SETPOINT_TRIMS
         self._feedback.carriage_setpoint_m = target_m
         self._history.clear()
         self._pi.reset()
@@ -128,8 +133,16 @@ class _Carriage:
             return True
         span = self._history[-1][0] - self._history[0][0]
         moved = max(p for _, p in self._history) - min(p for _, p in self._history)
-        near = abs(position - self._target) <= 3 * self._tolerance
-        return near and span >= 0.9 * _CARRIAGE_STILL_WINDOW_S and moved < _CARRIAGE_STILL_M
+        still = span >= 0.9 * _CARRIAGE_STILL_WINDOW_S and moved < _CARRIAGE_STILL_M
+        if still and self._mode == "s2_setpoint" and self._trims_left > 0:
+            # The S2 stops short of (or past) its set-point by a steady error: shift the
+            # set-point by what is left and let it settle again.
+            self._trims_left -= 1
+            self._command_m += self._target - position
+            await self._robot.prismatic.set_target(self._command_m)
+            self._history.clear()
+            return False
+        return still and abs(position - self._target) <= 3 * self._tolerance
 
     async def finish(self) -> None:
         if self._mode == "host_pi":

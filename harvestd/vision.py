@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from types import TracebackType
 from typing import Self
@@ -21,6 +22,9 @@ from harvestd.perception.colour import detect_apples
 from harvestd.perception.geometry import camera_to_base
 from harvestd.perception.localize import localize
 from harvestd.planner import Sighting
+
+# Perception workers yield the CPU to the control loop when both want it.
+_WORKER_NICENESS = 10
 
 
 def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
@@ -59,7 +63,12 @@ class PerceptionRunner:
         if not self._virtual:
             # forkserver: workers do not inherit the daemon's threads, sockets or serial ports.
             context = multiprocessing.get_context("forkserver")
-            self._pool = ProcessPoolExecutor(self._config.vision.workers, mp_context=context)
+            self._pool = ProcessPoolExecutor(
+                self._config.vision.workers,
+                mp_context=context,
+                initializer=os.nice,
+                initargs=(_WORKER_NICENESS,),
+            )
         return self
 
     async def __aexit__(

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 from harvestd.cli.common import EXIT_USAGE, Command
 from harvestd.errors import ConfigError
+from harvestd.logs import configure_logging
 
 # Modules that add subcommands, in --help order.
 COMMAND_MODULES = (
@@ -35,6 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Exit codes: 0 ok, 2 bad usage or config, 3 target unreachable, "
         "4 a fault ended the work, 5 daemon not reachable.",
     )
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="log more: -v info, -vv debug (default: warnings; the daemon logs info)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -44,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    default_level = getattr(args, "log_level", "WARNING")
+    level = {0: default_level, 1: "INFO"}.get(args.verbose, "DEBUG")
+    configure_logging(level=level, cache_logger_on_first_use=False)
     command: Command = args.func
     try:
         return command(args)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
-from harvestd.cli.common import EXIT_OK
+from harvestd.cli.common import EXIT_OK, add_config_option, config_from
 from harvestd.config import load_config
+from harvestd.config.template import render_config
 
 
 def register(sub: Any) -> None:
@@ -18,6 +20,21 @@ def register(sub: Any) -> None:
     )
     p.add_argument("file", metavar="FILE")
     p.set_defaults(func=_check_config)
+
+    show: argparse.ArgumentParser = sub.add_parser(
+        "show-config",
+        help="print the effective configuration as commented YAML",
+        description="Print every field of the configuration (FILE's values over the built-in "
+        "defaults) with its meaning, unit and bounds, as YAML that check-config accepts.",
+    )
+    add_config_option(show)
+    show.set_defaults(func=_show_config)
+
+
+def _show_config(args: argparse.Namespace) -> int:
+    source = args.config or "the built-in defaults (the paper's robot on simulated drivers)"
+    sys.stdout.write(render_config(config_from(args), f"harvestd configuration: {source}"))
+    return EXIT_OK
 
 
 def _check_config(args: argparse.Namespace) -> int:

@@ -32,7 +32,9 @@ class ControlConfig(Section):
     tolerance_m: float = Field(
         0.003, gt=0.0, le=0.1, description="(y, z) error that ends an approach once t >= t_f"
     )
-    prismatic_tolerance_m: float = Field(0.01, gt=0.0, le=0.2)
+    prismatic_tolerance_m: float = Field(
+        0.004, gt=0.0, le=0.2, description="carriage error that ends its move"
+    )
     settle_timeout_s: float = Field(
         1.0, gt=0.0, le=30.0, description="time after t_f to reach tolerance before giving up"
     )

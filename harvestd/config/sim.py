@@ -32,7 +32,7 @@ class SceneConfig(Section):
     sway_amplitude_m: float = Field(0.01, ge=0.0, le=0.2, description="peak sway of a swayer")
     sway_hz: float = Field(0.6, ge=0.0, le=10.0, description="pendulum frequency of the sway")
     stem_hold_median_s: float = Field(
-        0.75, gt=0.0, le=30.0, description="vacuum time at full seal that breaks a median stem"
+        0.9, gt=0.0, le=30.0, description="vacuum time at full seal that breaks a median stem"
     )
     stem_hold_sigma: float = Field(
         0.5, ge=0.0, le=3.0, description="log-normal spread of the stem strength"
@@ -135,7 +135,7 @@ class VacuumSimConfig(Section):
         0.03, gt=0.0, le=0.5, description="pull on an attached apple beyond this breaks the seal"
     )
     pull_credit_s: float = Field(
-        0.5, ge=0.0, le=30.0, description="vacuum time a full-stretch pull is worth to the stem"
+        0.8, ge=0.0, le=30.0, description="vacuum time a full-stretch pull is worth to the stem"
     )
     detach_dip_s: float = Field(
         0.06, ge=0.0, le=1.0, description="leak while the detached apple seats in the mouth"
@@ -144,7 +144,7 @@ class VacuumSimConfig(Section):
         2.5, gt=0.0, le=50.0, description="below this a held apple falls out"
     )
     slip_rate_per_s: float = Field(
-        0.01, ge=0.0, le=100.0, description="hazard of a held apple slipping, good seal"
+        0.003, ge=0.0, le=100.0, description="hazard of a held apple slipping, good seal"
     )
     home_radius_m: float = Field(
         0.06, gt=0.0, le=1.0, description="release within this of home lands in the bin"

@@ -1,0 +1,53 @@
+"""A long harvest on the defaults: success rate, cycle time per apple with its phase breakdown,
+and the approach-error distribution, beside the paper's 0.3 s detect, ~2.0 s approach and
+1.0 s open-loop detach (Section IV.B). Virtual time; the platform moves on when a tree section
+is picked clean.
+
+    .venv/bin/python bench/harvest.py [--picks 200] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import save, table
+
+from harvestd import clock
+from harvestd.cli.sim_cmd import run_sim
+from harvestd.config import HarvestdConfig
+from harvestd.config.overrides import with_overrides
+from harvestd.records import PHASES
+
+PAPER_S = {"detect": 0.3, "approach": 2.0, "detach": 1.0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--picks", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    config = with_overrides(HarvestdConfig(), {"sim": {"seed": args.seed}})
+    summary = clock.run(run_sim(config, args.picks, None), realtime=False)
+    err = summary["approach_error_mm"]
+    print(
+        f"{summary['picks_attempted']} attempts, {summary['picked']} picked "
+        f"({summary['success_rate'] * 100:.1f}%), outcomes {summary['outcomes']}"
+    )
+    print(
+        f"cycle per apple: mean {summary['cycle_s']['mean']:.2f} s, p95 "
+        f"{summary['cycle_s']['p95']:.2f} s; approach error mean {err['mean']:.1f} mm, "
+        f"p95 {err['p95']:.1f} mm, max {err['max']:.1f} mm; picked within 20 mm: "
+        f"{(summary['picked_within_20mm'] or 0) * 100:.0f}%"
+    )
+    rows = [[p, f"{summary['phases_s'][p]:.2f}", PAPER_S.get(p, "-")] for p in PHASES]
+    print(table(["phase", "sim mean s", "paper s"], rows))
+    print(f"simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s wall")
+    print(f"wrote {save('harvest', {'picks': args.picks, 'seed': args.seed, 'summary': summary})}")
+
+
+if __name__ == "__main__":
+    main()
