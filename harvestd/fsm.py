@@ -170,6 +170,7 @@ class PickSession:
         self._cancel_reason: str | None = None
         self._homed = False
         self._counter_zeroed = False
+        self._tries: list[tuple[tuple[float, float, float], int]] = []
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
         timeouts = config.pick.timeouts
@@ -392,8 +393,6 @@ class PickSession:
     async def pick_at(self, point: Point, *, target: Target | None = None) -> PickRecord:
         """Pick with the tube mouth sent to ``point`` (base frame). Raises ``UnreachableError``
         before anything moves; a fault ends in ``faulted`` with a record written."""
-        solve(self.model, point)  # refuse before moving (and before homing)
-        await self._require_ready()
         pick_id = f"{self.session.session_id}-{next(self._pick_seq):04d}"
         record = PickRecord(
             pick_id=pick_id,
@@ -406,11 +405,19 @@ class PickSession:
         if target is not None:
             record.target_camera_m = target.sighting.centre_camera_m
             record.detection_score = target.sighting.score
+        try:
+            solve(self.model, point)  # refuse before anything moves (and before homing)
+        except UnreachableError as exc:
+            record.outcome = "unreachable"
+            record.fault = str(exc)
+            self._write(record)
+            raise
+        await self._require_ready()
         with structlog.contextvars.bound_contextvars(pick_id=pick_id):
             try:
                 await self._pick_attempts(point, record)
             except Fault as exc:
-                record.outcome = "fault"
+                record.outcome = "timeout" if exc.reason.startswith("timeout") else "fault"
                 record.fault = exc.reason
                 await self._enter_fault(exc.reason)
                 self._write(record)
@@ -478,11 +485,22 @@ class PickSession:
         await self.robot.vacuum.set(False)
         await asyncio.sleep(self.config.pick.vacuum.release_s)
 
+    def _tries_at(self, target: Target) -> int:
+        """Failed picks so far at this apple (sightings within the merge distance)."""
+        near = self.config.planner.merge_distance_m
+        centre = target.sighting.centre_base_m
+        return sum(n for where, n in self._tries if math.dist(where, centre) < near)
+
+    def _tried(self, target: Target) -> None:
+        self._tries.append((target.sighting.centre_base_m, 1))
+
     async def harvest(self, max_picks: int | None = None) -> HarvestSummary:
         """Detect, plan and pick until nothing reachable is left or ``max_picks`` attempts."""
-        limit = max_picks if max_picks is not None else self.config.pick.max_picks
+        rules = self.config.pick
+        limit = max_picks if max_picks is not None else rules.max_picks
         summary = HarvestSummary(self.session)
         loop = asyncio.get_running_loop()
+        empty_surveys = 0
         try:
             while self.session.picks_attempted < limit:
                 t0 = loop.time()
@@ -490,14 +508,34 @@ class PickSession:
                 survey_s = loop.time() - t0
                 summary.rejected.extend(r.reason for r in survey.rejected)
                 if not survey.queue:
+                    if self.robot.platform is None or empty_surveys >= 1:
+                        break
+                    empty_surveys += 1
+                    await self.robot.platform.advance()  # this section is picked clean
+                    self._tries.clear()
+                    continue
+                fresh = [
+                    t for t in survey.queue if self._tries_at(t) < rules.max_attempts_per_apple
+                ]
+                if not fresh:
+                    survey = Plan([], survey.rejected)
+                if not fresh and self.robot.platform is not None and empty_surveys < 1:
+                    empty_surveys += 1
+                    await self.robot.platform.advance()  # what is left here cannot be picked
+                    self._tries.clear()
+                    continue
+                if not fresh:
                     break
-                queue = survey.queue[: limit - self.session.picks_attempted]
+                empty_surveys = 0
+                queue = fresh[: limit - self.session.picks_attempted]
                 for target in queue:
                     try:
                         record = await self.pick_at(target.point, target=target)
                     except UnreachableError as exc:
                         log.info("target_unreachable", reason=str(exc))
                         continue
+                    if record.outcome != "picked":
+                        self._tried(target)
                     # The survey served the whole queue: charge each pick its share.
                     record.phases_s["detect"] = survey_s * 0.6 / len(queue)
                     record.phases_s["plan"] = survey_s * 0.4 / len(queue)

@@ -155,4 +155,6 @@ def plan(
             rejected.append(Rejected(s, found))
         else:
             queue.append(Target(s, found.point, found.joints))
-    return Plan(order_queue(model, queue, start, release_after, rules.carriage_speed_m_s), rejected)
+    if rules.order == "shortest":
+        queue = order_queue(model, queue, start, release_after, rules.carriage_speed_m_s)
+    return Plan(queue, rejected)

@@ -26,7 +26,7 @@ class ColourDetectorConfig(Section):
         12.0, ge=0.0, le=90.0, description="seeds are no more orange than this"
     )
     grow_hue_max_deg: float = Field(
-        25.0, ge=0.0, le=90.0, description="blobs grow over pixels no more orange than this"
+        28.0, ge=0.0, le=90.0, description="blobs grow over pixels no more orange than this"
     )
     min_brightness: int = Field(35, ge=0, le=255, description="darker pixels are shadow, not fruit")
     smooth_frac: float = Field(
@@ -36,7 +36,7 @@ class ColourDetectorConfig(Section):
         0.004, ge=0.0, le=0.05, description="opening radius: strips twigs and thin red edges"
     )
     min_size_frac: float = Field(
-        0.03, ge=0.0, le=1.0, description="smallest apple box side (smaller blobs are dropped)"
+        0.04, ge=0.0, le=1.0, description="smallest apple box side (smaller blobs are dropped)"
     )
     max_size_frac: float = Field(0.5, gt=0.0, le=1.0, description="largest apple box side")
     split_ratio: float = Field(
@@ -57,6 +57,6 @@ class PerceptionConfig(Section):
         description="surface: robust depth over the apple's pixels, corrected to its centre; "
         "paper: mean depth over the box, back-projected from the box centre",
     )
-    min_score: float = Field(0.3, ge=0.0, le=1.0)
+    min_score: float = Field(0.4, ge=0.0, le=1.0, description="detections scoring less are dropped")
     colour: ColourDetectorConfig = ColourDetectorConfig()
     apple_radius_m: float = Field(0.04, gt=0.0, le=0.2, description="assumed for the correction")

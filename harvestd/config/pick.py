@@ -28,7 +28,9 @@ class VacuumConfig(Section):
 
     safe_state: Literal["off", "on"] = Field("off", description="state on any fault or stop")
     pressure_sensor_fitted: bool = True
-    release_s: float = Field(0.5, gt=0.0, le=10.0, description="vacuum off at home before next")
+    release_s: float = Field(
+        0.3, gt=0.0, le=10.0, description="vacuum off at home: time for the apple to drop"
+    )
 
 
 class PhaseTimeoutsConfig(Section):
@@ -54,5 +56,10 @@ class PickConfig(Section):
     detach: DetachConfig = DetachConfig()
     vacuum: VacuumConfig = VacuumConfig()
     timeouts: PhaseTimeoutsConfig = PhaseTimeoutsConfig()
-    max_attempts_per_apple: int = Field(2, ge=1, le=10)
+    max_attempts_per_apple: int = Field(
+        1,
+        ge=1,
+        le=10,
+        description="failed picks (each with its detach retries) before an apple is left",
+    )
     max_picks: int = Field(1000, ge=1, le=100000, description="a harvest stops after this many")

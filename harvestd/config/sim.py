@@ -32,10 +32,13 @@ class SceneConfig(Section):
     sway_amplitude_m: float = Field(0.01, ge=0.0, le=0.2, description="peak sway of a swayer")
     sway_hz: float = Field(0.6, ge=0.0, le=10.0, description="pendulum frequency of the sway")
     stem_hold_median_s: float = Field(
-        0.9, gt=0.0, le=30.0, description="vacuum time at full seal that breaks a median stem"
+        0.4,
+        gt=0.0,
+        le=30.0,
+        description="vacuum time at full seal that breaks a median stem (lab tree; field: 0.9)",
     )
     stem_hold_sigma: float = Field(
-        0.5, ge=0.0, le=3.0, description="log-normal spread of the stem strength"
+        0.3, ge=0.0, le=3.0, description="log-normal spread of the stem strength (field: 0.5)"
     )
 
     @model_validator(mode="after")
@@ -61,7 +64,11 @@ class LinkSimConfig(Section):
         0.003, ge=0.0, le=0.5, description="host write until the board acts on it"
     )
     read_latency_s: float = Field(
-        0.001, ge=0.0, le=0.5, description="request until the reply is back at the host"
+        0.0,
+        ge=0.0,
+        le=0.5,
+        description="request until the reply is back at the host; 0: the boards stream "
+        "their readings and a read returns the newest at once",
     )
 
 

@@ -55,12 +55,12 @@ def test_unreachable_target_is_refused_before_anything_moves() -> None:
             moved = max(
                 abs(s.pan_pulse_hz) + abs(s.tilt_pulse_hz) for s in list(world.trace)[before[2] :]
             )
-            return str(info.value), moved, len(r.session.records)
+            return str(info.value), moved, [rec.outcome for rec in r.session.records]
 
-    message, moved_hz, written = clock.run(main(), realtime=False)
+    message, moved_hz, outcomes = clock.run(main(), realtime=False)
     assert message.startswith("pan needs")
     assert moved_hz == 0.0
-    assert written == 0
+    assert outcomes == ["unreachable"]
 
 
 def _approach_point() -> Point:

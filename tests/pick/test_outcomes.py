@@ -1,0 +1,82 @@
+"""Each outcome of a pick reaches the right state and record, judged against the plant."""
+
+from __future__ import annotations
+
+import pytest
+
+from harvestd import clock
+from harvestd.control.kinematics import ArmModel, Point
+from harvestd.drivers.sim.scene import AppleState
+from harvestd.planner import mouth_target
+from tests.pick.pickrig import config_from, rig
+
+PRESSURE = "pick:\n  detach:\n    mode: pressure\n"
+
+
+def _first_reachable(robot_world: object, config_text: str) -> tuple[Point, int]:
+    config = config_from(config_text)
+    model = ArmModel.from_config(config.arm)
+    for apple in robot_world.scene.apples:  # type: ignore[attr-defined]
+        found = mouth_target(model, tuple(apple.rest_m), apple.radius_m, 0.0)
+        if not isinstance(found, str):
+            return found.point, apple.apple_id
+    raise AssertionError("the seeded scene has no reachable apple")
+
+
+def _pick(config_text: str, fault: dict[str, object] | None) -> tuple[str, int, str, str, bool]:
+    config = config_from(config_text)
+
+    async def main() -> tuple[str, int, str, str, bool]:
+        async with rig(config) as r:
+            world = r.robot.world
+            point, apple_id = _first_reachable(world, config_text)
+            if fault is not None:
+                world.faults.inject(**fault)
+            record = await r.session.pick_at(point)
+            apple = next(a for a in world.scene.apples if a.apple_id == apple_id)
+            return (
+                record.outcome,
+                record.attempt,
+                r.session.state,
+                apple.state.value,
+                world.trace[-1].vacuum_on,
+            )
+
+    return clock.run(main(), realtime=False)
+
+
+def test_pressure_confirmed_pick_lands_the_apple_in_the_bin() -> None:
+    outcome, attempt, state, apple, vacuum_on = _pick(PRESSURE, None)
+    assert (outcome, attempt, state) == ("picked", 1, "idle")
+    assert apple == AppleState.HARVESTED.value
+    assert not vacuum_on
+
+
+def test_a_vacuum_that_never_seals_is_no_seal_after_the_retries() -> None:
+    outcome, attempt, state, apple, vacuum_on = _pick(PRESSURE, {"name": "vacuum-fail"})
+    assert (outcome, attempt, state) == ("no_seal", 2, "idle")
+    assert apple == AppleState.ON_TREE.value
+    assert not vacuum_on
+
+
+def test_a_leaking_seal_lets_the_apple_slip() -> None:
+    leak = {"name": "seal-leak", "leak_fraction": 0.3, "slip_rate_per_s": 50.0}
+    outcome, attempt, state, apple, vacuum_on = _pick(PRESSURE, leak)
+    assert outcome == "slipped"
+    assert (attempt, state) == (2, "idle")
+    assert apple in (AppleState.DROPPED.value, AppleState.ON_TREE.value)
+    assert not vacuum_on
+
+
+def test_open_loop_pick_judges_at_home_from_the_pressure_sensor() -> None:
+    outcome, _, state, apple, _ = _pick("", None)
+    assert (outcome, state, apple) == ("picked", "idle", AppleState.HARVESTED.value)
+    outcome, _, _, apple, _ = _pick("", {"name": "vacuum-fail"})
+    assert outcome == "slipped"  # open loop cannot tell no seal from a slip: nothing held
+    assert apple == AppleState.ON_TREE.value
+
+
+@pytest.mark.parametrize("law", ["lyapunov", "open_loop", "position"])
+def test_every_law_picks(law: str) -> None:
+    outcome, _, state, apple, _ = _pick(f"control:\n  law: {law}\n", None)
+    assert (outcome, state, apple) == ("picked", "idle", AppleState.HARVESTED.value)
