@@ -18,8 +18,12 @@ class RevoluteJointConfig(Section):
 
     min_deg: float = Field(-25.0, ge=-90.0, le=90.0, description="lower position limit")
     max_deg: float = Field(25.0, ge=-90.0, le=90.0, description="upper position limit")
-    max_velocity_deg_s: float = Field(60.0, gt=0.0, le=600.0)
-    max_acceleration_deg_s2: float = Field(400.0, gt=0.0, le=20000.0)
+    max_velocity_deg_s: float = Field(
+        60.0, gt=0.0, le=600.0, description="joint speed limit; tube tip ~0.7 m/s at 60 deg/s"
+    )
+    max_acceleration_deg_s2: float = Field(
+        400.0, gt=0.0, le=20000.0, description="joint acceleration limit"
+    )
     gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
     counts_per_rev: int = Field(800, ge=100, le=51200, description="step pulses per motor turn")
 
@@ -66,10 +70,10 @@ class TiltJointConfig(RevoluteJointConfig):
 class PrismaticPIConfig(Section):
     """Host PI on the BTL6 reading, driving the S2 valve command voltage."""
 
-    kp_v_per_m: float = Field(30.0, gt=0.0, le=1000.0)
-    ki_v_per_m_s: float = Field(6.0, ge=0.0, le=1000.0)
-    output_min_v: float = Field(0.0, ge=-10.0, le=10.0)
-    output_max_v: float = Field(10.0, ge=-10.0, le=10.0)
+    kp_v_per_m: float = Field(30.0, gt=0.0, le=1000.0, description="volts per metre of error")
+    ki_v_per_m_s: float = Field(6.0, ge=0.0, le=1000.0, description="volts per metre-second")
+    output_min_v: float = Field(0.0, ge=-10.0, le=10.0, description="valve command floor")
+    output_max_v: float = Field(10.0, ge=-10.0, le=10.0, description="valve command ceiling")
     null_v: float = Field(5.0, ge=-10.0, le=10.0, description="valve command that holds still")
 
     @model_validator(mode="after")
@@ -85,12 +89,12 @@ class PrismaticPIConfig(Section):
 class PrismaticConfig(Section):
     """The pneumatic rodless cylinder carrying the pan-tilt module (stroke 0.61 m)."""
 
-    min_m: float = Field(0.0, ge=0.0, le=2.0)
-    max_m: float = Field(0.61, ge=0.0, le=2.0)
+    min_m: float = Field(0.0, ge=0.0, le=2.0, description="carriage retracted end")
+    max_m: float = Field(0.61, ge=0.0, le=2.0, description="carriage extended end (stroke)")
     mode: Literal["s2_setpoint", "host_pi"] = Field(
         "s2_setpoint", description="the S2's own set-point loop, or a host PI on the BTL6"
     )
-    transducer_fitted: bool = True
+    transducer_fitted: bool = Field(True, description="a BTL6 reads the carriage position")
     pi: PrismaticPIConfig = PrismaticPIConfig()
 
     @model_validator(mode="after")
@@ -105,17 +109,17 @@ class PrismaticConfig(Section):
 class HomeConfig(Section):
     """Where the arm waits between picks and releases the apple."""
 
-    pan_deg: float = Field(0.0, ge=-90.0, le=90.0)
-    tilt_deg: float = Field(0.0, ge=-90.0, le=90.0)
-    prismatic_m: float = Field(0.0, ge=0.0, le=2.0)
+    pan_deg: float = Field(0.0, ge=-90.0, le=90.0, description="home pan")
+    tilt_deg: float = Field(0.0, ge=-90.0, le=90.0, description="home tilt")
+    prismatic_m: float = Field(0.0, ge=0.0, le=2.0, description="home carriage position")
 
 
 class ArmConfig(Section):
     """Links d1, d2, d3 of eq. 1, the three joints and the home pose."""
 
-    d1_m: float = Field(0.0635, gt=0.0, le=2.0)
-    d2_m: float = Field(0.0889, ge=-2.0, le=2.0)
-    d3_m: float = Field(0.6985, gt=0.0, le=3.0)
+    d1_m: float = Field(0.0635, gt=0.0, le=2.0, description="height of the pan-tilt centre")
+    d2_m: float = Field(0.0889, ge=-2.0, le=2.0, description="lateral offset of the centre")
+    d3_m: float = Field(0.6985, gt=0.0, le=3.0, description="pan-tilt centre to tube mouth")
     pan: PanJointConfig = PanJointConfig()
     tilt: TiltJointConfig = TiltJointConfig()
     prismatic: PrismaticConfig = PrismaticConfig()

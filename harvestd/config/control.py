@@ -24,8 +24,8 @@ class TrajectoryConfig(Section):
 class ControlConfig(Section):
     """The revolute joints' velocity loop (eq. 8) and what ends an approach."""
 
-    rate_hz: float = Field(200.0, ge=10.0, le=2000.0)
-    law: Law = "lyapunov"
+    rate_hz: float = Field(200.0, ge=10.0, le=2000.0, description="velocity loop rate")
+    law: Law = Field("lyapunov", description="lyapunov (eq. 8), open_loop (eq. 9), position")
     k1_per_s: float = Field(8.0, gt=0.0, le=1000.0, description="gain on e_y in eq. 8")
     k2_per_s: float = Field(8.0, gt=0.0, le=1000.0, description="gain on e_z in eq. 8")
     trajectory: TrajectoryConfig = TrajectoryConfig()

@@ -106,3 +106,17 @@ def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
 
 def test_empty_file_is_the_defaults() -> None:
     assert parse_config("") == HarvestdConfig()
+
+
+def test_sim_yaml_is_the_built_in_defaults() -> None:
+    """configs/sim.yaml documents the defaults field by field: it must stay equal to them
+    (regenerate with ``harvestd show-config > configs/sim.yaml``)."""
+    assert load_config(REPO / "configs" / "sim.yaml") == HarvestdConfig()
+
+
+def test_show_config_output_is_a_valid_config() -> None:
+    from harvestd.config.template import render_config
+
+    text = render_config(HarvestdConfig(), "header")
+    assert parse_config(text) == HarvestdConfig()
+    assert "# pan-tilt centre to tube mouth (> 0.0, <= 3.0)" in text

@@ -1,0 +1,474 @@
+# harvestd configuration: the simulated robot on the built-in defaults (the paper's robot).
+# Every field, its meaning, unit and bounds. Regenerate: harvestd show-config > configs/sim.yaml
+# Links d1, d2, d3 of eq. 1, the three joints and the home pose.
+arm:
+  # height of the pan-tilt centre (> 0.0, <= 2.0)
+  d1_m: 0.0635
+  # lateral offset of the centre (>= -2.0, <= 2.0)
+  d2_m: 0.0889
+  # pan-tilt centre to tube mouth (> 0.0, <= 3.0)
+  d3_m: 0.6985
+  # Pan (phi): a 45:1 parallel-shaft gearbox.
+  pan:
+    # lower position limit (>= -90.0, <= 90.0)
+    min_deg: -25.0
+    # upper position limit (>= -90.0, <= 90.0)
+    max_deg: 25.0
+    # joint speed limit; tube tip ~0.7 m/s at 60 deg/s (> 0.0, <= 600.0)
+    max_velocity_deg_s: 60.0
+    # joint acceleration limit (> 0.0, <= 20000.0)
+    max_acceleration_deg_s2: 400.0
+    # motor turns per joint turn (> 0.0, <= 1000.0)
+    gear_ratio: 45.0
+    # step pulses per motor turn (>= 100, <= 51200)
+    counts_per_rev: 800
+  # Tilt (theta): an 80:1 worm gearbox.
+  tilt:
+    # lower position limit (>= -90.0, <= 90.0)
+    min_deg: -25.0
+    # upper position limit (>= -90.0, <= 90.0)
+    max_deg: 25.0
+    # joint speed limit; tube tip ~0.7 m/s at 60 deg/s (> 0.0, <= 600.0)
+    max_velocity_deg_s: 60.0
+    # joint acceleration limit (> 0.0, <= 20000.0)
+    max_acceleration_deg_s2: 400.0
+    # motor turns per joint turn (> 0.0, <= 1000.0)
+    gear_ratio: 80.0
+    # step pulses per motor turn (>= 100, <= 51200)
+    counts_per_rev: 800
+  # The pneumatic rodless cylinder carrying the pan-tilt module (stroke 0.61 m).
+  prismatic:
+    # carriage retracted end (>= 0.0, <= 2.0)
+    min_m: 0.0
+    # carriage extended end (stroke) (>= 0.0, <= 2.0)
+    max_m: 0.61
+    # the S2's own set-point loop, or a host PI on the BTL6
+    mode: s2_setpoint
+    # a BTL6 reads the carriage position
+    transducer_fitted: true
+    # Host PI on the BTL6 reading, driving the S2 valve command voltage.
+    pi:
+      # volts per metre of error (> 0.0, <= 1000.0)
+      kp_v_per_m: 30.0
+      # volts per metre-second (>= 0.0, <= 1000.0)
+      ki_v_per_m_s: 6.0
+      # valve command floor (>= -10.0, <= 10.0)
+      output_min_v: 0.0
+      # valve command ceiling (>= -10.0, <= 10.0)
+      output_max_v: 10.0
+      # valve command that holds still (>= -10.0, <= 10.0)
+      null_v: 5.0
+  # Where the arm waits between picks and releases the apple.
+  home:
+    # home pan (>= -90.0, <= 90.0)
+    pan_deg: 0.0
+    # home tilt (>= -90.0, <= 90.0)
+    tilt_deg: 0.0
+    # home carriage position (>= 0.0, <= 2.0)
+    prismatic_m: 0.0
+  # highest pulse rate the pulse board produces (> 0.0, <= 500000.0)
+  max_step_rate_hz: 40000.0
+# The revolute joints' velocity loop (eq. 8) and what ends an approach.
+control:
+  # velocity loop rate (>= 10.0, <= 2000.0)
+  rate_hz: 200.0
+  # lyapunov (eq. 8), open_loop (eq. 9), position
+  law: lyapunov
+  # gain on e_y in eq. 8 (> 0.0, <= 1000.0)
+  k1_per_s: 8.0
+  # gain on e_z in eq. 8 (> 0.0, <= 1000.0)
+  k2_per_s: 8.0
+  # The quintic reference (eq. 3-4) from the start (y, z) to the target (y, z).
+  trajectory:
+    # fixed t_f in seconds, or 'fastest': the shortest t_f within the joint limits
+    duration_s: fastest
+    # floor for 'fastest' (> 0.0, <= 30.0)
+    min_duration_s: 0.3
+  # (y, z) error that ends an approach once t >= t_f (> 0.0, <= 0.1)
+  tolerance_m: 0.003
+  # carriage error that ends its move (> 0.0, <= 0.2)
+  prismatic_tolerance_m: 0.004
+  # time after t_f to reach tolerance before giving up (> 0.0, <= 30.0)
+  settle_timeout_s: 1.0
+  # carriage settle limit (> 0.0, <= 30.0)
+  prismatic_timeout_s: 2.0
+  # missed ticks in a row = fault (>= 1, <= 1000)
+  max_overruns_in_row: 5
+  # (y, z) error from the reference that is a fault (> 0.0, <= 1.0)
+  tracking_error_limit_m: 0.05
+  # feedback older than this many periods is a fault (>= 1, <= 100)
+  feedback_timeout_periods: 3
+# The harvest loop.
+pick:
+  # home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage
+  release_carriage: home
+  # How the apple is taken off the tree once the tube mouth is on it.
+  detach:
+    # vacuum for hold_s (paper), or judged from the pressure trace
+    mode: open_loop
+    # vacuum time before pulling back (> 0.0, <= 10.0)
+    hold_s: 1.0
+    # pressure: wait for a seal (> 0.0, <= 10.0)
+    seal_timeout_s: 0.6
+    # pressure: vacuum that means sealed (> 0.0, <= 50.0)
+    seal_kpa: 6.0
+    # carriage travel while pulling (> 0.0, <= 0.5)
+    pull_back_m: 0.08
+    # pressure: vacuum while holding (> 0.0, <= 50.0)
+    held_kpa: 4.0
+    # extra attempts after no_seal or slipped (>= 0, <= 5)
+    retries: 1
+  # The shop vacuum behind the tube.
+  vacuum:
+    # state on any fault or stop
+    safe_state: 'off'
+    pressure_sensor_fitted: true
+    # vacuum off at home: time for the apple to drop (> 0.0, <= 10.0)
+    release_s: 0.3
+  # Longest time each active state may take before it is a fault.
+  timeouts:
+    # (> 0.0, <= 120.0)
+    homing_s: 10.0
+    # (> 0.0, <= 120.0)
+    detecting_s: 5.0
+    # (> 0.0, <= 120.0)
+    planning_s: 2.0
+    # (> 0.0, <= 120.0)
+    approaching_s: 10.0
+    # (> 0.0, <= 120.0)
+    detaching_s: 10.0
+    # (> 0.0, <= 120.0)
+    returning_s: 10.0
+    # (> 0.0, <= 120.0)
+    releasing_s: 5.0
+  # failed picks (each with its detach retries) before an apple is left (>= 1, <= 10)
+  max_attempts_per_apple: 1
+  # a harvest stops after this many (>= 1, <= 100000)
+  max_picks: 1000
+# Stand-off, duplicate merging and the move-time model used for ordering.
+planner:
+  # tube mouth to apple surface at the target (metres) (>= -0.05, <= 0.1)
+  standoff_m: 0.0
+  # sightings closer than this are one apple (>= 0.0, <= 0.5)
+  merge_distance_m: 0.04
+  # pick order: shortest estimated harvest, or as detected
+  order: shortest
+  # mean carriage speed for the ordering's time estimate (> 0.0, <= 5.0)
+  carriage_speed_m_s: 0.7
+# Which camera backend, its geometry and its depth range.
+camera:
+  kind: sim
+  # (> 0.0, <= 120.0)
+  fps: 30.0
+  # Pinhole model of the colour stream (depth is aligned to it). D435i colour at 1280x720.
+  intrinsics:
+    # (>= 16, <= 4096)
+    width_px: 1280
+    # (>= 16, <= 4096)
+    height_px: 720
+    # (> 0.0, <= 10000.0)
+    fx_px: 910.0
+    # (> 0.0, <= 10000.0)
+    fy_px: 910.0
+    # (>= 0.0, <= 4096.0)
+    cx_px: 640.0
+    # (>= 0.0, <= 4096.0)
+    cy_px: 360.0
+  # The camera body's pose in the base frame (x forward, y left, z up; metres, degrees).
+  extrinsics:
+    # (>= -5.0, <= 5.0)
+    x_m: -0.3
+    # (>= -5.0, <= 5.0)
+    y_m: 0.09
+    # (>= -5.0, <= 5.0)
+    z_m: 0.55
+    # (>= -180.0, <= 180.0)
+    roll_deg: 0.0
+    # (>= -90.0, <= 90.0)
+    pitch_deg: 18.0
+    # (>= -180.0, <= 180.0)
+    yaw_deg: 0.0
+  # (> 0.0, <= 10.0)
+  min_depth_m: 0.2
+  # (> 0.0, <= 20.0)
+  max_depth_m: 3.0
+  # (> 0.0, <= 30.0)
+  capture_timeout_s: 1.0
+  # The simulated camera's picture: foliage, background, lighting and the D435-like depth
+  render:
+    # free leaves scattered through the canopy volume (>= 0, <= 5000)
+    leaves: 180
+    # extra leaves hung around each apple, some in front of it (>= 0, <= 20)
+    leaves_per_apple: 2
+    # (> 0.0, <= 0.5)
+    leaf_length_min_m: 0.05
+    # (> 0.0, <= 0.5)
+    leaf_length_max_m: 0.09
+    # limbs across the canopy, plus a trunk (>= 0, <= 100)
+    branches: 5
+    # the next tree row, a textured wall at this x (>= 0.0, <= 50.0)
+    far_canopy_x_m: 2.4
+    # its top; sky above (>= -10.0, <= 50.0)
+    far_canopy_top_z_m: 1.4
+    # the ground plane's height (>= -10.0, <= 10.0)
+    ground_z_m: -1.0
+    # light not from the sun, 0..1 (>= 0.0, <= 1.0)
+    ambient: 0.35
+    # depth noise sigma = this * z^2 (stereo: error grows with the square of the distance; 3 mm at 1 m is a D435 at 1280x720 in good light) (>= 0.0, <= 0.1)
+    depth_noise_m_per_m2: 0.003
+    # fraction of pixels with no depth (0), at random (>= 0.0, <= 1.0)
+    depth_dropout: 0.02
+    # band of missing depth around each depth discontinuity (>= 0, <= 20)
+    edge_hole_px: 2
+# The detector and the localisation method (pixels + depth -> camera-frame point).
+perception:
+  detector: colour
+  # surface: robust depth over the apple's pixels, corrected to its centre; paper: mean depth over the box, back-projected from the box centre
+  localization: surface
+  # detections scoring less are dropped (>= 0.0, <= 1.0)
+  min_score: 0.4
+  # The colour/shape detector. Redness is (R - G) / (R + G + 8) per pixel (-1..1); sizes are
+  colour:
+    # a blob must hold pixels at least this red (>= -1.0, <= 1.0)
+    seed_redness: 0.22
+    # it grows over connected pixels at least this red (>= -1.0, <= 1.0)
+    grow_redness: 0.08
+    # pinkest hue of apple skin (0 = red, < 0 pink) (>= -180.0, <= 0.0)
+    hue_min_deg: -35.0
+    # seeds are no more orange than this (>= 0.0, <= 90.0)
+    seed_hue_max_deg: 12.0
+    # blobs grow over pixels no more orange than this (>= 0.0, <= 90.0)
+    grow_hue_max_deg: 28.0
+    # darker pixels are shadow, not fruit (>= 0, <= 255)
+    min_brightness: 35
+    # Gaussian smoothing of the redness map (>= 0.0, <= 0.05)
+    smooth_frac: 0.0025
+    # opening radius: strips twigs and thin red edges (>= 0.0, <= 0.05)
+    open_frac: 0.004
+    # smallest apple box side (smaller blobs are dropped) (>= 0.0, <= 1.0)
+    min_size_frac: 0.04
+    # largest apple box side (> 0.0, <= 1.0)
+    max_size_frac: 0.5
+    # touching apples: distance-transform peaks at least this fraction of the largest are separate apples (>= 0.0, <= 1.0)
+    split_ratio: 0.55
+  # assumed for the correction (> 0.0, <= 0.2)
+  apple_radius_m: 0.04
+# On the wall clock perception runs in worker processes (the GIL would stall the control
+vision:
+  # perception worker processes (real time) (>= 1, <= 8)
+  workers: 1
+  # virtual time charged per frame (paper: 0.3 s) (>= 0.0, <= 10.0)
+  modeled_latency_s: 0.3
+# ``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial
+drivers:
+  kind: sim
+  # The Arduino Uno: step pulses, servo enables, S2 valve command, BTL6, vacuum relay.
+  pulse_board:
+    path: /dev/serial/by-id/usb-Arduino__www.arduino.cc__0043_00000000000000000000-if00
+    # line rate, bits/s (>= 9600, <= 4000000)
+    baud: 115200
+    wait_ready: true
+    # longest wait for READY after opening (Uno: ~2 s boot) (> 0.0, <= 30.0)
+    ready_timeout_s: 2.5
+    # ANALOG samples pushed, Hz (>= 0.0, <= 2000.0)
+    stream_hz: 100.0
+  # The Teensy: counts the step pulses (native USB: no reset on open, baud is nominal).
+  counter_board:
+    path: /dev/serial/by-id/usb-Teensyduino_USB_Serial_0000000-if00
+    # line rate, bits/s (>= 9600, <= 4000000)
+    baud: 115200
+    wait_ready: false
+    # longest wait for READY after opening (Uno: ~2 s boot) (> 0.0, <= 30.0)
+    ready_timeout_s: 2.5
+    # COUNTS samples pushed, Hz (>= 0.0, <= 2000.0)
+    stream_hz: 200.0
+  # Request/reply timing, retries, reconnection and the boards' watchdog.
+  link:
+    # per attempt (> 0.0, <= 5000.0)
+    reply_timeout_ms: 25.0
+    # resends after a timeout before LinkLost (>= 0, <= 10)
+    retries: 2
+    # HELLO and CONFIGURE, all attempts together (> 0.0, <= 30.0)
+    handshake_timeout_s: 1.0
+    # a board goes safe after this long without a command (>= 10, <= 10000)
+    watchdog_ms: 100
+    # PING sent when nothing else was sent for this long (>= 1, <= 5000)
+    heartbeat_ms: 25
+    # first reconnect delay (> 0.0, <= 60.0)
+    backoff_initial_s: 0.1
+    # reconnect delay ceiling (> 0.0, <= 600.0)
+    backoff_max_s: 2.0
+    # delay growth per failure (>= 1.0, <= 10.0)
+    backoff_factor: 2.0
+    # frames kept for the fault log (>= 1, <= 10000)
+    ring_frames: 64
+  # The BTL6 analog output at the pulse board, and the S2 set-point on the same scale.
+  transducer:
+    # reading at 0 m (>= -10000.0, <= 10000.0)
+    zero_mv: 500.0
+    # slope, 9 V over 0.61 m (> 0.0, <= 1000000.0)
+    mv_per_m: 14754.0
+    # below this the BTL6 is faulted (>= -10000.0, <= 10000.0)
+    valid_min_mv: 200.0
+    # above this the BTL6 is faulted (>= -10000.0, <= 10000.0)
+    valid_max_mv: 9800.0
+  # The vacuum sensor at the tube: ``vacuum_kpa = (mv - zero_mv) / mv_per_kpa``.
+  pressure_sensor:
+    # reading at no vacuum (>= -10000.0, <= 10000.0)
+    zero_mv: 500.0
+    # slope, 4 V over 100 kPa (> 0.0, <= 100000.0)
+    mv_per_kpa: 40.0
+    # (>= -10000.0, <= 10000.0)
+    valid_min_mv: 200.0
+    # (>= -10000.0, <= 10000.0)
+    valid_max_mv: 4800.0
+  # The emulated boards of ``kind: emulated`` (they speak the protocol over pseudo-ttys).
+  emulator:
+    # pulse board's reset-on-open until READY (a Uno: ~2 s) (>= 0.0, <= 10.0)
+    boot_s: 0.3
+    # how often the boards advance the plant and watchdog (> 0.0, <= 0.1)
+    tick_s: 0.001
+    # pulse rate the emulated Uno reports and accepts (>= 1, <= 500000)
+    max_step_rate_hz: 50000
+# Seed, pacing and the plant models of the simulated robot.
+sim:
+  # (>= 0, <= 4294967295)
+  seed: 1
+  # pace to the wall clock instead of virtual time
+  realtime: false
+  # fixed integration step of the plant (>= 1e-05, <= 0.01)
+  substep_s: 0.001
+  # moving the platform on to the next tree section (>= 0.0, <= 600.0)
+  platform_move_s: 3.0
+  # plant samples kept (>= 0, <= 10000000)
+  trace_len: 20000
+  # A seeded tree of apples in front of the arm (base frame, metres).
+  scene:
+    # apples on one tree section (>= 0, <= 500)
+    apples: 14
+    # canopy face nearest the arm (>= 0.0, <= 5.0)
+    x_min_m: 0.8
+    # (>= 0.0, <= 5.0)
+    x_max_m: 1.3
+    # (>= -5.0, <= 5.0)
+    y_min_m: -0.3
+    # (>= -5.0, <= 5.0)
+    y_max_m: 0.48
+    # (>= -5.0, <= 5.0)
+    z_min_m: -0.3
+    # (>= -5.0, <= 5.0)
+    z_max_m: 0.42
+    # (> 0.0, <= 0.1)
+    radius_min_m: 0.035
+    # (> 0.0, <= 0.1)
+    radius_max_m: 0.045
+    # centre-to-centre floor (>= 0.0, <= 1.0)
+    min_spacing_m: 0.1
+    # share of apples that sway (wind, the platform) (>= 0.0, <= 1.0)
+    sway_fraction: 0.0
+    # peak sway of a swayer (>= 0.0, <= 0.2)
+    sway_amplitude_m: 0.01
+    # pendulum frequency of the sway (>= 0.0, <= 10.0)
+    sway_hz: 0.6
+    # vacuum time at full seal that breaks a median stem (lab tree; field: 0.9) (> 0.0, <= 30.0)
+    stem_hold_median_s: 0.4
+    # log-normal spread of the stem strength (field: 0.5) (>= 0.0, <= 3.0)
+    stem_hold_sigma: 0.3
+  # Timing of the simulated USB-serial links (the watchdog, heartbeat and reply timeout are
+  link:
+    # host write until the board acts on it (>= 0.0, <= 0.5)
+    command_latency_s: 0.003
+    # request until the reply is back at the host; 0: the boards stream their readings and a read returns the newest at once (>= 0.0, <= 0.5)
+    read_latency_s: 0.0
+  # Pulse generation on the Uno, the ClearPath following it, the gearbox after it.
+  servos:
+    # the Uno's clock (> 0.0, <= 1000000000.0)
+    timer_hz: 16000000.0
+    # pulse timer prescaler (>= 1, <= 1024)
+    timer_prescaler: 8
+    # pulse timer width (Timer1) (>= 8, <= 32)
+    timer_bits: 16
+    # fastest pulse train (> 0.0, <= 500000.0)
+    max_rate_hz: 50000.0
+    # ClearPath's lag behind the pulse position (> 0.0, <= 1.0)
+    follow_lag_s: 0.012
+    # motor acceleration limit (torque, inertia) (> 0.0, <= 100000.0)
+    shaft_accel_limit_rev_s2: 2000.0
+    # motor speed (> 0.0, <= 10000.0)
+    shaft_speed_limit_rpm: 4000.0
+    # pan gearbox backlash, joint side (>= 0.0, <= 5.0)
+    pan_backlash_deg: 0.1
+    # tilt worm gearbox backlash, joint side (>= 0.0, <= 5.0)
+    tilt_backlash_deg: 0.2
+  # The pneumatic carriage on the S2 valve and its BTL6 transducer.
+  carriage:
+    # flow-limited speed (> 0.0, <= 10.0)
+    max_speed_m_s: 1.0
+    # force-limited accel (> 0.0, <= 100.0)
+    max_accel_m_s2: 6.0
+    # S2 set-point loop: speed per metre of error (> 0.0, <= 200.0)
+    s2_gain_per_s: 8.0
+    # S2 closes the valve within this of its goal (>= 0.0, <= 0.05)
+    s2_deadband_m: 0.003
+    # steady error, in the direction of travel (>= 0.0, <= 0.1)
+    s2_overrun_m: 0.013
+    # uniform spread of the steady error per move (>= 0.0, <= 0.05)
+    s2_overrun_spread_m: 0.0015
+    # valve voltage that holds (>= -10.0, <= 10.0)
+    null_v: 5.0
+    # no flow within this (>= 0.0, <= 5.0)
+    volts_deadband_v: 0.25
+    # speed per volt beyond the dead band (> 0.0, <= 10.0)
+    speed_per_volt_m_s: 0.25
+    # BTL6 noise, 1 sigma (>= 0.0, <= 0.01)
+    transducer_noise_m: 0.0002
+    # reading step (10-bit ADC over the stroke) (>= 0.0, <= 0.01)
+    transducer_resolution_m: 0.0006
+    # drift without air (negative: toward the base) (>= -1.0, <= 1.0)
+    air_loss_sag_m_s: -0.02
+  # The shop vacuum, the tube mouth's seal on an apple, detachment and slip.
+  vacuum:
+    # vacuum at an open tube (>= 0.0, <= 50.0)
+    open_kpa: 1.0
+    # vacuum with a perfect seal (> 0.0, <= 80.0)
+    sealed_kpa: 12.0
+    # pressure rise (spin-up, hose) (> 0.0, <= 10.0)
+    rise_tau_s: 0.15
+    # pressure fall (leak, off) (> 0.0, <= 10.0)
+    fall_tau_s: 0.08
+    # approach error within which a seal forms (> 0.0, <= 0.2)
+    capture_m: 0.02
+    # seal quality at the capture distance (1 at centre) (> 0.0, <= 1.0)
+    edge_quality: 0.85
+    # pull on an attached apple beyond this breaks the seal (> 0.0, <= 0.5)
+    stem_stretch_m: 0.03
+    # vacuum time a full-stretch pull is worth to the stem (>= 0.0, <= 30.0)
+    pull_credit_s: 0.8
+    # leak while the detached apple seats in the mouth (>= 0.0, <= 1.0)
+    detach_dip_s: 0.06
+    # below this a held apple falls out (> 0.0, <= 50.0)
+    hold_min_kpa: 2.5
+    # hazard of a held apple slipping, good seal (>= 0.0, <= 100.0)
+    slip_rate_per_s: 0.003
+    # release within this of home lands in the bin (> 0.0, <= 1.0)
+    home_radius_m: 0.06
+  # faults on a schedule, by name (a YAML list)
+  faults: []
+# ``harvestd run`` and the clients that talk to it.
+daemon:
+  # control socket; default $RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock
+  socket_path: null
+  # pick log (SQLite); default $STATE_DIRECTORY/picks.db, else /var/lib/harvestd/picks.db
+  db_path: null
+  # SQLite synchronous mode in WAL: 'normal' survives a killed process, 'full' also a power cut (one fsync per pick, done off the event loop)
+  db_synchronous: full
+  # longest request line; longer ones get too_large (>= 256, <= 1048576)
+  request_max_bytes: 4096
+  # concurrent control connections (>= 1, <= 1024)
+  max_clients: 16
+  # unsent replies and events per client before a slow client is dropped (>= 10, <= 100000)
+  client_queue_max: 1000
+  # WATCHDOG=1 every this fraction of WATCHDOG_USEC (>= 0.1, <= 0.9)
+  watchdog_ping_fraction: 0.5
+  # SIGTERM: longest wait for the motion to stop safely (> 0.0, <= 60.0)
+  stop_timeout_s: 5.0
