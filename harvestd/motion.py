@@ -228,6 +228,13 @@ async def move_to(
     finally:
         await robot.servos.stop()
     await carriage.finish()
+    if not carriage_done:
+        where = f"at {carriage.position_m:.3f} m" if feedback.has_transducer else "unmeasured"
+        raise MotionFault(
+            "carriage_stalled",
+            f"carriage did not reach {joints_target.prismatic_m:.3f} m within "
+            f"{duration + control.settle_timeout_s:.2f} s ({where})",
+        )
     final = Joints(
         pan, tilt, carriage.position_m if feedback.has_transducer else joints_target.prismatic_m
     )
