@@ -61,6 +61,7 @@ class ErrorCode(StrEnum):
     BUSY = "busy"  # a motion is running (one at a time), or too many clients/requests
     UNREACHABLE = "unreachable"  # the target is outside the workspace; nothing moved
     FAULT = "fault"  # a fault ended the work (the state is faulted; reset to go on)
+    STOPPED = "stopped"  # an operator stop or SIGTERM ended the work (the state is stopped)
     NOT_READY = "not_ready"  # the robot cannot do this now (not homed, faulted, stopping)
     INTERNAL = "internal"  # a bug: logged with its traceback
 
@@ -491,6 +492,12 @@ class ControlServer:
             self._unlink_ours()
             raise
         log.info("control socket listening", path=str(self.path))
+
+    async def ensure_free(self) -> None:
+        """Raise ``ControlSocketError`` now if ``start()`` would (another process listens on the
+        path, or the path is not a socket); remove a stale socket. For a daemon to check before
+        it brings up the hardware."""
+        await self._clear_stale()
 
     async def _clear_stale(self) -> None:
         try:

@@ -10,12 +10,13 @@ to zero, carriage holding, vacuum to its safe state, ``faulted`` with the reason
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import math
 import time
 import uuid
 from collections import deque
-from collections.abc import Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
@@ -32,6 +33,7 @@ from harvestd.motion import Feedback, MotionFault, MotionResult, move_to
 from harvestd.planner import Plan, Sighting, Target, plan
 from harvestd.records import PickRecord, SessionRecord
 from harvestd.safety import make_safe
+from harvestd.supervisor import Supervisor
 
 log = structlog.get_logger(__name__)
 T = TypeVar("T")
@@ -171,6 +173,8 @@ class PickSession:
         self._homed = False
         self._counter_zeroed = False
         self._tries: list[tuple[tuple[float, float, float], int]] = []
+        self._hold_at: float | None = None  # where the carriage must stay, while it must
+        self.supervisor: Supervisor | None = None
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
         timeouts = config.pick.timeouts
@@ -291,6 +295,43 @@ class PickSession:
             self._log.write_pick(record)
         self._emit({"event": "record", "pick_id": record.pick_id, "outcome": record.outcome})
 
+    # -- supervision ----------------------------------------------------------------------------
+
+    @contextlib.asynccontextmanager
+    async def supervised(self) -> AsyncIterator[PickSession]:
+        """Run the supervisor beside the session (an owned task, cancelled on exit)."""
+        supervisor = Supervisor(
+            self.config, self.robot, self.feedback, lambda: self._hold_at, self._trip
+        )
+        task = asyncio.create_task(supervisor.run(), name="harvestd-supervisor")
+        self.supervisor = supervisor
+        try:
+            yield self
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            self.supervisor = None
+
+    async def _trip(self, reason: str) -> None:
+        """The supervisor saw a fault: stop the motion (its pick records it), or fault now."""
+        if self._motion is not None and not self._motion.done():
+            self._cancel(f"supervisor: {reason}")
+            return
+        if self.state in ("faulted", "stopped"):
+            return
+        await self._enter_fault(f"supervisor: {reason}")
+        self._write(
+            PickRecord(
+                pick_id=f"{self.session.session_id}-{next(self._pick_seq):04d}",
+                session_id=self.session.session_id,
+                wall_time=time.time(),
+                outcome="fault",
+                law=self.config.control.law,
+                fault=f"supervisor: {reason}",
+            )
+        )
+
     # -- operator commands ----------------------------------------------------------------------
 
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -311,6 +352,11 @@ class PickSession:
         """From faulted or stopped back to idle; the arm must be homed again before it picks."""
         if self.state not in ("faulted", "stopped"):
             raise HarvestdError(f"reset only from faulted or stopped, not {self.state}")
+        if self.supervisor is not None:
+            cause = await self.supervisor.check()
+            if cause is not None:
+                raise HarvestdError(f"cannot reset: the fault persists: {cause}")
+            self.supervisor.rearm()
         self.fault_reason = None
         self._homed = False
         await self._fire("clear")
@@ -334,12 +380,15 @@ class PickSession:
 
     async def _go_home(self) -> None:
         await self.robot.vacuum.set(self.config.pick.vacuum.safe_state == "on")
+        self._hold_at = None
         if not self._counter_zeroed:
             await self.feedback.zero_at_home()
             await self.robot.prismatic.set_target(self.config.arm.home.prismatic_m)
             self._counter_zeroed = True
             return
         await move_to(self.config, self.robot, self.feedback, self._home_point())
+        if self.feedback.has_transducer:
+            self._hold_at = await self.feedback.carriage()
 
     def _home_point(self) -> Point:
         home = self.config.arm.home
@@ -439,33 +488,40 @@ class PickSession:
         finally:
             record.phases_s[phase] = record.phases_s.get(phase, 0.0) + loop.time() - t0
 
+    async def _move(self, record: PickRecord, phase: str, target: Point) -> MotionResult:
+        """A timed motion of the arm; the carriage must hold where it ends until the next."""
+        self._hold_at = None
+        work = move_to(
+            self.config,
+            self.robot,
+            self.feedback,
+            target,
+            record_trace=self._record_traces and phase == "approach",
+        )
+        motion = await self._timed(record, phase, work)
+        if self.feedback.has_transducer:
+            self._hold_at = motion.joints_final.prismatic_m
+        return motion
+
     async def _pick_attempts(self, point: Point, record: PickRecord) -> None:
         rules = self.config.pick
         for attempt in range(1, rules.detach.retries + 2):
             record.attempt = attempt
             await self._fire("approach")
-            motion: MotionResult = await self._timed(
-                record,
-                "approach",
-                move_to(
-                    self.config, self.robot, self.feedback, point, record_trace=self._record_traces
-                ),
-            )
+            motion = await self._move(record, "approach", point)
             record.joints_target = _joints_tuple(motion.joints_target)
             record.joints_final = _joints_tuple(motion.joints_final)
             record.approach_error_m = motion.error_m
             record.trace = motion.trace
             await self._fire("arrived")
+            if self.config.pick.detach.mode == "pressure":
+                self._hold_at = None  # it pulls the carriage back
             result = await self._timed(
                 record, "detach", detach(self.config, self.robot, motion.joints_final.prismatic_m)
             )
             await self._fire("detach_done")
             carriage = motion.joints_final.prismatic_m
-            await self._timed(
-                record,
-                "return",
-                move_to(self.config, self.robot, self.feedback, self._release_point(carriage)),
-            )
+            await self._move(record, "return", self._release_point(carriage))
             await self._fire("returned")
             outcome = result.outcome
             if outcome == "detached":

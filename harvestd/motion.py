@@ -17,7 +17,7 @@ from harvestd.control.laws import JointVelocity, lyapunov, open_loop, saturate, 
 from harvestd.control.loop import Ticker
 from harvestd.control.prismatic import PrismaticPI
 from harvestd.control.trajectory import QuinticYZ, fastest_duration
-from harvestd.drivers import Robot
+from harvestd.drivers import CounterReading, Robot
 from harvestd.errors import HarvestdError
 from harvestd.records import Trace
 
@@ -69,16 +69,20 @@ class Feedback:
         """Declare the present pose the home pose (the counter has no absolute reference)."""
         await self._robot.counter.zero()
 
+    def joints_from(self, reading: CounterReading) -> tuple[float, float]:
+        """(pan, tilt) in radians for a counter reading."""
+        return (
+            self._pan0 + reading.pan_counts / self._pan_cpr,
+            self._tilt0 + reading.tilt_counts / self._tilt_cpr,
+        )
+
     async def revolute(self, now_s: float) -> tuple[float, float]:
         """(pan, tilt) in radians; ``MotionFault('stale_feedback')`` if the reading is old."""
         reading = await self._robot.counter.read()
         age = now_s - reading.stamp_s
         if age > self._stale_s:
             raise MotionFault("stale_feedback", f"counter reading is {age * 1e3:.1f} ms old")
-        return (
-            self._pan0 + reading.pan_counts / self._pan_cpr,
-            self._tilt0 + reading.tilt_counts / self._tilt_cpr,
-        )
+        return self.joints_from(reading)
 
     async def carriage(self) -> float:
         """The carriage position: measured if a transducer is fitted, else the last set-point."""

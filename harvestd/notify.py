@@ -150,6 +150,22 @@ class Watchdog:
                     log.warning("control loop made no progress; withholding watchdog pings")
                 stalled = True
 
+    @classmethod
+    def from_env(
+        cls,
+        notifier: Notifier,
+        progress: Callable[[], bool],
+        *,
+        fraction: float = 0.5,
+        env: Mapping[str, str] | None = None,
+    ) -> Watchdog | None:
+        """The watchdog systemd asked for (``WATCHDOG_USEC``), or None if it asked for none or
+        there is no ``NOTIFY_SOCKET`` to ping."""
+        interval = watchdog_interval_s(env, fraction)
+        if interval is None or not notifier.enabled:
+            return None
+        return cls(notifier, interval, progress)
+
     def _advanced(self) -> bool:
         try:
             return self.progress()

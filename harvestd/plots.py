@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -14,14 +15,15 @@ from matplotlib.figure import Figure
 from harvestd.records import PickRecord
 from harvestd.report import Report
 
+Target = str | Path | BinaryIO  # a file name, or a binary file open for writing
 
-def _save(fig: Figure, path: str | Path) -> Path:
+
+def _save(fig: Figure, target: Target) -> None:
     FigureCanvasAgg(fig)  # attaches itself: savefig renders with Agg, whatever the rcParams say
-    fig.savefig(path, dpi=100)
-    return Path(path)
+    fig.savefig(target, dpi=100, format="png")
 
 
-def plot_report(records: Sequence[PickRecord], report: Report, path: str | Path) -> Path:
+def plot_report(records: Sequence[PickRecord], report: Report, target: Target) -> None:
     """Outcomes, cycle-time histogram, mean phase durations and approach-error histogram."""
     fig = Figure(figsize=(11, 8), layout="constrained")
     (ax_out, ax_cycle), (ax_phase, ax_err) = fig.subplots(2, 2)
@@ -48,7 +50,7 @@ def plot_report(records: Sequence[PickRecord], report: Report, path: str | Path)
     phases = [p for p, v in report.phases_s.items() if v is not None]
     ax_phase.barh(phases, [report.phases_s[p] or 0.0 for p in phases], color="tab:orange")
     ax_phase.invert_yaxis()
-    ax_phase.set_title("mean phase duration (picked)")
+    ax_phase.set_title("mean phase duration")
     ax_phase.set_xlabel("s")
 
     bins = report.approach_error_mm.bins
@@ -64,10 +66,10 @@ def plot_report(records: Sequence[PickRecord], report: Report, path: str | Path)
     ax_err.set_title("approach error")
     ax_err.set_xlabel("mm")
     ax_err.set_ylabel("attempts")
-    return _save(fig, path)
+    _save(fig, target)
 
 
-def plot_trace(record: PickRecord, path: str | Path) -> Path:
+def plot_trace(record: PickRecord, target: Target) -> None:
     """A pick's tracking: y and z of the tube mouth against the quintic reference (metres, base
     frame) and the pan and tilt velocity commands (rad/s), over the approach's time."""
     trace = record.trace
@@ -92,4 +94,4 @@ def plot_trace(record: PickRecord, path: str | Path) -> Path:
     for ax in (ax_y, ax_z, ax_w):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best")
-    return _save(fig, path)
+    _save(fig, target)

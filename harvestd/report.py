@@ -1,14 +1,22 @@
 """Figures of a set of pick attempts: success rate, cycle time, phases, approach error, outcomes.
 
 Pure functions over ``PickRecord`` lists (from the pick log, or a simulated harvest in memory).
-Definitions, so the numbers mean one thing everywhere:
+This is the one implementation: ``harvestd report`` prints it, ``harvestd sim --json`` gives a
+compact view of it (``harvestd.summary``). Definitions, so the numbers mean one thing everywhere:
 
-- ``success_rate`` = picked / attempts, over every attempt row (refused targets included).
-- ``cycle_s`` and ``phases_s``: over the attempts that ended ``picked`` (a successful cycle), so
-  the phase means add up to the mean cycle. Percentiles interpolate linearly between order
-  statistics (numpy's default).
+- ``success_rate`` = picked / attempts, over every attempt row (refused targets included); None
+  when there is no attempt.
+- ``cycle_s``: over every attempt that moved (an approach began), whatever its outcome, retries
+  included (a record's phases add up all its tries): the honest time the harvest spent on each
+  attempt. Refused targets did not move and are left out. Percentiles interpolate linearly
+  between order statistics (numpy's default).
+- ``harvest_s_per_picked``: the sum of those cycle times / picked (None when nothing was picked):
+  what one apple in the bin cost, failures paid for.
+- ``phases_s``: each phase's mean over the attempts that ran it, whatever their outcome (a
+  harvest detects once per survey, so not every attempt has a detect phase).
 - ``approach_error_mm``: over every attempt that measured one, whatever its outcome; the histogram
-  has half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm.
+  has half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm. ``picked_within_20mm``: the share of
+  picked attempts that measured an error below the tube's ~2 cm tolerance.
 """
 
 from __future__ import annotations
@@ -21,6 +29,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from harvestd.records import OUTCOMES, PHASES, PickRecord
+
+# The vacuum tube tolerates about 2 cm of approach error (paper, Section II).
+_TUBE_TOLERANCE_M = 0.02
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,8 +78,10 @@ class Report:
     outcomes: dict[str, int]
     faults: dict[str, int]
     cycle_s: Distribution
+    harvest_s_per_picked: float | None
     phases_s: dict[str, float | None]
     approach_error_mm: ErrorHistogram
+    picked_within_20mm: float | None = None
     sessions: int = 0
     first_wall_time: float | None = None
     last_wall_time: float | None = None
@@ -86,14 +99,21 @@ def histogram(values_mm: Sequence[float], bin_mm: float) -> tuple[Bin, ...]:
     )
 
 
+def moved(record: PickRecord) -> bool:
+    """Whether the attempt moved the arm (its approach began): it counts in ``cycle_s``."""
+    return "approach" in record.phases_s
+
+
 def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: int = 0) -> Report:
     """The figures of ``records`` (see the module docstring for what each one covers)."""
     picked = [r for r in records if r.outcome == "picked"]
+    cycles = [r.cycle_s for r in records if moved(r)]
+    picked_errors = [r.approach_error_m for r in picked if r.approach_error_m is not None]
     by_outcome = Counter(r.outcome for r in records)
     faults = Counter(r.fault for r in records if r.fault)
     phases: dict[str, float | None] = {}
     for phase in PHASES:
-        durations = [r.phases_s[phase] for r in picked if phase in r.phases_s]
+        durations = [r.phases_s[phase] for r in records if phase in r.phases_s]
         phases[phase] = float(np.mean(durations)) if durations else None
     errors_mm = [r.approach_error_m * 1000.0 for r in records if r.approach_error_m is not None]
     times = [r.wall_time for r in records]
@@ -103,10 +123,16 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
         success_rate=len(picked) / len(records) if records else None,
         outcomes={outcome: by_outcome.get(outcome, 0) for outcome in OUTCOMES},
         faults=dict(faults.most_common()),
-        cycle_s=Distribution.of([r.cycle_s for r in picked]),
+        cycle_s=Distribution.of(cycles),
+        harvest_s_per_picked=sum(cycles) / len(picked) if picked else None,
         phases_s=phases,
         approach_error_mm=ErrorHistogram(
             Distribution.of(errors_mm), bin_mm, histogram(errors_mm, bin_mm)
+        ),
+        picked_within_20mm=(
+            sum(e < _TUBE_TOLERANCE_M for e in picked_errors) / len(picked_errors)
+            if picked_errors
+            else None
         ),
         sessions=sessions,
         first_wall_time=min(times) if times else None,
@@ -136,16 +162,18 @@ def format_text(report: Report, *, width: int = 40) -> str:
         lines.append("faults     " + "  ".join(f"{k} {v}" for k, v in report.faults.items()))
     c = report.cycle_s
     lines.append(
-        f"cycle (picked, n={c.n})   mean {_fmt(c.mean, 's')}   p50 {_fmt(c.p50, 's')}   "
-        f"p95 {_fmt(c.p95, 's')}   max {_fmt(c.max, 's')}"
+        f"cycle (attempts that moved, n={c.n})   mean {_fmt(c.mean, 's')}   "
+        f"p50 {_fmt(c.p50, 's')}   p95 {_fmt(c.p95, 's')}   max {_fmt(c.max, 's')}"
     )
-    lines.append("phases (mean, picked)")
+    lines.append(f"harvest time per picked apple   {_fmt(report.harvest_s_per_picked, 's')}")
+    lines.append("phases (mean over the attempts that ran them)")
     for phase, mean in report.phases_s.items():
         lines.append(f"  {phase:<9}{_fmt(mean, 's', digits=3):>10}")
     e = report.approach_error_mm
     lines.append(
         f"approach error (n={e.stats.n})   mean {_fmt(e.stats.mean, 'mm', digits=1)}   "
-        f"p95 {_fmt(e.stats.p95, 'mm', digits=1)}   max {_fmt(e.stats.max, 'mm', digits=1)}"
+        f"p95 {_fmt(e.stats.p95, 'mm', digits=1)}   max {_fmt(e.stats.max, 'mm', digits=1)}   "
+        f"picked within 20 mm {_fmt(report.picked_within_20mm, '%', 100.0, 1)}"
     )
     top = max((b.count for b in e.bins), default=0)
     for b in e.bins:

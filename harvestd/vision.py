@@ -18,9 +18,7 @@ from typing import Self
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Frame
-from harvestd.perception.colour import detect_apples
-from harvestd.perception.geometry import camera_to_base
-from harvestd.perception.localize import localize
+from harvestd.perception.pipeline import locate
 from harvestd.planner import Sighting
 
 # Perception workers yield the CPU to the control loop when both want it.
@@ -28,26 +26,14 @@ _WORKER_NICENESS = 10
 
 
 def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
-    """Detect apples in ``frame`` and localise each; pure, picklable, CPU-bound."""
-    rules = config.perception
-    to_base = camera_to_base(config.camera.extrinsics)
-    sightings: list[Sighting] = []
-    for det in detect_apples(frame.rgb, rules.colour, rules.min_score):
-        centre = localize(
-            frame.depth_m, frame.intrinsics, det, rules.localization, rules.apple_radius_m
+    """Detect and localise the apples in ``frame``; pure, picklable, CPU-bound."""
+    radius = config.perception.apple_radius_m
+    return [
+        Sighting(found.centre_camera_m, found.centre_base_m, found.score, radius)
+        for found in locate(
+            frame.rgb, frame.depth_m, frame.intrinsics, config.perception, config.camera.extrinsics
         )
-        if centre is None:
-            continue
-        base = to_base.apply(centre)
-        sightings.append(
-            Sighting(
-                centre_camera_m=(float(centre[0]), float(centre[1]), float(centre[2])),
-                centre_base_m=(float(base[0]), float(base[1]), float(base[2])),
-                score=det.score,
-                radius_m=rules.apple_radius_m,
-            )
-        )
-    return sightings
+    ]
 
 
 class PerceptionRunner:

@@ -20,6 +20,7 @@ from harvestd.logs import configure_logging
 COMMAND_MODULES = (
     "harvestd.cli.config_cmd",
     "harvestd.cli.kinematics_cmd",
+    "harvestd.cli.detect_cmd",
     "harvestd.cli.sim_cmd",
     "harvestd.cli.diagram_cmd",
     "harvestd.cli.report_cmd",

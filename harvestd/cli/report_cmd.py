@@ -89,9 +89,10 @@ def _trace(log: PickLog, args: argparse.Namespace) -> int:
     plots = _plots()
     if plots is None:
         return _fail("--trace needs matplotlib: pip install 'harvestd[plot]'")
-    out = plots.plot_trace(record, args.plot or f"{args.trace}.png")
+    out = args.plot or f"{args.trace}.png"
+    plots.plot_trace(record, out)
     if args.json:
-        print_json({"figure": str(out), "record": pick_to_dict(record, include_trace=False)})
+        print_json({"figure": out, "record": pick_to_dict(record, include_trace=False)})
     else:
         error = record.approach_error_m
         shown = "-" if error is None else f"{1000 * error:.1f} mm"

@@ -81,7 +81,8 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
     try:
         async with open_robot(config) as robot, PerceptionRunner(config) as locate:
             session = PickSession(config, robot, locate, log_writer=log_writer)
-            harvest = await session.harvest(picks)
+            async with session.supervised():
+                harvest = await session.harvest(picks)
     finally:
         if log_writer is not None:
             log_writer.close()
@@ -121,7 +122,7 @@ def format_summary(r: dict[str, Any]) -> str:
     rows = [
         ("law / seed", f"{r['law']} / {r['seed']}"),
         ("picks attempted", str(r["picks_attempted"])),
-        ("picked", f"{r['picked']} ({r['success_rate'] * 100:.1f}%)"),
+        ("picked", f"{r['picked']} ({(r['success_rate'] or 0.0) * 100:.1f}%)"),
         ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items())) or "-"),
         (
             "cycle mean / p95",

@@ -36,8 +36,9 @@ class ExtrinsicsConfig(Section):
 
 
 class RenderConfig(Section):
-    """The simulated camera's picture: foliage, background, lighting and the D435-like depth
-    errors (used only by ``kind: sim``). Distances in metres, base frame."""
+    """The simulated camera's picture (kind: sim only): foliage, background, light, depth errors.
+
+    Distances in metres, base frame. The depth errors follow a D435 (noise, holes)."""
 
     leaves: int = Field(
         180, ge=0, le=5000, description="free leaves scattered through the canopy volume"
@@ -45,8 +46,8 @@ class RenderConfig(Section):
     leaves_per_apple: int = Field(
         2, ge=0, le=20, description="extra leaves hung around each apple, some in front of it"
     )
-    leaf_length_min_m: float = Field(0.05, gt=0.0, le=0.5)
-    leaf_length_max_m: float = Field(0.09, gt=0.0, le=0.5)
+    leaf_length_min_m: float = Field(0.05, gt=0.0, le=0.5, description="shortest leaf blade")
+    leaf_length_max_m: float = Field(0.09, gt=0.0, le=0.5, description="longest leaf blade")
     branches: int = Field(5, ge=0, le=100, description="limbs across the canopy, plus a trunk")
     far_canopy_x_m: float = Field(
         2.4, ge=0.0, le=50.0, description="the next tree row, a textured wall at this x"

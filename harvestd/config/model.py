@@ -13,6 +13,7 @@ from harvestd.config.perception import PerceptionConfig
 from harvestd.config.pick import PickConfig
 from harvestd.config.planner import PlannerConfig
 from harvestd.config.sim import SimConfig
+from harvestd.config.supervisor import SupervisorConfig
 from harvestd.config.vision import VisionConfig
 
 
@@ -23,6 +24,7 @@ class HarvestdConfig(Section):
     control: ControlConfig = ControlConfig()
     pick: PickConfig = PickConfig()
     planner: PlannerConfig = PlannerConfig()
+    supervisor: SupervisorConfig = SupervisorConfig()
     camera: CameraConfig = CameraConfig()
     perception: PerceptionConfig = PerceptionConfig()
     vision: VisionConfig = VisionConfig()

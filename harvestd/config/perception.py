@@ -10,8 +10,10 @@ from harvestd.config.base import Section
 
 
 class ColourDetectorConfig(Section):
-    """The colour/shape detector. Redness is (R - G) / (R + G + 8) per pixel (-1..1); sizes are
-    fractions of the image's short side, so the same values work at 640x640 and 1280x720."""
+    """The colour/shape detector: red, round blobs; defaults tuned on real orchard images.
+
+    Redness is (R - G) / (R + G + 8) per pixel (-1..1); hue is signed degrees from red; sizes
+    are fractions of the image's short side, so one setting serves 640x640 and 1280x720."""
 
     seed_redness: float = Field(
         0.22, ge=-1.0, le=1.0, description="a blob must hold pixels at least this red"
@@ -59,4 +61,6 @@ class PerceptionConfig(Section):
     )
     min_score: float = Field(0.4, ge=0.0, le=1.0, description="detections scoring less are dropped")
     colour: ColourDetectorConfig = ColourDetectorConfig()
-    apple_radius_m: float = Field(0.04, gt=0.0, le=0.2, description="assumed for the correction")
+    apple_radius_m: float = Field(
+        0.04, gt=0.0, le=0.2, description="assumed apple radius: the surface-to-centre correction"
+    )

@@ -1,10 +1,11 @@
 """The default detector: red blobs that are round enough to be apples.
 
-Per pixel, redness ``(R - G) / (R + G + 8)`` (ripe skin is well above foliage, bark and sky);
-blobs grow by hysteresis from strongly red seeds over moderately red pixels, an opening strips
-twigs and thin edges, holes (highlights, stems) are filled, touching apples are split at the
-peaks of the distance transform (a watershed), and each piece is scored from its colour and
-its roundness. Sizes scale with the image's short side.
+Per pixel, redness ``(R - G) / (R + G + 8)`` and a signed hue (ripe skin is red to pink;
+foliage, bark and autumn leaves are greener or more orange); blobs grow by hysteresis from
+strongly red seeds over moderately red pixels, an opening strips twigs and thin edges, holes
+(highlights, stems) are filled, touching apples are split between the peaks of the distance
+transform where the blob narrows, and each piece is scored from its colour and its
+roundness. Sizes scale with the image's short side.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from harvestd.config.perception import ColourDetectorConfig
 from harvestd.perception.detection import BoolArray, Detection, Detector
 
 F32 = npt.NDArray[np.float32]
-Labels = npt.NDArray[np.int32]
+
+# Two lobes are two apples when the cut between them is shorter than this many radii of the
+# smaller lobe (touching discs at 1.6 radii apart meet along a chord of 1.2 radii).
+_NECK = 1.3
 
 
 class ColourDetector(Detector):
@@ -44,40 +48,53 @@ def redness(rgb: npt.NDArray[np.uint8]) -> F32:
 def hue_deg(rgb: npt.NDArray[np.uint8]) -> F32:
     """Signed hue of pixels whose red is the largest channel, degrees: 0 is pure red, > 0
     towards orange and yellow, < 0 towards pink and magenta; 180 where red is not largest."""
-    f = rgb.astype(np.float32)
-    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    r = rgb[..., 0].astype(np.float32)
+    g = rgb[..., 1].astype(np.float32)
+    b = rgb[..., 2].astype(np.float32)
     chroma = r - np.minimum(g, b)
-    out: F32 = np.full(r.shape, 180.0, dtype=np.float32)
     reddest = (r >= g) & (r >= b) & (chroma > 0)
-    out[reddest] = 60.0 * (g[reddest] - b[reddest]) / chroma[reddest]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out: F32 = np.where(reddest, np.float32(60.0) * (g - b) / chroma, np.float32(180.0))
     return out
 
 
 def apple_mask(rgb: npt.NDArray[np.uint8], config: ColourDetectorConfig) -> tuple[BoolArray, F32]:
-    """Pixels that belong to red blobs, and the (smoothed) redness map."""
+    """Pixels that belong to red blobs (holes filled), and the smoothed redness map."""
     short = min(rgb.shape[0], rgb.shape[1])
     red = redness(rgb)
     hue = hue_deg(rgb)
     sigma = config.smooth_frac * short
     if sigma >= 0.3:
-        red = ndimage.gaussian_filter(red, sigma)
-        hue = ndimage.gaussian_filter(hue, sigma)
-    bright = rgb.max(axis=2) >= config.min_brightness
+        red = ndimage.gaussian_filter(red, sigma, truncate=2.5)
+        hue = ndimage.gaussian_filter(hue, sigma, truncate=2.5)
+    top = np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+    bright = top >= config.min_brightness
     grow = (red > config.grow_redness) & bright
     grow &= (hue >= config.hue_min_deg) & (hue <= config.grow_hue_max_deg)
     seed = (red > config.seed_redness) & (hue >= config.hue_min_deg)
     seed &= hue <= config.seed_hue_max_deg
     radius = round(config.open_frac * short)
     if radius >= 1:
-        grow = ndimage.binary_opening(grow, structure=_disc(radius))
+        # A square opening (separable, so fast): strips twigs and edges thinner than it.
+        size = 2 * radius + 1
+        grow = ndimage.maximum_filter(ndimage.minimum_filter(grow, size=size), size=size)
     labels, count = ndimage.label(grow)
     if count == 0:
         return grow, red
     seeded = np.zeros(count + 1, dtype=np.bool_)
     seeded[labels[seed & grow]] = True
     seeded[0] = False
-    mask: BoolArray = ndimage.binary_fill_holes(seeded[labels])
-    return mask, red
+    return _fill_holes(seeded[labels]), red
+
+
+def _fill_holes(mask: BoolArray) -> BoolArray:
+    """``mask`` with every background region that does not touch the border filled in."""
+    outside, _count = ndimage.label(~mask)
+    edge = np.concatenate([outside[0], outside[-1], outside[:, 0], outside[:, -1]])
+    open_to_border = np.zeros(int(outside.max()) + 1, dtype=np.bool_)
+    open_to_border[edge] = True
+    filled: BoolArray = mask | ~open_to_border[outside]
+    return filled
 
 
 def detect_apples(
@@ -112,28 +129,69 @@ def _split(
     blob: BoolArray, split_ratio: float, min_side: float
 ) -> list[tuple[BoolArray, tuple[int, int]]]:
     """The blob as one piece per apple, each cropped to its own box with its offset (row,
-    column) in the blob's box."""
+    column) in the blob's box. Each apple is a peak of the distance transform (the centre of
+    the largest disc that fits). A blob whose largest disc is narrower than a quarter of the
+    smallest apple (a twig, a red leaf edge) yields nothing."""
     edt = ndimage.distance_transform_edt(np.pad(blob, 1))[1:-1, 1:-1]
     peak = float(edt.max())
-    if peak < min_side / 2.0:  # too small to hold two apples
-        return [(blob, (0, 0))]
+    if peak < min_side / 8.0:
+        return []
     size = 2 * max(round(0.6 * peak), 1) + 1
-    peaks = (edt == ndimage.maximum_filter(edt, size=size)) & (edt >= split_ratio * peak)
+    peaks = (edt == ndimage.maximum_filter(edt, size=size)) & (
+        edt >= max(split_ratio * peak, min_side / 8.0)
+    )
     markers, count = ndimage.label(peaks)
     if count < 2:
         return [(blob, (0, 0))]
-    depth = np.clip(peak - edt, 0, None) / peak * 1000.0
-    basins = ndimage.watershed_ift(depth.astype(np.uint16), markers.astype(np.int32))
+    # Each pixel goes to the disc it lies deepest in (the power diagram of the discs: for two
+    # touching apples the cut runs through the points where their outlines cross).
+    centres = np.array(ndimage.center_of_mass(peaks, markers, range(1, count + 1)))
+    radii = np.array(ndimage.maximum(edt, markers, range(1, count + 1)), dtype=np.float64)
+    rows, cols = np.nonzero(blob)
+    power = (
+        (rows[:, None] - centres[None, :, 0]) ** 2
+        + (cols[:, None] - centres[None, :, 1]) ** 2
+        - radii[None, :] ** 2
+    )
+    owner = np.argmin(power, axis=1)
+    # Keep a cut only where the blob narrows: two apples touch along a short chord, while the
+    # lobes of one partly hidden apple meet across a long one.
+    own = np.full(blob.shape, -1, dtype=np.int64)
+    own[rows, cols] = owner
+    group = list(range(count))
+    for a_side, b_side in ((own[:, :-1], own[:, 1:]), (own[:-1, :], own[1:, :])):
+        pair = (a_side >= 0) & (b_side >= 0) & (a_side != b_side)
+        ka, kb = a_side[pair], b_side[pair]
+        lo, hi = np.minimum(ka, kb), np.maximum(ka, kb)
+        keys, cuts = np.unique(lo * count + hi, return_counts=True)
+        for key, cut in zip(keys.tolist(), cuts.tolist(), strict=True):
+            k, m = divmod(key, count)
+            if cut >= _NECK * min(radii[k], radii[m]):
+                _join(group, k, m)
+    roots = np.array([_root(group, k) for k in range(count)])
+    owner = roots[owner]
     pieces = []
-    for label in range(1, count + 1):
-        part = (basins == label) & blob
-        rows = np.flatnonzero(part.any(axis=1))
-        cols = np.flatnonzero(part.any(axis=0))
-        if rows.size == 0:
-            continue
-        r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
-        pieces.append((part[r0:r1, c0:c1], (r0, c0)))
+    for k in np.unique(owner).tolist():
+        mine = owner == k
+        r, c = rows[mine], cols[mine]
+        r0, c0 = int(r.min()), int(c.min())
+        part = np.zeros((int(r.max()) - r0 + 1, int(c.max()) - c0 + 1), dtype=np.bool_)
+        part[r - r0, c - c0] = True
+        pieces.append((part, (r0, c0)))
     return pieces
+
+
+def _root(group: list[int], k: int) -> int:
+    while group[k] != k:
+        group[k] = group[group[k]]
+        k = group[k]
+    return k
+
+
+def _join(group: list[int], a: int, b: int) -> None:
+    ra, rb = _root(group, a), _root(group, b)
+    if ra != rb:
+        group[max(ra, rb)] = min(ra, rb)
 
 
 def _score(
@@ -156,9 +214,3 @@ def _score(
     roundness = min(max(1.0 - abs(fill - math.pi / 4.0) / 0.35, 0.0), 1.0)
     score = 0.45 * colour + 0.3 * roundness + 0.25 * aspect
     return Detection(x0, y0, x0 + w, y0 + h, round(score, 4), piece)
-
-
-def _disc(radius: int) -> BoolArray:
-    r = np.arange(-radius, radius + 1)
-    out: BoolArray = (r[:, None] ** 2 + r[None, :] ** 2) <= radius * radius
-    return out

@@ -51,35 +51,3 @@ class Detector(ABC):
     @abstractmethod
     def detect(self, rgb: npt.NDArray[np.uint8]) -> list[Detection]:
         """Apples in ``rgb``, best score first."""
-
-
-def iou(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
-    """Intersection over union of two (x0, y0, x1, y1) boxes."""
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
-def match(
-    predicted: list[tuple[float, float, float, float]],
-    truth: list[tuple[float, float, float, float]],
-    threshold: float = 0.5,
-) -> list[tuple[int, int]]:
-    """Greedy one-to-one matching, predictions in the given order (best first): pairs
-    (prediction index, truth index) with IoU >= ``threshold``."""
-    taken: set[int] = set()
-    pairs = []
-    for i, p in enumerate(predicted):
-        best, best_j = threshold, -1
-        for j, t in enumerate(truth):
-            if j in taken:
-                continue
-            overlap = iou(p, t)
-            if overlap >= best:
-                best, best_j = overlap, j
-        if best_j >= 0:
-            taken.add(best_j)
-            pairs.append((i, best_j))
-    return pairs

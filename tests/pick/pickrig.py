@@ -32,4 +32,5 @@ async def rig(config: HarvestdConfig, **session_kwargs: Any) -> AsyncIterator[Ri
     async with open_sim_robot(config) as robot, PerceptionRunner(config) as locate:
         events: list[Event] = []
         session = PickSession(config, robot, locate, on_event=events.append, **session_kwargs)
-        yield Rig(robot, session, events)
+        async with session.supervised():
+            yield Rig(robot, session, events)

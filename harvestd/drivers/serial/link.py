@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -80,6 +81,15 @@ class RingEntry:
 State = Literal["closed", "connecting", "up", "lost"]
 
 
+class _Transport(serial_asyncio_fast.SerialTransport):
+    """The library's transport, but a failed write (a hung-up port) is reported to the
+    protocol as a lost connection only: the link logs the loss itself, once, with its frames,
+    instead of the loop's exception handler printing a traceback on every unplug."""
+
+    def _fatal_error(self, exc: BaseException, message: str = "") -> None:
+        self._abort(exc)
+
+
 class _Wire(asyncio.Protocol):
     def __init__(self, link: SerialLink, closed: asyncio.Future[None]) -> None:
         self._link = link
@@ -130,6 +140,7 @@ class SerialLink:
         self._wake = asyncio.Event()
         self._reopen = False
         self._last_tx_s = 0.0
+        self._up_since = 0.0
         self._stream_seq: int | None = None
         self._sample_handlers: list[SampleHandler] = []
         self._restore_hooks: list[RestoreHook] = []
@@ -238,6 +249,7 @@ class SerialLink:
             for message in hook():
                 await self._exchange(message, wire.Ack, attempts, connecting=True)
         self._state = "up"
+        self._up_since = asyncio.get_running_loop().time()
         self.stats.connects += 1
         self._reason = "up"
         self._up_event.set()
@@ -275,12 +287,16 @@ class SerialLink:
         closed: asyncio.Future[None] = loop.create_future()
         protocol = _Wire(self, closed)
         try:
-            transport, _ = await serial_asyncio_fast.create_serial_connection(
-                loop, lambda: protocol, self.port.path, baudrate=self.port.baud, exclusive=True
+            # Opened in the executor: a USB port's open can block for milliseconds.
+            port = await loop.run_in_executor(
+                None,
+                functools.partial(
+                    serial.serial_for_url, self.port.path, baudrate=self.port.baud, exclusive=True
+                ),
             )
         except (OSError, serial.SerialException, ValueError) as exc:
             raise LinkLost(f"{self.name}: cannot open {self.port.path}: {exc}") from None
-        self._transport = transport
+        self._transport = _Transport(loop, protocol, port)
         self._protocol = protocol
 
     async def _wait_ready(self) -> None:
@@ -319,16 +335,21 @@ class SerialLink:
         self._wake.set()
 
     async def _supervise(self) -> None:
+        loop = asyncio.get_running_loop()
         delay = self.config.backoff_initial_s
         while True:
             await self._wake.wait()
             self._wake.clear()
+            if loop.time() - self._up_since >= self.config.backoff_max_s:
+                delay = self.config.backoff_initial_s
+            else:  # a link that drops again at once backs off too, not only a failed connect
+                await asyncio.sleep(delay)
+                delay = min(delay * self.config.backoff_factor, self.config.backoff_max_s)
             while self._state == "lost":
                 reopen = self._reopen
                 self._state = "connecting"
                 try:
                     await self._connect(reopen=reopen)
-                    delay = self.config.backoff_initial_s
                 except DriverError as exc:
                     await self._close_transport()
                     self._state = "lost"

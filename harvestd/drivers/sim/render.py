@@ -2,8 +2,9 @@
 
 Layers, nearest wins per pixel (a z-buffer in optical-frame depth, metres, 0 = nothing):
 background (sky, the ground plane, the next tree row as a textured wall), branches (tapered
-capsules), leaves (pointed ellipses at depths in front of and among the apples), and the apples
-(ray-traced spheres: Lambert shading, a specular highlight, a ground-colour patch and streaks).
+capsules), leaves (pointed ellipses at depths in front of and among the apples), and the
+apples (ray-traced spheres: Lambert shading, a specular highlight, a ground-colour patch and
+blush stripes).
 The first three are static: they are built once per scene and cached. Apples are traced only
 inside their bounding boxes, and the whole clean picture is reused while no apple moved.
 
@@ -47,6 +48,7 @@ _SUN = np.array([-0.35, -0.75, -0.55]) / np.linalg.norm([-0.35, -0.75, -0.55])
 _NOISE_PAD = 97  # noise banks are this much larger than the frame; windows start at random
 _EDGE_REL = 0.04  # a depth step larger than this fraction of the nearer depth is an edge
 _APPLE_GROUND_RGB = np.array([205.0, 185.0, 85.0])  # the yellow-green under the blush
+_APPLE_BLUSH_RGB = np.array([165.0, 28.0, 36.0])  # the red of the stripes
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +111,7 @@ class _Look:
 
     ground_dir: F64  # unit vector: where the yellow-green patch faces
     ground_amount: float
+    blush_amount: float
     streak_hz: float
     streak_phase: float
 
@@ -275,14 +278,15 @@ class Renderer:
         g = look.ground_dir
         ground = np.clip((nx * g[0] + ny * g[1] + nz * g[2] - 0.1) * 1.6, 0.0, 1.0)
         ground *= look.ground_amount
-        streak = 1.0 + 0.05 * np.sin(look.streak_hz * np.arctan2(nx, ny) + look.streak_phase)
+        # Blush stripes running from stalk to calyx, darker and redder than the base colour.
+        stripes = np.sin(look.streak_hz * np.arctan2(nx, ny) + look.streak_phase)
+        blush = look.blush_amount * np.clip(0.5 + 0.8 * stripes, 0.0, 1.0) * (1.0 - ground)
         base = np.asarray(apple.colour_rgb, dtype=np.float64)
+        skin = base * (1.0 - ground[..., None]) + _APPLE_GROUND_RGB * ground[..., None]
+        skin = skin * (1.0 - blush[..., None]) + _APPLE_BLUSH_RGB * blush[..., None]
         ambient = self._cfg.ambient
-        light = (ambient + (1.0 - ambient) * lambert) * streak * (1.0 + 0.05 * grain)
-        rgb = (base * (1.0 - ground[..., None]) + _APPLE_GROUND_RGB * ground[..., None]) * light[
-            ..., None
-        ]
-        rgb += 150.0 * spec[..., None]
+        light = (ambient + (1.0 - ambient) * lambert) * (1.0 + 0.05 * grain)
+        rgb = skin * light[..., None] + 150.0 * spec[..., None]
         out: U8 = np.clip(rgb, 0.0, 255.0).astype(np.uint8)
         return out
 
@@ -293,7 +297,8 @@ class Renderer:
             d = rng.standard_normal(3)
             look = _Look(
                 ground_dir=d / np.linalg.norm(d),
-                ground_amount=float(rng.uniform(0.2, 0.7)),
+                ground_amount=float(rng.uniform(0.1, 0.45)),
+                blush_amount=float(rng.uniform(0.2, 0.6)),
                 streak_hz=float(rng.integers(5, 11)),
                 streak_phase=float(rng.uniform(0.0, 2.0 * math.pi)),
             )

@@ -137,7 +137,8 @@ class ServoAxis:
             joints.extend([self.joint_rad] * n)
             return
         rad_per_pulse = self.rad_per_pulse
-        inv_lag = 1.0 / self.lag_s
+        # The step moves the shaft after the error is taken: tau + dt leaves a lag of v * tau.
+        inv_lag = 1.0 / (self.lag_s + dt)
         two_a = 2.0 * self.accel_limit
         dv_max = self.accel_limit * dt
         vmax = self.speed_limit
@@ -152,6 +153,9 @@ class ServoAxis:
         generated, counted, received = self.generated, self.counted, self.received
         shaft, vel, joint = self.shaft_rad, self.shaft_rad_s, self.joint_rad
         sqrt = math.sqrt
+        # Below this error the linear chase is the binding limit (no sqrt, no min needed).
+        linear_up_to = min(vmax / inv_lag, two_a / (inv_lag * inv_lag))
+        add_rate, add_vel, add_joint = rates.append, shaft_vels.append, joints.append
         for _ in range(n):
             if position_mode:
                 rate = self._ramp(generated, dt)
@@ -179,7 +183,10 @@ class ServoAxis:
             error = received * rad_per_pulse - shaft
             if error != 0.0 or vel != 0.0:
                 magnitude = abs(error)
-                wanted = min(magnitude * inv_lag, sqrt(two_a * magnitude), vmax)
+                if magnitude <= linear_up_to:
+                    wanted = magnitude * inv_lag
+                else:
+                    wanted = min(magnitude * inv_lag, sqrt(two_a * magnitude), vmax)
                 if error < 0.0:
                     wanted = -wanted
                 dv = wanted - vel
@@ -198,9 +205,9 @@ class ServoAxis:
                     joint = side - hb
                 elif joint - side > hb:
                     joint = side + hb
-            rates.append(rate)
-            shaft_vels.append(vel)
-            joints.append(joint)
+            add_rate(rate)
+            add_vel(vel)
+            add_joint(joint)
         self.pulse_hz = rate
         self._phase = phase
         self.generated, self.counted, self.received = generated, counted, received

@@ -143,9 +143,20 @@ class VacuumPlant:
             else:
                 target = sealed_level * seal.quality
             p += (target - p) * (rise if target > p else fall)
-            if not self.on and p < 1e-6:
+            if not self.on and p < 1e-3:  # the sensor cannot tell this from ambient
                 p = 0.0
-            if seal is None and (not running or p < 0.5 * cfg.open_kpa):
+            if seal is None and (not candidates or not running or p < 0.5 * cfg.open_kpa):
+                out.append(p)
+                continue
+            if seal is not None and seal.detached:
+                # Held: only the slip and the release matter; the mouth only for the release.
+                seal.slip_hazard += slip_rate * dt
+                if seal.slip_hazard >= seal.slip_threshold:
+                    self._drop(t, seal, "slip", self._mouth_at(pans[i], tilts[i], carriage[i]))
+                elif p < cfg.hold_min_kpa:
+                    mouth = self._mouth_at(pans[i], tilts[i], carriage[i])
+                    home = math.dist(mouth, self.home_mouth) <= cfg.home_radius_m
+                    self._drop(t, seal, "harvested" if home else "dropped", mouth)
                 out.append(p)
                 continue
             pan, tilt = pans[i], tilts[i]
@@ -154,21 +165,21 @@ class VacuumPlant:
             mouth = (d3 * axis[0] + carriage[i], d3 * axis[1] + d2, d3 * axis[2] + d1)
             if seal is None:
                 self._try_seal(t, mouth, axis, candidates, position_of)
-            elif not seal.detached:
-                self._on_tree(t, dt, p, seal, mouth, position_of)
             else:
-                seal.slip_hazard += slip_rate * dt
-                if seal.slip_hazard >= seal.slip_threshold:
-                    self._drop(t, seal, "slip", mouth)
-                elif p < cfg.hold_min_kpa:
-                    home = self.home_mouth
-                    gap = math.dist(mouth, home)
-                    self._drop(
-                        t, seal, "harvested" if gap <= cfg.home_radius_m else "dropped", mouth
-                    )
+                self._on_tree(t, dt, p, seal, mouth, position_of)
             out.append(p)
         self.pressure_kpa = p
         return out
+
+    def _mouth_at(self, pan: float, tilt: float, carriage_m: float) -> XYZ:
+        """The tube mouth for these joints (eq. 1), metres."""
+        links = self.links
+        cp = math.cos(pan)
+        return (
+            links.d3_m * math.cos(tilt) * cp + carriage_m,
+            links.d3_m * math.sin(pan) + links.d2_m,
+            -links.d3_m * math.sin(tilt) * cp + links.d1_m,
+        )
 
     def _try_seal(
         self,

@@ -363,6 +363,13 @@ class World:
                 apple.centre_m = np.array(self.apple_position(apple, now))
         self._scene_k = self._k
 
+    def replace_apples(self, apples: list[Apple]) -> None:
+        """Hang exactly these apples on the tree (tests and benchmarks set up scenes)."""
+        self.vacuum.seal = None
+        self._scene = Scene(list(apples))
+        self._scene_k = -1
+        self._candidate_cache = None
+
     def next_tree(self) -> Scene:
         """The platform moves on: a new seeded tree section. An apple held in the tube stays."""
         seal = self.vacuum.seal

@@ -1,0 +1,127 @@
+"""The ``serial`` backend: the robot on its two boards, brought up as one transaction.
+
+``open_serial_robot(config)`` opens the counter board's link, then the pulse board's (the Uno
+waits out its reset-on-open), then every device in the ``Robot`` order, all on one
+``AsyncExitStack``: if anything fails, what is already open is closed in reverse, and a
+refused port (``WrongDevice``) has been sent nothing but HELLO.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from contextlib import AsyncExitStack, asynccontextmanager
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers import wire
+from harvestd.drivers.interfaces import Camera
+from harvestd.drivers.robot import Robot, open_devices
+from harvestd.drivers.serial.boards import (
+    PulseBoardInputs,
+    SerialCounter,
+    SerialPrismatic,
+    SerialServos,
+    SerialVacuum,
+)
+from harvestd.drivers.serial.link import SerialLink
+
+if TYPE_CHECKING:
+    from harvestd.drivers.sim.world import World
+
+
+@dataclass(frozen=True, slots=True)
+class Links:
+    """The host ends of the two boards' ports."""
+
+    pulse: SerialLink
+    counter: SerialLink
+
+
+def make_links(
+    config: HarvestdConfig, pulse_path: str | None = None, counter_path: str | None = None
+) -> Links:
+    """The two links, not yet open; ``*_path`` overrides the YAML's port path."""
+    drivers = config.drivers
+    configure = wire.Configure(
+        watchdog_ms=drivers.link.watchdog_ms,
+        vacuum_safe_on=int(config.pick.vacuum.safe_state == "on"),
+        valve_null_mv=round(config.arm.prismatic.pi.null_v * 1000.0),
+    )
+    pulse_port = drivers.pulse_board
+    counter_port = drivers.counter_board
+    if pulse_path is not None:
+        pulse_port = pulse_port.model_copy(update={"path": pulse_path})
+    if counter_path is not None:
+        counter_port = counter_port.model_copy(update={"path": counter_path})
+    return Links(
+        pulse=SerialLink("pulse board", pulse_port, drivers.link, wire.BoardKind.PULSE, configure),
+        counter=SerialLink(
+            "counter board", counter_port, drivers.link, wire.BoardKind.COUNTER, configure
+        ),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class SerialDevices:
+    servos: SerialServos
+    counter: SerialCounter
+    prismatic: SerialPrismatic
+    vacuum: SerialVacuum
+
+
+def make_devices(config: HarvestdConfig, links: Links) -> SerialDevices:
+    """The devices on the links (not yet open)."""
+    drivers = config.drivers
+    counter = SerialCounter(links.counter, drivers.counter_board.stream_hz)
+    inputs = PulseBoardInputs(links.pulse, drivers.pulse_board.stream_hz)
+    if drivers.pulse_board.stream_hz > 0:
+        links.pulse.on_restore(lambda: [wire.Stream(round(1e6 / drivers.pulse_board.stream_hz))])
+    return SerialDevices(
+        servos=SerialServos(links.pulse, config, counter),
+        counter=counter,
+        prismatic=SerialPrismatic(inputs, config),
+        vacuum=SerialVacuum(inputs, config),
+    )
+
+
+def make_camera(config: HarvestdConfig, sim_world: World | None = None) -> Camera:
+    """``camera.kind``: the RealSense, or the simulated camera on ``sim_world`` (by default a
+    world of its own: a bench without a camera, whose tree does not see the real arm)."""
+    if config.camera.kind == "realsense":
+        from harvestd.drivers.realsense import RealSenseCamera
+
+        return RealSenseCamera(config)
+    from harvestd.drivers.sim.camera import SimCamera
+    from harvestd.drivers.sim.world import World
+
+    if sim_world is None:
+        sim_world = World(config, start_s=asyncio.get_running_loop().time())
+    return SimCamera(sim_world, config)
+
+
+async def open_links(stack: AsyncExitStack, links: Links) -> None:
+    """Open both links on ``stack``, the counter board first (it answers at once, while the
+    Uno boots for about 2 s); they close in reverse when the stack unwinds."""
+    for link in (links.counter, links.pulse):
+        stack.push_async_callback(link.close)
+        await link.open()
+
+
+@asynccontextmanager
+async def open_serial_robot(config: HarvestdConfig) -> AsyncIterator[Robot]:
+    """The robot on the boards named in ``drivers``, every device open; closed on exit."""
+    async with AsyncExitStack() as stack:
+        links = make_links(config)
+        devices = make_devices(config, links)
+        await open_links(stack, links)
+        robot = Robot(
+            servos=devices.servos,
+            counter=devices.counter,
+            prismatic=devices.prismatic,
+            vacuum=devices.vacuum,
+            camera=make_camera(config),
+        )
+        await open_devices(stack, robot)
+        yield robot
