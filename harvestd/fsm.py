@@ -352,6 +352,7 @@ class PickSession:
         """From faulted or stopped back to idle; the arm must be homed again before it picks."""
         if self.state not in ("faulted", "stopped"):
             raise HarvestdError(f"reset only from faulted or stopped, not {self.state}")
+        self._hold_at = None  # the arm is homed again before it moves; so is the carriage
         if self.supervisor is not None:
             cause = await self.supervisor.check()
             if cause is not None:
@@ -382,13 +383,31 @@ class PickSession:
         await self.robot.vacuum.set(self.config.pick.vacuum.safe_state == "on")
         self._hold_at = None
         if not self._counter_zeroed:
+            # Pan and tilt have no absolute reference: where they are now is home. The
+            # carriage does: send it home and wait until it is there.
             await self.feedback.zero_at_home()
-            await self.robot.prismatic.set_target(self.config.arm.home.prismatic_m)
             self._counter_zeroed = True
+            await self._carriage_home()
             return
         await move_to(self.config, self.robot, self.feedback, self._home_point())
         if self.feedback.has_transducer:
             self._hold_at = await self.feedback.carriage()
+
+    async def _carriage_home(self) -> None:
+        target = self.config.arm.home.prismatic_m
+        await self.robot.prismatic.set_target(target)
+        self.feedback.carriage_setpoint_m = target
+        if not self.feedback.has_transducer:
+            await asyncio.sleep(self.config.control.prismatic_timeout_s)
+            return
+        loop = asyncio.get_running_loop()
+        give_up = loop.time() + self.config.control.prismatic_timeout_s
+        tolerance = 3 * self.config.control.prismatic_tolerance_m
+        while abs((position := await self.feedback.carriage()) - target) > tolerance:
+            if loop.time() > give_up:
+                raise MotionFault("carriage_stalled", f"carriage at {position:.3f} m, not home")
+            await asyncio.sleep(self.config.control.period_s)
+        self._hold_at = position
 
     def _home_point(self) -> Point:
         home = self.config.arm.home

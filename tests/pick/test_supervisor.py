@@ -1,0 +1,105 @@
+"""The supervisor trips on what the state machine alone cannot see, in every state."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from harvestd import clock
+from harvestd.errors import HarvestdError
+from tests.pick.pickrig import config_from, rig
+
+
+def _idle_fault(fault: dict[str, object]) -> tuple[str, str | None, str, bool, float, str]:
+    config = config_from()
+
+    async def main() -> tuple[str, str | None, str, bool, float, str]:
+        async with rig(config) as r:
+            await r.session.home()
+            await asyncio.sleep(1.5)  # let the carriage settle at home
+            world = r.robot.world
+            world.faults.inject(**fault)
+            await asyncio.sleep(3.0)
+            last = world.trace[-1]
+            record = r.session.records[-1] if r.session.records else None
+            with pytest.raises(HarvestdError, match="cannot reset: the fault persists"):
+                await r.session.reset()
+            world.faults.clear(str(fault["name"]))
+            await asyncio.sleep(0.2)
+            await r.session.reset()
+            return (
+                r.session.fault_reason or "",
+                record.fault if record else None,
+                r.session.state,
+                last.vacuum_on,
+                abs(last.pan_pulse_hz) + abs(last.tilt_pulse_hz),
+                "reset ok",
+            )
+
+    return clock.run(main(), realtime=False)
+
+
+def test_link_loss_while_idle_faults_with_a_record_and_recovers_after_reset() -> None:
+    reason, record_fault, state, vacuum_on, pulses, _ = _idle_fault(
+        {"name": "link-loss", "board": "counter"}
+    )
+    assert state == "idle"  # after the reset
+    assert record_fault is not None
+    assert record_fault.startswith("supervisor: link: counter: LinkLost")
+    assert not vacuum_on
+    assert pulses == 0.0
+    assert reason == ""
+
+
+def test_air_loss_while_holding_is_carriage_drift_and_homing_shows_it_persists() -> None:
+    # Home with the carriage out on its stroke, where losing air lets it drift.
+    config = config_from("arm:\n  home:\n    prismatic_m: 0.3\n")
+
+    async def main() -> tuple[str | None, bool, str, str]:
+        from harvestd.fsm import Fault
+
+        async with rig(config) as r:
+            await r.session.home()
+            world = r.robot.world
+            world.faults.inject("air-loss")
+            await asyncio.sleep(3.0)
+            record = r.session.records[-1]
+            vacuum_on = world.trace[-1].vacuum_on
+            await r.session.reset()  # the drift itself is gone once the arm is re-homed...
+            with pytest.raises(Fault) as info:
+                await r.session.home()  # ...but without air the carriage cannot get home
+            world.faults.clear("air-loss")
+            await r.session.reset()
+            await r.session.home()
+            return record.fault, vacuum_on, info.value.reason, r.session.state
+
+    record_fault, vacuum_on, homing_fault, state = clock.run(main(), realtime=False)
+    assert record_fault is not None
+    assert record_fault.startswith("supervisor: carriage_drift:")
+    assert not vacuum_on
+    assert homing_fault.startswith("carriage_stalled")
+    assert state == "idle"
+
+
+def test_supervisor_trip_during_a_motion_names_the_fault_in_the_pick_record() -> None:
+    config = config_from()
+
+    async def main() -> tuple[str, str | None, str]:
+        from harvestd.fsm import Fault
+        from tests.pick.test_harvest import _approach_point
+
+        async with rig(config) as r:
+            await r.session.home()
+            task = asyncio.create_task(r.session.pick_at(_approach_point()), name="test-pick")
+            await asyncio.sleep(0.3)
+            r.robot.world.faults.inject("link-loss", board="counter")
+            with pytest.raises(Fault):
+                await task
+            record = r.session.records[-1]
+            return record.outcome, record.fault, r.session.state
+
+    outcome, fault, state = clock.run(main(), realtime=False)
+    assert (outcome, state) == ("fault", "faulted")
+    assert fault is not None
+    assert "LinkLost" in fault
