@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
+from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import Camera, Frame, Intrinsics
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
@@ -68,9 +69,16 @@ class SimCamera(Camera):
         if self._world.faults.active("camera-timeout"):
             await asyncio.sleep(self._timeout_s)
             raise DeviceTimeout(f"camera: no frame within {self._timeout_s:.3f} s")
-        now = asyncio.get_running_loop().time()
+        loop = asyncio.get_running_loop()
+        now = loop.time()
         self._world.advance_to(now)
-        rendering = self._renderer.render(self._world.scene)
+        if clock.is_virtual(loop):
+            rendering = self._renderer.render(self._world.scene)  # deterministic, charged no time
+        else:
+            # On the wall clock a render (up to ~0.6 s for a new scene) must not stall the loop:
+            # the boards' watchdogs and the control loop keep running meanwhile, as they would
+            # beside a real camera's SDK thread.
+            rendering = await asyncio.to_thread(self._renderer.render, self._world.scene)
         self.last_rendering = rendering
         return Frame(
             rgb=rendering.rgb,
