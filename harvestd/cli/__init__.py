@@ -12,8 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from harvestd.cli.common import EXIT_USAGE, Command
-from harvestd.errors import ConfigError
+from harvestd.cli.common import EXIT_FAULT, EXIT_USAGE, Command
+from harvestd.errors import ConfigError, DriverError
 from harvestd.logs import configure_logging
 
 # Modules that add subcommands, in --help order.
@@ -24,6 +24,8 @@ COMMAND_MODULES = (
     "harvestd.cli.sim_cmd",
     "harvestd.cli.diagram_cmd",
     "harvestd.cli.report_cmd",
+    "harvestd.cli.daemon_cmd",
+    "harvestd.cli.client_cmd",
 )
 
 
@@ -63,6 +65,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for line in exc.errors:
             print(line, file=sys.stderr)
         return EXIT_USAGE
+    except DriverError as exc:
+        # A device that could not be brought up or failed outside a pick: nothing was left
+        # moving (the robot's devices close into their safe state), the work ended.
+        print(f"harvestd: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAULT
     except KeyboardInterrupt:
         return 130
 

@@ -81,3 +81,48 @@ def test_a_bad_config_moves_nothing_and_exits_2(tmp_path: Path) -> None:
     done = _run("ik", "0.8", "0.1", "0.1", "--config", str(bad))
     assert done.returncode == 2
     assert "arm.d3_m" in done.stderr
+
+
+def test_sim_json_summary_has_the_documented_keys() -> None:
+    done = _run("sim", "--picks", "3", "--seed", "2", "--json")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    for key in (
+        "picks_attempted",
+        "picked",
+        "success_rate",
+        "cycle_s",
+        "approach_error_mm",
+        "phases_s",
+        "faults",
+        "seed",
+        "law",
+        "sim_time_s",
+        "wall_time_s",
+    ):
+        assert key in summary
+    assert summary["picks_attempted"] == 3
+    assert summary["seed"] == 2
+    assert set(summary["phases_s"]) == {"detect", "plan", "approach", "detach", "return", "release"}
+    assert summary["sim_time_s"] > summary["picks_attempted"] * 1.0  # each pick takes seconds
+
+
+def test_sim_with_a_link_lost_from_the_start_exits_4_and_names_it() -> None:
+    done = _run("sim", "--picks", "2", "--fault", "link-loss", "--json")
+    assert done.returncode == 4
+    assert "LinkLost" in done.stderr  # the bring-up fails: nothing was driven
+    assert done.stdout == ""
+
+
+def test_sim_with_a_camera_timeout_faults_and_exits_4() -> None:
+    done = _run("sim", "--picks", "2", "--fault", "camera-timeout", "--json")
+    assert done.returncode == 4
+    summary = json.loads(done.stdout)
+    assert summary["final_state"] == "faulted"
+    assert any("DeviceTimeout" in f for f in summary["faults"])
+
+
+def test_sim_unknown_fault_is_a_usage_error() -> None:
+    done = _run("sim", "--fault", "gremlins")
+    assert done.returncode == 2
+    assert "sim.faults" in done.stderr

@@ -1,0 +1,284 @@
+"""``harvestd pick | status | home | stop | estop | reset``: clients of the running daemon.
+
+Each sends one request over the control socket and prints the reply; ``pick``, ``home`` and
+``reset`` also print the state and phase events as they happen. Exit codes: 0 done; 2 bad
+usage, or the daemon is busy with another motion; 3 target unreachable (nothing moved); 4 a fault
+or a stop ended the work, or the robot is not ready for it (faulted, stopped, stopping); 5 no
+daemon on the socket.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, TextIO
+
+from harvestd import clock
+from harvestd.api import (
+    ApiError,
+    ControlClient,
+    DaemonUnreachable,
+    ErrorCode,
+    EstopRequest,
+    HomeRequest,
+    PickRequest,
+    Request,
+    ResetRequest,
+    StatusRequest,
+    StopRequest,
+)
+from harvestd.cli.common import (
+    EXIT_FAULT,
+    EXIT_NO_DAEMON,
+    EXIT_OK,
+    EXIT_UNREACHABLE,
+    EXIT_USAGE,
+    add_config_option,
+    add_json_option,
+    config_from,
+    print_json,
+)
+from harvestd.config.daemon import socket_path
+
+EXIT_BY_CODE: Mapping[ErrorCode, int] = {
+    ErrorCode.BAD_REQUEST: EXIT_USAGE,
+    ErrorCode.TOO_LARGE: EXIT_USAGE,
+    ErrorCode.UNKNOWN_REQUEST: EXIT_USAGE,
+    ErrorCode.BUSY: EXIT_USAGE,
+    ErrorCode.UNREACHABLE: EXIT_UNREACHABLE,
+    ErrorCode.FAULT: EXIT_FAULT,
+    ErrorCode.STOPPED: EXIT_FAULT,
+    ErrorCode.NOT_READY: EXIT_FAULT,
+    ErrorCode.INTERNAL: EXIT_FAULT,
+}
+
+Printer = Callable[[dict[str, Any]], str]
+
+
+def register(sub: Any) -> None:
+    pick = _add(
+        sub,
+        "pick",
+        "pick one apple, or what the camera sees",
+        "Without --at: detect, then pick every reachable apple in view, in the planner's order "
+        "(exit 3 if apples are in view but none is reachable). With --at: the apple whose tube-"
+        "mouth target is X Y Z, base frame, metres (x forward, y left, z up). Prints the phases "
+        "as they happen, then each attempt's record. The pick goes on if this command is "
+        "interrupted: harvestd stop stops it.",
+    )
+    pick.add_argument(
+        "--at", nargs=3, type=float, metavar=("X", "Y", "Z"), help="target, base frame, metres"
+    )
+    _add(sub, "status", "the daemon's state, joints, counters and last record", None)
+    _add(sub, "home", "bring the arm home", "Drive the arm home (from idle or stopped).")
+    _add(
+        sub,
+        "stop",
+        "stop the current motion safely",
+        "Stop the motion at once, servos at zero, carriage holding, vacuum in its safe state; "
+        "the state becomes stopped (harvestd reset or home to go on). Nothing moving: no-op.",
+    )
+    estop = _add(
+        sub,
+        "estop",
+        "e-stop: cancel any motion, make safe, fault",
+        "Cancel the motion at once, make the robot safe and enter faulted, whatever runs; "
+        "works while another request is running. harvestd reset to go on.",
+    )
+    estop.add_argument("--reason", metavar="TEXT", help="recorded with the fault (200 chars)")
+    _add(
+        sub,
+        "reset",
+        "from faulted or stopped back to idle, and home",
+        "Clear a fault or a stop, then home the arm; in idle and homed it does nothing.",
+    )
+
+
+def _add(sub: Any, name: str, help: str, description: str | None) -> argparse.ArgumentParser:
+    p: argparse.ArgumentParser = sub.add_parser(name, help=help, description=description or help)
+    p.add_argument(
+        "--socket",
+        metavar="PATH",
+        help="the daemon's control socket (default: daemon.socket_path of --config, else "
+        "$RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock)",
+    )
+    add_config_option(p)
+    add_json_option(p)
+    p.set_defaults(func=_client)
+    return p
+
+
+def _request(args: argparse.Namespace) -> Request:
+    command = args.command
+    if command == "pick":
+        return PickRequest(at=tuple(args.at) if args.at is not None else None)
+    if command == "home":
+        return HomeRequest()
+    if command == "stop":
+        return StopRequest()
+    if command == "estop":
+        return EstopRequest(reason=args.reason[:200] if args.reason else None)
+    if command == "reset":
+        return ResetRequest()
+    return StatusRequest()
+
+
+def _client(args: argparse.Namespace) -> int:
+    path = Path(args.socket) if args.socket else socket_path(config_from(args).daemon)
+    try:
+        request = _request(args)
+    except ValueError as exc:  # pydantic: --at outside +-10 m
+        print(f"harvestd {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return clock.run(_talk(path, request, args.json), realtime=True)
+
+
+async def _talk(path: Path, request: Request, as_json: bool) -> int:
+    progress = None if as_json or not request.streams_events else Progress(sys.stdout)
+    try:
+        async with await ControlClient.connect(path) as client:
+            reply = await client.request(request, on_event=progress)
+    except DaemonUnreachable as exc:
+        message = str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}"
+        return _fail(request, "no_daemon", message, EXIT_NO_DAEMON, as_json)
+    except ApiError as exc:
+        return _fail(request, str(exc.code), exc.message, EXIT_BY_CODE[exc.code], as_json)
+    if as_json:
+        print_json({"ok": True, **reply})
+    else:
+        print(PRINTERS[request.request](reply))
+    if request.request == "pick" and not reply.get("records") and reply.get("rejected"):
+        return EXIT_UNREACHABLE
+    return EXIT_OK
+
+
+def _fail(request: Request, code: str, message: str, exit_code: int, as_json: bool) -> int:
+    if as_json:
+        print_json({"ok": False, "error": {"code": code, "message": message}})
+    print(f"harvestd {request.request}: {code}: {message}", file=sys.stderr)
+    return exit_code
+
+
+class Progress:
+    """Prints one line per state, phase or record event: seconds since the request, what."""
+
+    def __init__(self, out: TextIO) -> None:
+        self._out = out
+        self._t0 = time.monotonic()
+        self._started: dict[str, float] = {}
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        now = time.monotonic() - self._t0
+        kind = event.get("event")
+        if kind == "state":
+            line = f"state {event.get('state')}"
+            if event.get("state") == "faulted" and event.get("fault"):
+                line += f": {event['fault']}"
+        elif kind == "phase":
+            phase = str(event.get("phase"))
+            if event.get("status") == "start":
+                self._started[phase] = now
+                line = f"{phase} ..."
+            else:
+                line = f"{phase} done in {now - self._started.get(phase, now):.2f} s"
+        elif kind == "record":
+            line = f"record {event.get('pick_id')}: {event.get('outcome')}"
+        else:
+            return
+        print(f"{now:6.2f} s  {line}", file=self._out, flush=True)
+
+
+def _mm(value: Any) -> str:
+    return "-" if value is None else f"{1000.0 * float(value):.1f} mm"
+
+
+def _record_line(r: Mapping[str, Any]) -> str:
+    target = r.get("target_base_m")
+    where = "-" if target is None else "(" + ", ".join(f"{v:.3f}" for v in target) + ") m"
+    line = (
+        f"pick {r['pick_id']}: {r['outcome']}   target {where}   "
+        f"approach error {_mm(r.get('approach_error_m'))}   cycle {r['cycle_s']:.2f} s"
+    )
+    if r.get("fault"):
+        line += f"\n  {r['fault']}"
+    return line
+
+
+def _print_pick(reply: dict[str, Any]) -> str:
+    records = reply.get("records", [])
+    lines = [_record_line(r) for r in records]
+    rejected = reply.get("rejected", [])
+    if rejected:
+        lines.append(f"{len(rejected)} apple(s) in view left out:")
+        lines += [f"  {r['reason']}" for r in rejected]
+    if not records and not rejected:
+        lines.append("no apple in view")
+    lines.append(f"state {reply.get('state')}")
+    return "\n".join(lines)
+
+
+def _print_status(r: dict[str, Any]) -> str:
+    state = r["state"] + (" (homed)" if r.get("homed") else " (not homed)")
+    joints = r.get("joints")
+    counts = r["counts"]
+    outcomes = ", ".join(f"{k} {v}" for k, v in counts["outcomes"].items() if v) or "-"
+    feedback = r["feedback"]
+    errors = ", ".join(f"{k} {v}" for k, v in r["socket_errors"].items() if v) or "none"
+    watchdog = r["watchdog"]
+    last = r.get("last_record")
+    rows = [
+        ("harvestd", f"pid {r['pid']}, up {r['uptime_s']:.1f} s, session {r['session_id']}"),
+        ("state", state + ("; stopping" if r.get("stopping") else "")),
+        ("fault", r.get("fault") or "-"),
+        ("busy", r.get("busy") or "-"),
+        (
+            "joints",
+            "-"
+            if joints is None
+            else f"pan {joints['pan_deg']:.2f} deg, tilt {joints['tilt_deg']:.2f} deg, "
+            f"carriage {joints['prismatic_m']:.4f} m",
+        ),
+        (
+            "feedback",
+            (f"ok, {feedback['readings']} readings" if feedback["ok"] else feedback["error"]),
+        ),
+        ("attempts", f"{counts['attempts']}, picked {counts['picked']} ({outcomes})"),
+        ("last pick", "-" if last is None else _record_line(last)),
+        ("socket errors", errors),
+        (
+            "watchdog",
+            f"{watchdog['pings']} pings, {watchdog['missed']} withheld"
+            if watchdog["enabled"]
+            else "off (not under a systemd watchdog)",
+        ),
+        ("socket", r["socket"]),
+        ("pick log", r["db"]),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+def _print_motion(r: dict[str, Any]) -> str:
+    return f"state {r['state']}" + (", homed" if r.get("homed") else "")
+
+
+def _print_stop(r: dict[str, Any]) -> str:
+    did = "stopped the motion" if r.get("was_moving") else "nothing was moving"
+    return f"{did}; state {r['state']}"
+
+
+def _print_estop(r: dict[str, Any]) -> str:
+    return f"e-stop: state {r['state']}" + (f" ({r['fault']})" if r.get("fault") else "")
+
+
+PRINTERS: Mapping[str, Printer] = {
+    "pick": _print_pick,
+    "status": _print_status,
+    "home": _print_motion,
+    "reset": _print_motion,
+    "stop": _print_stop,
+    "estop": _print_estop,
+}
