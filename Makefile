@@ -4,9 +4,21 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: test sim lint typecheck pytest bench clean
+.PHONY: test sim lint typecheck pytest bench clean system-deps
 
-$(STAMP): pyproject.toml
+# pyrealsense2 loads libusb-1.0 at import; a clean machine lacks it. Installed with apt-get
+# when ldconfig does not know it (as root, or through sudo); elsewhere a warning.
+system-deps:
+	@ldconfig -p 2>/dev/null | grep -q 'libusb-1\.0\.so\.0' || { \
+	  if command -v apt-get >/dev/null 2>&1; then \
+	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	    $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null 2>&1 || \
+	    { $$SUDO apt-get update >/dev/null && \
+	      $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null; }; \
+	  else echo "warning: libusb-1.0 is missing and apt-get is not available:" \
+	    "the RealSense tests will fail; install libusb-1.0 with your package manager"; fi; }
+
+$(STAMP): pyproject.toml | system-deps
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,plot,realsense]'
@@ -19,7 +31,7 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-pytest: $(STAMP)
+pytest: $(STAMP) system-deps
 	$(BIN)/pytest
 
 test: lint typecheck pytest

@@ -26,32 +26,13 @@ import numpy as np
 from PIL import Image
 
 from harvestd.config import load_config
-from harvestd.perception.detection import Detection, match
+from harvestd.perception.detection import Detection
+from harvestd.perception.evaluate import Box, match, yolo_boxes
 from harvestd.perception.pipeline import make_detector
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO.parent / "shared" / "data" / "applebbch81-val"
 MIN_WIDTH_PX = 30.0
-
-Box = tuple[float, float, float, float]
-
-
-def load_labels(path: Path, width: int, height: int) -> list[Box]:
-    """YOLO ``class cx cy w h`` (normalised) as pixel boxes (x0, y0, x1, y1)."""
-    boxes = []
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        _cls, cx, cy, w, h = (float(v) for v in line.split())
-        boxes.append(
-            (
-                (cx - w / 2) * width,
-                (cy - h / 2) * height,
-                (cx + w / 2) * width,
-                (cy + h / 2) * height,
-            )
-        )
-    return boxes
 
 
 def quantile(values: list[float], q: float) -> float:
@@ -62,17 +43,18 @@ def quantile(values: list[float], q: float) -> float:
 def evaluate(images: list[Path], detect: Any) -> dict[str, Any]:
     """Counts and latencies of ``detect(rgb) -> list[Detection]`` over ``images``."""
     n_truth = n_truth_wide = n_pred = n_pred_wide = hits = hits_wide_pred = hits_wide_truth = 0
+    hits_loose = 0
     latencies_ms: list[float] = []
     for image in images:
         rgb = np.asarray(Image.open(image).convert("RGB"))
-        truth = load_labels(
-            image.parent.parent / "labels" / (image.stem + ".txt"), rgb.shape[1], rgb.shape[0]
-        )
+        labels = image.parent.parent / "labels" / (image.stem + ".txt")
+        truth = yolo_boxes(labels.read_text(), rgb.shape[1], rgb.shape[0])
         start = time.perf_counter()
         found: list[Detection] = detect(rgb)
         latencies_ms.append((time.perf_counter() - start) * 1000.0)
         boxes: list[Box] = [(d.x0, d.y0, d.x1, d.y1) for d in found]
         pairs = match(boxes, truth, 0.5)
+        hits_loose += len(match(boxes, truth, 0.3))
         wide_pred = [b[2] - b[0] >= MIN_WIDTH_PX for b in boxes]
         wide_truth = [t[2] - t[0] >= MIN_WIDTH_PX for t in truth]
         n_truth += len(truth)
@@ -93,6 +75,7 @@ def evaluate(images: list[Path], detect: Any) -> dict[str, Any]:
         "recall": recall,
         "f1": 2 * precision * recall / (precision + recall) if precision + recall else 0.0,
         "precision_ge30px": hits_wide_pred / n_pred_wide if n_pred_wide else 0.0,
+        "recall_iou03": hits_loose / n_truth if n_truth else 0.0,
         "recall_ge30px": hits_wide_truth / n_truth_wide if n_truth_wide else 0.0,
         "latency_ms": {
             "median": statistics.median(latencies_ms),
@@ -129,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         ("precision, boxes >= 30 px", f"{result['precision_ge30px']:.3f}"),
         ("recall @IoU0.5", f"{result['recall']:.3f}"),
         ("recall, apples >= 30 px", f"{result['recall_ge30px']:.3f}"),
+        ("recall @IoU0.3", f"{result['recall_iou03']:.3f}"),
         ("F1", f"{result['f1']:.3f}"),
         ("latency median / p95 ms", f"{lat['median']:.1f} / {lat['p95']:.1f}"),
     ]

@@ -438,6 +438,31 @@ class _Client:
                 return
 
 
+async def clear_stale_socket(path: Path) -> None:
+    """Remove a socket at ``path`` that nobody listens on (left by a dead process). Raise
+    ``ControlSocketError`` if the path is not a socket or another process listens on it. A
+    daemon calls this before it brings up the hardware; ``ControlServer.start`` calls it too."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    if not stat.S_ISSOCK(mode):
+        raise ControlSocketError(f"{path} exists and is not a socket; not touching it")
+    try:
+        _, writer = await asyncio.wait_for(asyncio.open_unix_connection(path), 1.0)
+    except (ConnectionRefusedError, FileNotFoundError):
+        log.info("removing stale control socket", path=str(path))
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        return
+    except (OSError, TimeoutError) as exc:
+        raise ControlSocketError(f"{path}: cannot tell if it is in use: {exc}") from None
+    writer.close()
+    with contextlib.suppress(OSError):
+        await writer.wait_closed()
+    raise ControlSocketError(f"{path}: another process is listening (harvestd running?)")
+
+
 class ControlServer:
     """Serves ``handler`` on a Unix socket at ``path`` (mode 0660).
 
@@ -472,7 +497,7 @@ class ControlServer:
         return len(self._clients)
 
     async def start(self) -> None:
-        await self._clear_stale()
+        await clear_stale_socket(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
@@ -492,32 +517,6 @@ class ControlServer:
             self._unlink_ours()
             raise
         log.info("control socket listening", path=str(self.path))
-
-    async def ensure_free(self) -> None:
-        """Raise ``ControlSocketError`` now if ``start()`` would (another process listens on the
-        path, or the path is not a socket); remove a stale socket. For a daemon to check before
-        it brings up the hardware."""
-        await self._clear_stale()
-
-    async def _clear_stale(self) -> None:
-        try:
-            mode = os.lstat(self.path).st_mode
-        except FileNotFoundError:
-            return
-        if not stat.S_ISSOCK(mode):
-            raise ControlSocketError(f"{self.path} exists and is not a socket; not touching it")
-        try:
-            _, writer = await asyncio.wait_for(asyncio.open_unix_connection(self.path), 1.0)
-        except (ConnectionRefusedError, FileNotFoundError):
-            log.info("removing stale control socket", path=str(self.path))
-            self.path.unlink(missing_ok=True)
-            return
-        except (OSError, TimeoutError) as exc:
-            raise ControlSocketError(f"{self.path}: cannot tell if it is in use: {exc}") from None
-        writer.close()
-        with contextlib.suppress(OSError):
-            await writer.wait_closed()
-        raise ControlSocketError(f"{self.path}: another process is listening (harvestd running?)")
 
     def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         number = next(self._numbers)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import Iterator
 
@@ -66,3 +67,12 @@ def clean_logging() -> Iterator[None]:
         logging.getLogger(name).setLevel(lib_level)
     structlog.reset_defaults()
     structlog.contextvars.clear_contextvars()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_implicit_event_loop() -> None:
+    """pytest-asyncio 1.5 calls ``asyncio.get_event_loop()`` around each async test; on 3.11 that
+    creates a loop nobody closes if no loop was ever set in the thread (a sync test ran first),
+    and its ResourceWarning then fails the session. Marking the loop as set (to None) makes
+    ``get_event_loop()`` raise instead, which pytest-asyncio handles."""
+    asyncio.set_event_loop(None)

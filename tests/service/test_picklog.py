@@ -78,7 +78,7 @@ def test_picks_filter_by_session_and_latest_attempt_wins(tmp_path: Path) -> None
         assert [(r.pick_id, r.attempt) for r in log.picks()] == [("a", 1), ("a", 2), ("b", 1)]
         assert log.pick("a").attempt == 2
         assert log.pick("a", attempt=1).outcome == "no_seal"
-        with pytest.raises(PickLogError, match="already|UNIQUE"):
+        with pytest.raises(PickLogError, match=r"already|UNIQUE"):
             log.write_pick(make_record("a", "picked", attempt=2))
         with pytest.raises(PickLogError, match="no pick 'zz'"):
             log.pick("zz")
@@ -95,9 +95,7 @@ def test_wal_mode_and_synchronous_level(tmp_path: Path, synchronous: str, level:
     try:
         # WAL is a property of the file: every later connection is in WAL too.
         assert other.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-        assert other.execute("SELECT version FROM schema_version").fetchall() == [
-            (SCHEMA_VERSION,)
-        ]
+        assert other.execute("SELECT version FROM schema_version").fetchall() == [(SCHEMA_VERSION,)]
     finally:
         other.close()
 
@@ -205,25 +203,30 @@ def test_kill_9_loses_no_committed_row(tmp_path: Path, synchronous: str) -> None
         text=True,
     )
     assert child.stdout is not None
-    committed = 0
+    seen = 0
     try:
         for line in child.stdout:
-            committed = int(line)
-            if committed >= 200:
+            seen = int(line)
+            if seen >= 200:
                 break
     finally:
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=10)
-        child.stdout.close()
+    # The child went on committing until the signal: the pipe holds what it reported since.
+    # Each "N\n" is one write, so a line is there whole or not at all.
+    reported = [int(line) for line in child.stdout.read().split()]
+    child.stdout.close()
+    committed = max([seen, *reported])
     assert child.returncode == -signal.SIGKILL
-    assert committed >= 200
+    assert seen >= 200
     conn = sqlite3.connect(path)
     try:
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         (rows,) = conn.execute("SELECT count(*) FROM picks").fetchone()
     finally:
         conn.close()
-    # Every row the child reported committed is there (it may have committed one more).
+    # Every row the child reported committed is there; it may have committed one more after
+    # its last report.
     assert committed <= rows <= committed + 1
     with PickLog(path, readonly=True) as log:
         assert log.pick(f"p{committed - 1}").trace is not None

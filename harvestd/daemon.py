@@ -1,0 +1,688 @@
+"""The service, ``harvestd run``: owns the robot, serves the control socket, talks to systemd.
+
+Lifecycle (``Daemon.run``), always on the wall clock, the simulated robot included:
+
+1. the control socket's path is checked (another daemon listening there is an error; a stale
+   socket is removed), the perception workers are started and warmed up, the pick log is opened;
+2. the drivers come up as one transaction (``open_robot`` closes what it opened if a device
+   fails), the arm is homed, the feedback heartbeat starts, the control socket listens, and
+   ``READY=1`` goes to systemd; ``STATUS=`` follows the state from then on;
+3. SIGTERM or SIGINT: motions are refused, the current one is stopped (``request_stop``; the
+   session writes the interrupted pick's record, outcome ``stopped``), the robot is made safe
+   (servos at zero, carriage holding, vacuum in its safe state) and the servos are checked to be
+   still on the counter, ``STOPPING=1``, then the socket, the devices and the log are closed.
+
+The watchdog (``WATCHDOG=1``) pings only while ``FeedbackHeartbeat`` beat in the last
+``PROGRESS_WINDOW_S``. The heartbeat is a task that reads the joints every ``HEARTBEAT_PERIODS``
+control periods. A beat proves that the event loop runs its timers on time (a blocked loop beats
+no more), that the daemon's own tasks are alive, and that the pulse counter answers with fresh
+readings (and the carriage transducer, when fitted): the feedback the velocity loop steers by. It
+does not prove that a running approach tracks well; the loop faults on that itself.
+
+``Service`` serves the requests from the pick session: one motion at a time (a second one gets
+``busy``); ``stop`` and ``estop`` act at once, whatever runs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import time
+from collections import Counter
+from collections.abc import Callable, Coroutine, Mapping
+from contextlib import AsyncExitStack
+from pathlib import Path
+from types import TracebackType
+from typing import Any, assert_never
+
+import numpy as np
+import structlog
+
+from harvestd import clock
+from harvestd.api import (
+    ApiError,
+    ControlServer,
+    ErrorCode,
+    EstopRequest,
+    HomeRequest,
+    PickRequest,
+    Request,
+    ResetRequest,
+    StatusRequest,
+    StopRequest,
+    WatchRequest,
+    clear_stale_socket,
+)
+from harvestd.config import HarvestdConfig
+from harvestd.config.daemon import db_path as default_db_path
+from harvestd.config.daemon import socket_path as default_socket_path
+from harvestd.control.kinematics import Joints, Point
+from harvestd.drivers import Frame, Intrinsics, Robot, open_robot
+from harvestd.errors import DriverError, HarvestdError, UnreachableError
+from harvestd.fsm import ACTIVE_STATES, Event, Fault, PickSession, Stopped
+from harvestd.logs import get_logger
+from harvestd.motion import Feedback, MotionFault
+from harvestd.notify import Notifier, Watchdog
+from harvestd.picklog import ThreadedPickLog
+from harvestd.records import OUTCOMES, PickRecord, SessionRecord, pick_to_dict
+from harvestd.safety import make_safe
+from harvestd.vision import PerceptionRunner
+
+log = get_logger("harvestd.daemon")
+
+HEARTBEAT_PERIODS = 4  # the heartbeat reads the joints every this many control periods
+PROGRESS_WINDOW_S = 0.5  # the watchdog pings only if the heartbeat beat this recently
+SIGNALS = (signal.SIGTERM, signal.SIGINT)
+_DRAIN_S = 1.0  # at shutdown, longest wait for replies still being written
+_STILL_WINDOW_PERIODS = 10  # counter readings this many periods apart show the servos still
+
+
+class FeedbackHeartbeat:
+    """An owned task that reads the joints every ``period_s`` (loop clock); each fresh reading
+    is a beat. ``recent(window_s)``: whether it beat within the window (the watchdog's progress
+    predicate). ``joints`` is the last reading, ``error`` why the last read failed (or None)."""
+
+    def __init__(self, feedback: Feedback, period_s: float) -> None:
+        self._feedback = feedback
+        self.period_s = period_s
+        self.beats = 0
+        self.last_beat_s = -math.inf
+        self.joints: Joints | None = None
+        self.error: str | None = None
+        self._task: asyncio.Task[None] | None = None
+
+    def recent(self, window_s: float) -> bool:
+        return asyncio.get_running_loop().time() - self.last_beat_s <= window_s
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        due = loop.time()
+        while True:
+            due = max(due + self.period_s, loop.time())  # late: skip, never burst
+            await asyncio.sleep(due - loop.time())
+            try:
+                joints = await self._feedback.joints(loop.time())
+            except (MotionFault, DriverError) as exc:
+                if self.error is None:
+                    log.warning("feedback lost", error=str(exc))
+                self.error = f"{type(exc).__name__}: {exc}"
+                continue
+            if self.error is not None:
+                log.info("feedback back", after=self.error)
+                self.error = None
+            self.joints = joints
+            self.beats += 1
+            self.last_beat_s = loop.time()
+
+    async def __aenter__(self) -> FeedbackHeartbeat:
+        self._task = asyncio.create_task(self.run(), name="harvestd-heartbeat")
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+
+
+class _SurveyCharge:
+    """The pick log as the session writes it, adding to each pick from a survey its share of
+    that survey's detect and plan time before the row is written (``PickSession.pick_at`` has
+    no way to take it)."""
+
+    def __init__(self, picklog: ThreadedPickLog) -> None:
+        self._log = picklog
+        self.charge: dict[str, float] = {}
+
+    def write_pick(self, record: PickRecord) -> None:
+        for phase, seconds in self.charge.items():
+            record.phases_s[phase] = record.phases_s.get(phase, 0.0) + seconds
+        self._log.write_pick(record)
+
+    def write_session(self, record: SessionRecord) -> None:
+        self._log.write_session(record)
+
+
+Work = Callable[[], Coroutine[Any, Any, dict[str, Any]]]
+
+
+class Service:
+    """The control socket's handler over one ``PickSession``.
+
+    Motions (pick, home, reset) run one at a time as a task this object owns, shielded from the
+    request: a client that hangs up does not cancel a pick halfway (that would lose its record).
+    ``stop`` and ``estop`` set a halt that cancels the running motion and any motion the session
+    starts until the request ends, so nothing slips through between two steps of a pick.
+    """
+
+    def __init__(
+        self,
+        config: HarvestdConfig,
+        robot: Robot,
+        locate: PerceptionRunner,
+        picklog: ThreadedPickLog,
+        *,
+        notifier: Notifier,
+        config_source: str,
+        socket_path: Path,
+        db_path: Path,
+    ) -> None:
+        self.config = config
+        self.robot = robot
+        self.notifier = notifier
+        self.socket_path = socket_path
+        self.db_path = db_path
+        self._log = _SurveyCharge(picklog)
+        self.server: ControlServer | None = None
+        self.heartbeat: FeedbackHeartbeat | None = None
+        self.watchdog: Watchdog | None = None
+        self.homed = False
+        self.stopping = False
+        self.outcomes: Counter[str] = Counter()
+        self._loop = asyncio.get_running_loop()
+        self._started_s = self._loop.time()
+        self._motion: asyncio.Task[dict[str, Any]] | None = None
+        self._motion_name: str | None = None
+        self._halt: tuple[str, str] | None = None  # ("stop" | "estop", reason)
+        self._phase_start_s: dict[str, float] = {}
+        self._phase_s: dict[str, float] = {}
+        self._handling = 0
+        self._idle = asyncio.Event()
+        self._idle.set()
+        self._safe = False
+        self.session = PickSession(
+            config,
+            robot,
+            locate,
+            log_writer=self._log,
+            on_event=self._on_event,
+            config_source=config_source,
+            record_traces=True,
+        )
+
+    # -- the session's events -------------------------------------------------------------------
+
+    def _on_event(self, event: Event) -> None:
+        try:
+            self._note(event)
+        except Exception:  # a bug here must not break the pick that emitted the event
+            log.exception("event handling failed", session_event=event)
+        if self.server is not None:
+            self.server.publish(event)
+
+    def _note(self, event: Event) -> None:
+        kind = event.get("event")
+        now = self._loop.time()
+        if kind == "phase":
+            phase = str(event.get("phase"))
+            if event.get("status") == "start":
+                self._phase_start_s[phase] = now
+                self._apply_halt()
+            else:
+                self._phase_s[phase] = now - self._phase_start_s.get(phase, now)
+                if phase == "home":
+                    self.homed = True
+        elif kind == "state":
+            log.info("state", state=event.get("state"), fault=event.get("fault"))
+            self.notifier.status(self.status_line())
+        elif kind == "record":
+            self.outcomes[str(event.get("outcome"))] += 1
+            self._log.write_session(self.session.session)  # keep the session row current
+
+    def _apply_halt(self) -> None:
+        # Called as the session starts a motion task, before it runs one step.
+        if self._halt is None:
+            return
+        kind, reason = self._halt
+        if kind == "estop":
+            self.session.request_estop(reason)
+        else:
+            self.session.request_stop(reason)
+
+    def status_line(self) -> str:
+        """One line for systemd's ``STATUS=``."""
+        s = self.session
+        text = s.state
+        if s.state == "faulted" and s.fault_reason:
+            text += f": {s.fault_reason}"
+        pick_id = structlog.contextvars.get_contextvars().get("pick_id")
+        if s.state in ACTIVE_STATES and pick_id:
+            text += f" (pick {pick_id})"
+        return f"{text}; {s.session.picked} of {s.session.picks_attempted} picked"
+
+    # -- requests -------------------------------------------------------------------------------
+
+    async def handle(self, request: Request) -> Mapping[str, Any]:
+        self._handling += 1
+        self._idle.clear()
+        try:
+            return await self._dispatch(request)
+        finally:
+            self._handling -= 1
+            if self._handling == 0:
+                self._idle.set()
+
+    async def _dispatch(self, request: Request) -> dict[str, Any]:
+        if isinstance(request, StatusRequest | WatchRequest):
+            return self.status()
+        if isinstance(request, PickRequest):
+            at = request.at
+            if at is None:
+                return await self._run_motion("pick", ("idle",), self._pick_seen)
+            point = Point(*at)
+            return await self._run_motion("pick", ("idle",), lambda: self._pick_at(point))
+        if isinstance(request, HomeRequest):
+            return await self._run_motion("home", ("idle", "stopped"), self._home)
+        if isinstance(request, ResetRequest):
+            return await self._run_motion("reset", ("idle", "stopped", "faulted"), self._reset)
+        if isinstance(request, StopRequest):
+            return await self._stop("operator stop")
+        if isinstance(request, EstopRequest):
+            return await self._estop(request.reason or "operator e-stop")
+        assert_never(request)
+
+    def _refuse_unless(self, allowed: tuple[str, ...]) -> None:
+        if self.stopping:
+            raise ApiError(ErrorCode.NOT_READY, "harvestd is stopping")
+        if self._motion is not None:
+            raise ApiError(
+                ErrorCode.BUSY,
+                f"a {self._motion_name} is running (state {self.session.state}); "
+                "one motion at a time",
+            )
+        state = self.session.state
+        if state in allowed:
+            return
+        if state == "faulted":
+            raise ApiError(
+                ErrorCode.NOT_READY, f"faulted ({self.session.fault_reason}): reset first"
+            )
+        raise ApiError(ErrorCode.NOT_READY, f"state is {state}: reset or home first")
+
+    async def _run_motion(self, name: str, allowed: tuple[str, ...], work: Work) -> dict[str, Any]:
+        self._refuse_unless(allowed)
+        self._halt = None
+        task = asyncio.create_task(self._guarded(work), name=f"harvestd-{name}")
+        self._motion, self._motion_name = task, name
+        task.add_done_callback(self._motion_done)
+        # Shielded: if this request is cancelled (the server closes), the motion goes on until
+        # the shutdown stops it the safe way, with its record.
+        return await asyncio.shield(task)
+
+    def _motion_done(self, task: asyncio.Task[dict[str, Any]]) -> None:
+        if self._motion is task:
+            self._motion, self._motion_name = None, None
+        if not task.cancelled():
+            task.exception()  # retrieved here: its requester may be gone
+
+    async def _guarded(self, work: Work) -> dict[str, Any]:
+        """``work`` with the session's outcomes as typed errors of the protocol."""
+        try:
+            return await work()
+        except Fault as exc:
+            raise ApiError(ErrorCode.FAULT, exc.reason) from exc
+        except Stopped as exc:
+            raise ApiError(ErrorCode.STOPPED, str(exc)) from exc
+        except (UnreachableError, ApiError):
+            raise
+        except (MotionFault, DriverError) as exc:
+            # An error the session let through outside a motion task: it may be left in an
+            # active state with nothing running. Fault it, so that reset gets it going again.
+            reason = f"{type(exc).__name__}: {exc}"
+            if self.session.state in ACTIVE_STATES:
+                await self.session.estop(f"unhandled {reason}")
+            raise ApiError(ErrorCode.FAULT, reason) from exc
+        except HarvestdError as exc:
+            raise ApiError(ErrorCode.NOT_READY, str(exc)) from exc
+
+    def _records(self, records: list[PickRecord]) -> list[dict[str, object]]:
+        return [pick_to_dict(r, include_trace=False) for r in records]
+
+    async def _pick_at(self, point: Point) -> dict[str, Any]:
+        record = await self.session.pick_at(point)
+        return {"records": self._records([record]), "state": self.session.state}
+
+    async def _pick_seen(self) -> dict[str, Any]:
+        """One survey, then every target of its queue in the planner's order; a fault or a
+        stop ends the request (the records so far are in the log)."""
+        for phase in ("detect", "plan"):
+            self._phase_s.pop(phase, None)
+        plan = await self.session.survey()
+        rejected = [
+            {"centre_base_m": list(r.sighting.centre_base_m), "reason": r.reason}
+            for r in plan.rejected
+        ]
+        if not plan.queue and plan.rejected:
+            raise ApiError(
+                ErrorCode.UNREACHABLE,
+                f"{len(plan.rejected)} apple(s) in view, none reachable: {plan.rejected[0].reason}",
+            )
+        n = len(plan.queue)
+        share = {p: self._phase_s.get(p, 0.0) / n for p in ("detect", "plan")} if n else {}
+        records: list[PickRecord] = []
+        for target in plan.queue:
+            if self._halt is not None:
+                break
+            self._log.charge = share
+            try:
+                records.append(await self.session.pick_at(target.point, target=target))
+            except UnreachableError as exc:
+                log.info("target unreachable", reason=str(exc))
+            finally:
+                self._log.charge = {}
+        if self._halt is not None:  # halted between two picks, with nothing moving
+            kind, reason = self._halt
+            code = ErrorCode.FAULT if kind == "estop" else ErrorCode.STOPPED
+            raise ApiError(code, f"{kind}: {reason}")
+        return {
+            "records": self._records(records),
+            "rejected": rejected,
+            "state": self.session.state,
+        }
+
+    async def _home(self) -> dict[str, Any]:
+        await self.session.home()
+        return {"state": self.session.state, "homed": self.homed}
+
+    async def _reset(self) -> dict[str, Any]:
+        if self.session.state in ("faulted", "stopped"):
+            await self.session.reset()
+            self.homed = False
+        if not (self.session.state == "idle" and self.homed):
+            await self.session.home()
+        return {"state": self.session.state, "homed": self.homed}
+
+    async def _await_motion(self, timeout_s: float) -> bool:
+        """Wait for the running motion to end; False if it is still running after the timeout."""
+        motion = self._motion
+        if motion is None:
+            return True
+        done, _ = await asyncio.wait({motion}, timeout=timeout_s)
+        return bool(done)
+
+    async def _stop(self, reason: str) -> dict[str, Any]:
+        moving = self._motion is not None
+        if moving:
+            self._halt = ("stop", reason)
+            self.session.request_stop(reason)
+            if not await self._await_motion(self.config.daemon.stop_timeout_s):
+                raise ApiError(ErrorCode.INTERNAL, "the motion did not stop in time")
+        return {"state": self.session.state, "was_moving": moving}
+
+    async def _estop(self, reason: str) -> dict[str, Any]:
+        moving = self._motion is not None
+        self._halt = ("estop", reason)
+        self.session.request_estop(reason)
+        stopped = await self._await_motion(self.config.daemon.stop_timeout_s)
+        if not stopped:
+            log.error("e-stop: the motion did not end in time; making safe beside it")
+            await make_safe(self.robot, self.config)
+        elif self.session.state != "faulted":
+            await self.session.estop(reason)  # nothing was moving: make safe and fault
+        return {
+            "state": self.session.state,
+            "fault": self.session.fault_reason,
+            "was_moving": moving,
+        }
+
+    def status(self) -> dict[str, Any]:
+        s = self.session
+        last = s.records[-1] if s.records else None
+        hb = self.heartbeat
+        joints: dict[str, float] | None = None
+        if hb is not None and hb.joints is not None:
+            q = hb.joints
+            joints = {
+                "pan_deg": math.degrees(q.pan_rad),
+                "tilt_deg": math.degrees(q.tilt_rad),
+                "prismatic_m": q.prismatic_m,
+                "age_s": self._loop.time() - hb.last_beat_s,
+            }
+        errors = self.server.error_counts if self.server is not None else Counter()
+        return {
+            "state": s.state,
+            "fault": s.fault_reason,
+            "homed": self.homed,
+            "busy": self._motion_name,
+            "stopping": self.stopping,
+            "session_id": s.session.session_id,
+            "uptime_s": self._loop.time() - self._started_s,
+            "counts": {
+                "attempts": s.session.picks_attempted,
+                "picked": s.session.picked,
+                "outcomes": {o: self.outcomes.get(o, 0) for o in OUTCOMES},
+            },
+            "last_record": pick_to_dict(last, include_trace=False) if last is not None else None,
+            "joints": joints,
+            "feedback": {
+                "ok": hb is not None and hb.error is None,
+                "error": hb.error if hb is not None else None,
+                "readings": hb.beats if hb is not None else 0,
+            },
+            "watchdog": {
+                "enabled": self.watchdog is not None,
+                "pings": self.watchdog.pings if self.watchdog is not None else 0,
+                "missed": self.watchdog.missed if self.watchdog is not None else 0,
+            },
+            "socket_errors": {str(code): errors.get(code, 0) for code in ErrorCode},
+            "clients": self.server.clients if self.server is not None else 0,
+            "socket": str(self.socket_path),
+            "db": str(self.db_path),
+            "pid": os.getpid(),
+        }
+
+    # -- life -----------------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Home the arm (the first homing declares the present pose home)."""
+        await self.session.home()
+
+    async def shutdown(self, reason: str) -> None:
+        """Refuse motions, stop the running one safely, make the robot safe, check the servos
+        are still, and let the replies already due go out."""
+        self.stopping = True
+        self._halt = ("stop", reason)
+        if self._motion is not None:
+            log.info("stopping the motion", request=self._motion_name, reason=reason)
+            self.session.request_stop(reason)
+            if not await self._await_motion(self.config.daemon.stop_timeout_s):
+                motion = self._motion
+                log.error("the motion did not stop in time; cancelling it", request=motion)
+                if motion is not None:
+                    motion.cancel()
+                    await asyncio.wait({motion}, timeout=_DRAIN_S)
+        await self._make_safe()
+        await self._check_still()
+        try:
+            await asyncio.wait_for(self._idle.wait(), _DRAIN_S)
+        except TimeoutError:
+            log.warning("requests still running at shutdown", requests=self._handling)
+
+    async def _make_safe(self) -> None:
+        failures = await make_safe(self.robot, self.config)
+        self._safe = not failures
+        if failures:
+            log.error("safe state incomplete", failures=failures)
+        else:
+            vacuum = self.config.pick.vacuum.safe_state
+            log.info("safe state", servos="stopped", carriage="holding", vacuum=vacuum)
+
+    async def _check_still(self) -> None:
+        """Read the counter twice, ``_STILL_WINDOW_PERIODS`` apart: no step pulse between the
+        two readings means the servos are stopped."""
+        period = self.config.control.period_s
+        window = _STILL_WINDOW_PERIODS * period
+        try:
+            await asyncio.sleep(3 * period)  # let the stop reach the board
+            first = await self.robot.counter.read()
+            await asyncio.sleep(window)
+            last = await self.robot.counter.read()
+        except DriverError as exc:
+            log.error("servos not checked: the counter did not answer", error=str(exc))
+            return
+        pan = last.pan_counts - first.pan_counts
+        tilt = last.tilt_counts - first.tilt_counts
+        if pan == 0 and tilt == 0:
+            log.info("servos stopped", window_ms=window * 1e3, pan_counts=last.pan_counts,
+                     tilt_counts=last.tilt_counts)  # fmt: skip
+        else:
+            log.error("servos still moving", window_ms=window * 1e3, pan_counts_moved=pan,
+                      tilt_counts_moved=tilt)  # fmt: skip
+
+    async def close(self) -> None:
+        """Last words: the robot safe (if the shutdown did not get there) and the session row
+        closed with its end time."""
+        if not self._safe:
+            await self._make_safe()
+        self.session.session.ended_wall_time = time.time()
+        self._log.write_session(self.session.session)
+
+
+async def _warm_up(locate: PerceptionRunner, workers: int) -> None:
+    """Run perception once per worker on a blank frame, so the first pick does not wait for the
+    worker processes to start (about a second) inside its detect time limit."""
+    blank = Frame(
+        rgb=np.zeros((16, 16, 3), dtype=np.uint8),
+        depth_m=np.zeros((16, 16), dtype=np.float32),
+        intrinsics=Intrinsics(16, 16, 16.0, 16.0, 8.0, 8.0),
+        stamp_s=0.0,
+    )
+    await asyncio.gather(*(locate(blank) for _ in range(workers)))
+
+
+class Daemon:
+    """``harvestd run``: ``await Daemon(config, ...).run()`` returns when a signal stopped it
+    cleanly; a failed start-up raises (``ControlSocketError``, ``PickLogError``: bad usage or
+    configuration; ``DriverError``, ``Fault``: the robot could not be brought up)."""
+
+    def __init__(
+        self,
+        config: HarvestdConfig,
+        *,
+        config_source: str = "(built-in)",
+        socket_path: str | Path | None = None,
+        db_path: str | Path | None = None,
+        env: Mapping[str, str] | None = None,
+    ) -> None:
+        self.config = config
+        self.config_source = config_source
+        self._env = os.environ if env is None else env
+        self.socket_path = (
+            Path(socket_path) if socket_path else default_socket_path(config.daemon, self._env)
+        )
+        self.db_path = Path(db_path) if db_path else default_db_path(config.daemon, self._env)
+        self.notifier = Notifier(self._env)
+        self.service: Service | None = None
+        self._ready = False
+        self._stop_reason: str | None = None
+        self._stop = asyncio.Event()
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        main = asyncio.current_task()
+        assert main is not None
+        for sig in SIGNALS:
+            loop.add_signal_handler(sig, self._on_signal, sig, main)
+        try:
+            await self._run()
+        except asyncio.CancelledError:
+            if self._stop_reason is None or self._ready:
+                raise
+            main.uncancel()
+            log.info("stopped during start-up", signal=self._stop_reason)
+        finally:
+            for sig in SIGNALS:
+                loop.remove_signal_handler(sig)
+            self.notifier.close()
+
+    def _on_signal(self, sig: int, main: asyncio.Task[Any]) -> None:
+        name = signal.Signals(sig).name
+        if self._stop_reason is not None:
+            log.info("already stopping", signal=name)
+            return
+        self._stop_reason = name
+        log.info("signal received; stopping", signal=name)
+        if self._ready:
+            self._stop.set()
+        else:
+            main.cancel()  # the start-up unwinds: whatever was opened is closed
+
+    async def _run(self) -> None:
+        config = self.config
+        log.info(
+            "starting",
+            config=self.config_source,
+            drivers=config.drivers.kind,
+            socket=str(self.socket_path),
+            db=str(self.db_path),
+        )
+        async with AsyncExitStack() as stack:
+            await clear_stale_socket(self.socket_path)
+            locate = await stack.enter_async_context(PerceptionRunner(config))
+            await _warm_up(locate, config.vision.workers)
+            picklog = ThreadedPickLog(self.db_path, synchronous=config.daemon.db_synchronous)
+            stack.push_async_callback(picklog.aclose)
+            robot = await stack.enter_async_context(open_robot(config))
+            service = self.service = Service(
+                config,
+                robot,
+                locate,
+                picklog,
+                notifier=self.notifier,
+                config_source=self.config_source,
+                socket_path=self.socket_path,
+                db_path=self.db_path,
+            )
+            stack.push_async_callback(service.close)
+            await service.start()
+            heartbeat = FeedbackHeartbeat(
+                service.session.feedback, HEARTBEAT_PERIODS * config.control.period_s
+            )
+            service.heartbeat = await stack.enter_async_context(heartbeat)
+            server = ControlServer(
+                self.socket_path,
+                service,
+                max_request_bytes=config.daemon.request_max_bytes,
+                max_clients=config.daemon.max_clients,
+                client_queue_max=config.daemon.client_queue_max,
+            )
+            service.server = await stack.enter_async_context(server)
+            watchdog = Watchdog.from_env(
+                self.notifier,
+                lambda: heartbeat.recent(PROGRESS_WINDOW_S),
+                fraction=config.daemon.watchdog_ping_fraction,
+                env=self._env,
+            )
+            if watchdog is not None:
+                service.watchdog = await stack.enter_async_context(watchdog)
+            self._ready = True
+            self.notifier.ready(service.status_line())
+            log.info(
+                "ready",
+                session=service.session.session.session_id,
+                watchdog_interval_s=watchdog.interval_s if watchdog is not None else None,
+            )
+            await self._stop.wait()
+            reason = self._stop_reason or "stop"
+            await service.shutdown(reason)
+            self.notifier.stopping(f"stopping ({reason})")
+        log.info("stopped", signal=self._stop_reason)
+
+
+def run_daemon(
+    config: HarvestdConfig,
+    *,
+    config_source: str = "(built-in)",
+    socket_path: str | None = None,
+    db_path: str | None = None,
+) -> None:
+    """Run the daemon on the wall clock until a signal stops it (see ``Daemon``)."""
+    daemon = Daemon(config, config_source=config_source, socket_path=socket_path, db_path=db_path)
+    clock.run(daemon.run(), realtime=True)
+
+
+__all__ = ["HEARTBEAT_PERIODS", "PROGRESS_WINDOW_S", "Daemon", "FeedbackHeartbeat", "Service"]

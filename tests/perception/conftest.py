@@ -1,0 +1,44 @@
+"""Rendered scenes with their truth, shared by the perception tests (rendering is the slow part)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers.sim.render import Renderer, Rendering
+from harvestd.drivers.sim.scene import Scene, generate_scene
+
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"
+REAL = SHARED / "data" / "applebbch81-val"
+SEEDS = (11, 12, 13, 14)
+
+
+@dataclass(frozen=True)
+class Shot:
+    scene: Scene
+    rendering: Rendering
+
+
+@pytest.fixture(scope="session")
+def config() -> HarvestdConfig:
+    return HarvestdConfig()
+
+
+@pytest.fixture(scope="session")
+def shots(config: HarvestdConfig) -> list[Shot]:
+    out = []
+    for seed in SEEDS:
+        scene = generate_scene(config.sim.scene, np.random.default_rng(seed))
+        out.append(Shot(scene, Renderer(config.camera, np.random.default_rng(seed)).render(scene)))
+    return out
+
+
+@pytest.fixture(scope="session")
+def real_images() -> Path:
+    if not (REAL / "images").is_dir():
+        pytest.skip(f"real orchard images not found at {REAL}")
+    return REAL

@@ -1,0 +1,240 @@
+"""``harvestd report`` on a pick log of known values, checked against hand-computed figures."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from harvestd.cli import main
+from harvestd.picklog import PickLog
+from harvestd.records import PickRecord, SessionRecord
+from harvestd.report import histogram, summarize
+
+from .conftest import make_record
+
+# main() configures logging on the test's stderr: put the root logger back afterwards.
+pytestmark = pytest.mark.usefixtures("clean_logging")
+
+BASE = {"detect": 0.3, "plan": 0.1, "detach": 1.0, "return": 1.0, "release": 0.5}  # 2.9 s
+
+
+def known_records() -> list[PickRecord]:
+    """Four picked (approach 2.0, 2.2, 2.4, 3.0 s -> cycles 4.9, 5.1, 5.3, 5.9 s), one no_seal
+    at 25 mm, one refused target, one fault."""
+    records = [
+        make_record(
+            f"p{i}",
+            "picked",
+            wall_time=100.0 + i,
+            phases={**BASE, "approach": approach},
+            error_m=error_mm / 1000.0,
+            trace=i == 0,
+        )
+        for i, (approach, error_mm) in enumerate([(2.0, 1.0), (2.2, 3.5), (2.4, 3.9), (3.0, 7.2)])
+    ]
+    records.append(
+        make_record(
+            "n1", "no_seal", wall_time=110.0, phases={"detect": 0.3, "approach": 9.0}, error_m=0.025
+        )
+    )
+    records.append(
+        make_record(
+            "u1", "unreachable", wall_time=111.0, phases={"detect": 0.3, "plan": 0.1}, error_m=None
+        )
+    )
+    records.append(
+        make_record(
+            "f1",
+            "fault",
+            wall_time=112.0,
+            phases={"detect": 0.3, "approach": 0.5},
+            error_m=None,
+            fault="LinkLost: servo board",
+        )
+    )
+    return records
+
+
+@pytest.fixture
+def known_db(tmp_path: Path) -> Path:
+    path = tmp_path / "picks.db"
+    with PickLog(path) as log:
+        log.write_session(SessionRecord("s1", 100.0, "configs/sim.yaml", "lyapunov"))
+        for record in known_records():
+            log.write_pick(record)
+    return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fonts_loaded() -> None:
+    """matplotlib keeps the font files it has used open for the life of the process (its font
+    cache): load them once before the leak check of the first test that draws."""
+    from io import BytesIO
+
+    from harvestd.plots import plot_report
+
+    plot_report([], summarize([]), BytesIO())
+
+
+def run_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(args)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_report_json_matches_the_hand_computed_figures(
+    known_db: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run_cli(["report", "--db", str(known_db), "--json"], capsys)
+    assert code == 0
+    r = json.loads(out)
+    assert r["db"] == str(known_db)
+    assert (r["picks_attempted"], r["picked"], r["sessions"]) == (7, 4, 1)
+    assert r["success_rate"] == pytest.approx(4 / 7)
+    assert r["outcomes"] == {
+        "picked": 4, "no_seal": 1, "slipped": 0, "timeout": 0, "unreachable": 1, "fault": 1,
+        "stopped": 0,
+    }  # fmt: skip
+    assert r["faults"] == {"LinkLost: servo board": 1}
+    # every attempt that moved: the four picked, no_seal 0.3 + 9.0, fault 0.3 + 0.5 (the refused
+    # target never moved) -> 0.8 4.9 5.1 5.3 5.9 9.3, sum 31.3
+    cycle = r["cycle_s"]
+    assert cycle["n"] == 6
+    assert cycle["mean"] == pytest.approx(31.3 / 6)
+    assert cycle["p50"] == pytest.approx(5.2)  # between 5.1 and 5.3
+    assert cycle["p95"] == pytest.approx(5.9 + 0.75 * (9.3 - 5.9))  # rank 0.95 * 5 = 4.75
+    assert (cycle["min"], cycle["max"]) == (pytest.approx(0.8), pytest.approx(9.3))
+    assert r["harvest_s_per_picked"] == pytest.approx(31.3 / 4)
+    assert r["picked_within_20mm"] == 1.0
+    # each over the attempts that ran it: approach 2.0 2.2 2.4 3.0 (picked), 9.0, 0.5
+    assert r["phases_s"] == pytest.approx({**BASE, "approach": 19.1 / 6})
+    err = r["approach_error_mm"]
+    assert err["stats"]["n"] == 5
+    assert err["stats"]["mean"] == pytest.approx((1.0 + 3.5 + 3.9 + 7.2 + 25.0) / 5)
+    assert err["stats"]["max"] == pytest.approx(25.0)
+    assert err["bin_mm"] == 2.0
+    counts = [b["count"] for b in err["bins"]]
+    # [0,2): 1.0 | [2,4): 3.5 3.9 | [6,8): 7.2 | [24,26): 25.0
+    assert counts == [1, 2, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 1]
+    assert err["bins"][-1] == {"lo_mm": 24.0, "hi_mm": 26.0, "count": 1}
+
+
+def test_report_text_names_the_figures(known_db: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(["report", "--db", str(known_db), "--bin-mm", "5"], capsys)
+    assert code == 0
+    assert "attempts 7   picked 4   success 57.1 %" in out
+    assert "mean 5.22 s   p50 5.20 s   p95 8.45 s   max 9.30 s" in out
+    assert "harvest time per picked apple   7.83 s" in out
+    assert "LinkLost: servo board 1" in out
+    # 5 mm bins: [0,5) holds 1.0, 3.5, 3.9; [5,10) 7.2; [25,30) 25.0
+    assert "[  0.0,   5.0) mm     3 " in out
+    assert "[ 25.0,  30.0) mm     1 " in out
+
+
+def test_report_of_one_session(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "picks.db"
+    with PickLog(path) as log:
+        log.write_pick(make_record("a", "picked", session_id="s1"))
+        log.write_pick(make_record("b", "no_seal", session_id="s2"))
+    code, out, _ = run_cli(["report", "--db", str(path), "--session", "s2", "--json"], capsys)
+    assert code == 0
+    assert json.loads(out)["outcomes"]["no_seal"] == 1
+    assert json.loads(out)["picks_attempted"] == 1
+    code, _, err = run_cli(["report", "--db", str(path), "--session", "zz"], capsys)
+    assert (code, "no attempts in session 'zz'" in err) == (2, True)
+
+
+def test_empty_log_reports_no_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "picks.db"
+    PickLog(path).close()
+    code, out, _ = run_cli(["report", "--db", str(path), "--json"], capsys)
+    r = json.loads(out)
+    assert code == 0
+    assert (r["picks_attempted"], r["success_rate"], r["cycle_s"]["mean"]) == (0, None, None)
+    assert r["approach_error_mm"]["bins"] == []
+
+
+def test_missing_db_is_exit_2_and_creates_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = run_cli(["report", "--db", str(tmp_path / "none.db")], capsys)
+    assert code == 2
+    assert "none.db: no pick log there" in err
+    assert out == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_default_db_comes_from_the_state_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("STATE_DIRECTORY", str(tmp_path))
+    code, _, err = run_cli(["report"], capsys)
+    assert (code, f"{tmp_path / 'picks.db'}: no pick log there" in err) == (2, True)
+
+
+def test_bad_bin_width_is_exit_2(known_db: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run_cli(["report", "--db", str(known_db), "--bin-mm", "0"], capsys)
+    assert (code, "--bin-mm must be positive" in err) == (2, True)
+
+
+def test_plot_writes_a_png(
+    known_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out_png = tmp_path / "report.png"
+    code, out, _ = run_cli(["report", "--db", str(known_db), "--plot", str(out_png)], capsys)
+    assert code == 0
+    assert f"figure: {out_png}" in out
+    with Image.open(out_png) as image:
+        assert image.format == "PNG"
+        assert image.size == (1100, 800)
+
+
+def test_trace_draws_the_pick_tracking(
+    known_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out_png = tmp_path / "p0.png"
+    args = ["report", "--db", str(known_db), "--trace", "p0", "--plot", str(out_png), "--json"]
+    code, out, _ = run_cli(args, capsys)
+    assert code == 0
+    reply = json.loads(out)
+    assert reply["record"]["pick_id"] == "p0"
+    with Image.open(out_png) as image:
+        assert image.format == "PNG"
+        assert image.size == (800, 900)
+
+
+def test_trace_of_an_unknown_pick_or_one_without_trace_is_exit_2(
+    known_db: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = run_cli(["report", "--db", str(known_db), "--trace", "nope"], capsys)
+    assert (code, "no pick 'nope'" in err) == (2, True)
+    code, _, err = run_cli(["report", "--db", str(known_db), "--trace", "p1"], capsys)
+    assert (code, "pick 'p1' has no trace saved" in err) == (2, True)
+
+
+def test_text_and_json_reports_do_not_import_matplotlib(known_db: Path) -> None:
+    script = (
+        "import sys\nfrom harvestd.cli import main\n"
+        f"code = main(['report', '--db', {str(known_db)!r}, '--json'])\n"
+        "print(code, 'matplotlib' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.stdout.splitlines()[-1] == "0 False"
+
+
+def test_histogram_bins_are_half_open() -> None:
+    bins = histogram([0.0, 1.999, 2.0, 5.5], 2.0)
+    assert [(b.lo_mm, b.hi_mm, b.count) for b in bins] == [(0, 2, 2), (2, 4, 1), (4, 6, 1)]
+    with pytest.raises(ValueError, match="positive"):
+        histogram([1.0], -1.0)
+
+
+def test_summary_of_records_in_memory_equals_the_one_from_the_log(known_db: Path) -> None:
+    with PickLog(known_db, readonly=True) as log:
+        from_log = summarize(log.picks())
+    assert from_log == summarize(known_records())

@@ -1,0 +1,164 @@
+"""Servo axes: quantised pulse rates, latency, ClearPath lag, backlash, and what the counter
+sees versus where the shaft and the joint are."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+from sim_helpers import make_config, quiet_world
+
+from harvestd import clock
+from harvestd.drivers.sim.devices import SimCounter, SimServos
+from harvestd.drivers.sim.servo import producible_rate
+from harvestd.drivers.sim.world import World
+
+CFG = make_config()
+CPR_PAN = CFG.arm.pan.counts_per_rad
+CPR_TILT = CFG.arm.tilt.counts_per_rad
+TICK_HZ = CFG.sim.servos.timer_hz / CFG.sim.servos.timer_prescaler
+HALF_BACKLASH_PAN = math.radians(CFG.sim.servos.pan_backlash_deg) / 2.0
+
+
+def test_producible_rate_is_a_whole_number_of_timer_ticks() -> None:
+    assert producible_rate(40000.0, TICK_HZ, 65536, 50000.0) == 40000.0
+    assert producible_rate(39000.0, TICK_HZ, 65536, 50000.0) == pytest.approx(TICK_HZ / 51)
+    assert producible_rate(-39000.0, TICK_HZ, 65536, 50000.0) == pytest.approx(-TICK_HZ / 51)
+    assert producible_rate(90000.0, TICK_HZ, 65536, 50000.0) == 50000.0  # capped
+    assert producible_rate(20.0, TICK_HZ, 65536, 50000.0) == 0.0  # slower than a full period
+    assert producible_rate(40.0, TICK_HZ, 65536, 50000.0) == pytest.approx(TICK_HZ / 50000)
+
+
+def test_constant_velocity_moves_the_joint_after_the_latency_at_the_quantised_rate() -> None:
+    async def main() -> tuple[World, float, int]:
+        loop = asyncio.get_running_loop()
+        world = World(CFG, start_s=loop.time())
+        async with SimServos(world, CFG) as servos, SimCounter(world, CFG) as counter:
+            await asyncio.sleep(0.1)
+            t0 = loop.time()
+            await servos.set_velocity(0.2, 0.0)
+            await asyncio.sleep(1.0)
+            await servos.stop()
+            await asyncio.sleep(0.5)
+            reading = await counter.read()
+        return world, t0, reading.pan_counts
+
+    world, t0, counts = clock.run(main(), realtime=False)
+    latency = CFG.sim.link.command_latency_s
+    requested = 0.2 * CPR_PAN
+    rate = producible_rate(requested, TICK_HZ, 65536, 50000.0)
+    assert rate != requested  # the timer cannot make the exact rate
+    samples = list(world.trace)
+    assert all(s.pan_pulse_hz == 0.0 for s in samples if s.t_s < t0 + latency - 1e-9)
+    during = [s for s in samples if t0 + latency + 1e-9 < s.t_s < t0 + 1.0]
+    assert during
+    assert all(s.pan_pulse_hz == rate for s in during)
+    # Pulses for exactly 1 s (the stop has the same latency), then the joint settles one half
+    # backlash short of the counted angle (it was driven forward).
+    assert abs(counts - rate * 1.0) <= 1
+    assert world.pan.joint_rad == pytest.approx(counts / CPR_PAN - HALF_BACKLASH_PAN, abs=1e-6)
+    assert world.tilt.joint_rad == 0.0
+
+
+def test_shaft_lags_the_counted_pulses_while_moving() -> None:
+    world = quiet_world()
+    world.pulse_board.set_step_rates(2000.0, 0.0)
+    world.advance_to(0.5)
+    rate = world.pan.pulse_hz
+    counted_angle = world.pan.counted / CPR_PAN
+    lag = rate * CFG.sim.servos.follow_lag_s / CPR_PAN
+    assert counted_angle - world.pan.joint_rad == pytest.approx(lag + HALF_BACKLASH_PAN, rel=0.05)
+    # The counter counts what was generated, exactly.
+    assert world.pan.counted == world.pan.generated == world.pan.received
+
+
+def test_backlash_shows_on_reversal() -> None:
+    world = quiet_world()
+    board = world.pulse_board
+    board.set_step_rates(2000.0, 0.0)
+    world.advance_to(0.5)
+    board.stop_pulses()
+    world.advance_to(0.8)
+    forward_gap = world.pan.counted / CPR_PAN - world.pan.joint_rad
+    assert forward_gap == pytest.approx(HALF_BACKLASH_PAN, abs=1e-9)
+    joint_at_reversal = world.pan.joint_rad
+    shaft_at_reversal = world.pan.shaft_rad
+    t_rev = world.now_s
+    board.set_step_rates(-2000.0, 0.0)
+    world.advance_to(1.3)
+    board.stop_pulses()
+    world.advance_to(1.6)
+    after = [s for s in world.trace if s.t_s > t_rev]
+    first_move = next(s for s in after if s.pan_joint_rad != joint_at_reversal)
+    # Up to that instant the shaft crossed the whole backlash with the joint standing still.
+    shaft_before = [s for s in after if s.t_s < first_move.t_s]
+    travel = sum(-s.pan_shaft_rad_s * CFG.sim.substep_s for s in shaft_before)
+    backlash_motor = 2.0 * HALF_BACKLASH_PAN * CFG.arm.pan.gear_ratio
+    assert shaft_at_reversal - travel < shaft_at_reversal
+    assert travel == pytest.approx(backlash_motor, rel=0.15)
+    reverse_gap = world.pan.counted / CPR_PAN - world.pan.joint_rad
+    assert reverse_gap == pytest.approx(-HALF_BACKLASH_PAN, abs=1e-9)
+
+
+def test_lost_steps_leave_the_shaft_short_of_the_count() -> None:
+    world = quiet_world()
+    world.faults.inject("lost-steps", fraction=0.25, axis="pan")
+    world.pulse_board.set_step_rates(4000.0, 4000.0)
+    world.advance_to(1.0)
+    world.pulse_board.stop_pulses()
+    world.advance_to(1.5)
+    pan, tilt = world.pan, world.tilt
+    assert pan.counted == pan.generated
+    assert pan.received == pytest.approx(0.75 * pan.generated, rel=0.05)
+    assert pan.joint_rad * CPR_PAN == pytest.approx(0.75 * pan.counted, rel=0.05)
+    assert tilt.received == tilt.generated  # the other axis is untouched
+
+
+def test_counter_stall_freezes_counts_while_the_shaft_moves() -> None:
+    world = quiet_world()
+    world.pulse_board.set_step_rates(3000.0, 0.0)
+    world.advance_to(0.5)
+    world.faults.inject("counter-stall", axis="pan")
+    frozen = world.counter_board.read_counts()[0]
+    joint_then = world.pan.joint_rad
+    world.advance_to(1.0)
+    assert world.counter_board.read_counts()[0] == frozen
+    assert world.pan.joint_rad > joint_then + 0.5 * 3000.0 * 0.5 / CPR_PAN
+    world.faults.clear("counter-stall")
+    world.advance_to(1.2)
+    assert world.counter_board.read_counts()[0] > frozen
+
+
+def test_step_rates_are_capped_and_tiny_rates_make_no_pulses() -> None:
+    world = quiet_world()
+    world.pulse_board.set_step_rates(80000.0, 20.0)
+    world.advance_to(0.1)
+    assert world.trace[-1].pan_pulse_hz == CFG.sim.servos.max_rate_hz
+    assert world.trace[-1].tilt_pulse_hz == 0.0
+    assert world.tilt.counted == 0
+
+
+def test_position_mode_puts_the_count_on_target_within_joint_limits() -> None:
+    async def main() -> World:
+        loop = asyncio.get_running_loop()
+        world = World(CFG, start_s=loop.time())
+        async with SimServos(world, CFG) as servos, SimCounter(world, CFG) as counter:
+            await servos.set_velocity(0.1, 0.1)
+            await asyncio.sleep(0.3)
+            await servos.stop()
+            await asyncio.sleep(0.1)
+            await counter.zero()
+            await servos.move_to(0.2, -0.1)
+            await asyncio.sleep(2.0)
+            reading = await counter.read()
+            assert (reading.pan_counts, reading.tilt_counts) == (
+                round(0.2 * CPR_PAN),
+                round(-0.1 * CPR_TILT),
+            )
+        return world
+
+    world = clock.run(main(), realtime=False)
+    peak_pan = max(abs(s.pan_pulse_hz) for s in world.trace)
+    assert peak_pan <= CFG.arm.pan.max_velocity_rad_s * CPR_PAN * 1.02
+    assert all(math.isnan(s.pan_cmd_steps_s) for s in list(world.trace)[-100:])
