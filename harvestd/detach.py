@@ -13,6 +13,7 @@ from typing import Literal
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Robot
+from harvestd.motion import MotionFault
 
 DetachOutcome = Literal["detached", "no_seal", "slipped", "timeout"]
 
@@ -41,6 +42,7 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage_at_m: float) -> 
     await robot.vacuum.set(True)
     if rules.mode == "open_loop":
         await asyncio.sleep(rules.hold_s)
+        await _check_running(config, robot)
         return DetachResult("detached", loop.time() - t0)
 
     samples: list[tuple[float, float]] = []
@@ -57,6 +59,7 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage_at_m: float) -> 
     # 1. The seal: vacuum builds only once the mouth is closed by the apple.
     while await sample() < rules.seal_kpa:
         if loop.time() - t0 > rules.seal_timeout_s:
+            await _check_running(config, robot)
             await robot.vacuum.set(False)
             return result("no_seal")
         await asyncio.sleep(period)
@@ -70,6 +73,18 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage_at_m: float) -> 
             await robot.vacuum.set(False)
             return result("slipped")
     return result("detached")
+
+
+async def _check_running(config: HarvestdConfig, robot: Robot) -> None:
+    """Raise ``MotionFault('vacuum_fail')`` if the sensor shows the vacuum is not running."""
+    if not (config.pick.vacuum.pressure_sensor_fitted and robot.vacuum.has_pressure_sensor):
+        return
+    kpa = await _pressure(robot)
+    floor = config.pick.vacuum.min_running_kpa
+    if kpa < floor:
+        raise MotionFault(
+            "vacuum_fail", f"{kpa:.2f} kPa with the vacuum on (running reads at least {floor})"
+        )
 
 
 async def holding(config: HarvestdConfig, robot: Robot) -> bool | None:

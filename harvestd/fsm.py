@@ -31,7 +31,7 @@ from harvestd.drivers import Frame, Robot
 from harvestd.errors import DriverError, HarvestdError, UnreachableError
 from harvestd.motion import Feedback, MotionFault, MotionResult, move_to
 from harvestd.planner import Plan, Sighting, Target, plan
-from harvestd.records import PickRecord, SessionRecord
+from harvestd.records import Outcome, PickRecord, SessionRecord
 from harvestd.safety import make_safe
 from harvestd.supervisor import Supervisor
 
@@ -94,6 +94,19 @@ def check_table(
     trapped = sorted(s for s in active if "faulted" not in edges[s])
     if trapped:
         raise ValueError(f"no path to faulted from: {', '.join(trapped)}")
+
+
+# Faults after which the pulse counter may no longer match the joints: it missed pulses
+# (stalled, unplugged, answered late) or the joints moved outside its knowledge.
+_REFERENCE_FAULTS = ("tracking_error", "stale_feedback", "joint_limit")
+
+
+def reference_at_risk(reason: str) -> bool:
+    """Whether a fault with this reason may have cost the pan/tilt zero."""
+    text = reason.removeprefix("supervisor: ")
+    if text.startswith(_REFERENCE_FAULTS):
+        return True
+    return "counter" in text and ("LinkLost" in text or "DeviceTimeout" in text or "link" in text)
 
 
 def mermaid() -> str:
@@ -174,6 +187,7 @@ class PickSession:
         self._counter_zeroed = False
         self._tries: list[tuple[tuple[float, float, float], int]] = []
         self._hold_at: float | None = None  # where the carriage must stay, while it must
+        self.reference_lost: str | None = None  # why the counter may no longer match the arm
         self.supervisor: Supervisor | None = None
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
@@ -271,6 +285,8 @@ class PickSession:
         return task.result()
 
     async def _enter_fault(self, reason: str) -> None:
+        if reference_at_risk(reason):
+            self.reference_lost = reason
         failures = await make_safe(self.robot, self.config)
         if failures:
             reason = f"{reason} (safe state incomplete: {'; '.join(failures)})"
@@ -321,15 +337,17 @@ class PickSession:
         if self.state in ("faulted", "stopped"):
             return
         await self._enter_fault(f"supervisor: {reason}")
-        self._write(
-            PickRecord(
-                pick_id=f"{self.session.session_id}-{next(self._pick_seq):04d}",
-                session_id=self.session.session_id,
-                wall_time=time.time(),
-                outcome="fault",
-                law=self.config.control.law,
-                fault=f"supervisor: {reason}",
-            )
+        self._write(self._bare_record("fault", f"supervisor: {reason}"))
+
+    def _bare_record(self, outcome: Outcome, reason: str) -> PickRecord:
+        """The record of a fault or stop outside a pick (no target yet)."""
+        return PickRecord(
+            pick_id=f"{self.session.session_id}-{next(self._pick_seq):04d}",
+            session_id=self.session.session_id,
+            wall_time=time.time(),
+            outcome=outcome,
+            law=self.config.control.law,
+            fault=reason,
         )
 
     # -- operator commands ----------------------------------------------------------------------
@@ -364,17 +382,28 @@ class PickSession:
 
     # -- the cycle ------------------------------------------------------------------------------
 
-    async def home(self) -> None:
-        """Bring the arm home. The first time, the present pose is declared home (the counter
-        has no absolute reference); later, the arm is driven home."""
+    async def home(self, *, declare: bool = False) -> None:
+        """Bring the arm home. The first time, or with ``declare`` (the operator has put the arm
+        at its home pose), the present pose is declared home: the pulse counter has no absolute
+        reference. Otherwise the arm is driven home, which a fault that may have cost counts
+        forbids until home is declared again."""
+        if self.reference_lost is not None and not declare:
+            raise HarvestdError(
+                f"pan/tilt reference lost ({self.reference_lost}): put the arm at its home pose "
+                "and home with declare (harvestd home --declare)"
+            )
+        if declare:
+            self._counter_zeroed = False
         await self._fire("go_home")
         try:
             await self._run("home", self._go_home())
         except Fault as exc:
             await self._enter_fault(exc.reason)
+            self._write(self._bare_record("fault", exc.reason))
             raise
         except Stopped as exc:
             await self._enter_stopped(str(exc))
+            self._write(self._bare_record("stopped", str(exc)))
             raise
         self._homed = True
         await self._fire("homed")
@@ -387,6 +416,7 @@ class PickSession:
             # carriage does: send it home and wait until it is there.
             await self.feedback.zero_at_home()
             self._counter_zeroed = True
+            self.reference_lost = None
             await self._carriage_home()
             return
         await move_to(self.config, self.robot, self.feedback, self._home_point())
@@ -438,14 +468,15 @@ class PickSession:
             await self._fire("detect")
             sightings = await self._run("detect", self._sight())
             await self._fire("detected")
-            here = await self.feedback.joints(asyncio.get_running_loop().time())
-            result = await self._run("plan", self._plan(sightings, here))
+            result = await self._run("plan", self._plan(sightings))
             await self._fire("planned")
         except Fault as exc:
             await self._enter_fault(exc.reason)
+            self._write(self._bare_record("fault", exc.reason))
             raise
         except Stopped as exc:
             await self._enter_stopped(str(exc))
+            self._write(self._bare_record("stopped", str(exc)))
             raise
         for r in result.rejected:
             log.info("target_rejected", centre=r.sighting.centre_base_m, reason=r.reason)
@@ -455,7 +486,8 @@ class PickSession:
         frame = await self.robot.camera.capture()
         return await self._locate(frame)
 
-    async def _plan(self, sightings: list[Sighting], here: Joints) -> Plan:
+    async def _plan(self, sightings: list[Sighting]) -> Plan:
+        here = await self.feedback.joints(asyncio.get_running_loop().time())
         return plan(self.config, sightings, here, self._release_after)
 
     async def pick_at(self, point: Point, *, target: Target | None = None) -> PickRecord:

@@ -28,6 +28,13 @@ class VacuumConfig(Section):
 
     safe_state: Literal["off", "on"] = Field("off", description="state on any fault or stop")
     pressure_sensor_fitted: bool = True
+    min_running_kpa: float = Field(
+        0.4,
+        ge=0.0,
+        le=20.0,
+        description="with the vacuum on, less than this (an open tube reads ~1 kPa) means it "
+        "is not running: a fault",
+    )
     release_s: float = Field(
         0.3, gt=0.0, le=10.0, description="vacuum off at home: time for the apple to drop"
     )

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import pytest
 
 from harvestd import clock
 from harvestd.control.kinematics import ArmModel, Point
 from harvestd.drivers.sim.scene import AppleState
+from harvestd.fsm import Fault
 from harvestd.planner import mouth_target
 from tests.pick.pickrig import config_from, rig
 
@@ -52,10 +55,41 @@ def test_pressure_confirmed_pick_lands_the_apple_in_the_bin() -> None:
     assert not vacuum_on
 
 
-def test_a_vacuum_that_never_seals_is_no_seal_after_the_retries() -> None:
-    outcome, attempt, state, apple, vacuum_on = _pick(PRESSURE, {"name": "vacuum-fail"})
+def test_a_tube_that_finds_no_apple_is_no_seal_after_the_retries() -> None:
+    config = config_from(PRESSURE)
+
+    async def main() -> tuple[str, int, str, bool]:
+        async with rig(config) as r:
+            world = r.robot.world
+            world.replace_apples([])  # the sighting was wrong: nothing hangs there
+            from tests.pick.test_harvest import _approach_point
+
+            record = await r.session.pick_at(_approach_point())
+            return record.outcome, record.attempt, r.session.state, world.trace[-1].vacuum_on
+
+    outcome, attempt, state, vacuum_on = clock.run(main(), realtime=False)
     assert (outcome, attempt, state) == ("no_seal", 2, "idle")
-    assert apple == AppleState.ON_TREE.value
+    assert not vacuum_on
+
+
+def test_a_vacuum_that_does_not_run_is_a_named_fault() -> None:
+    config = config_from(PRESSURE)
+
+    async def main() -> tuple[str, str | None, str, bool]:
+        async with rig(config) as r:
+            world = r.robot.world
+            point, _ = _first_reachable(world, PRESSURE)
+            world.faults.inject("vacuum-fail")
+            with pytest.raises(Fault):
+                await r.session.pick_at(point)
+            await asyncio.sleep(0.05)  # the relay's command latency
+            record = r.session.records[-1]
+            return record.outcome, record.fault, r.session.state, world.trace[-1].vacuum_on
+
+    outcome, fault, state, vacuum_on = clock.run(main(), realtime=False)
+    assert (outcome, state) == ("fault", "faulted")
+    assert fault is not None
+    assert fault.startswith("vacuum_fail:")
     assert not vacuum_on
 
 
@@ -71,9 +105,10 @@ def test_a_leaking_seal_lets_the_apple_slip() -> None:
 def test_open_loop_pick_judges_at_home_from_the_pressure_sensor() -> None:
     outcome, _, state, apple, _ = _pick("", None)
     assert (outcome, state, apple) == ("picked", "idle", AppleState.HARVESTED.value)
-    outcome, _, _, apple, _ = _pick("", {"name": "vacuum-fail"})
-    assert outcome == "slipped"  # open loop cannot tell no seal from a slip: nothing held
-    assert apple == AppleState.ON_TREE.value
+    leak = {"name": "seal-leak", "leak_fraction": 0.3, "slip_rate_per_s": 50.0}
+    outcome, _, _, apple, _ = _pick("", leak)
+    assert outcome == "slipped"  # nothing held at home: open loop cannot say more
+    assert apple in (AppleState.DROPPED.value, AppleState.ON_TREE.value)
 
 
 @pytest.mark.parametrize("law", ["lyapunov", "open_loop", "position"])
