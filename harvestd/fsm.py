@@ -185,26 +185,17 @@ class PickSession:
         self._cancel_reason: str | None = None
         self._homed = False
         self._counter_zeroed = False
-        self._tries: list[tuple[tuple[float, float, float], int]] = []
+        self._failed_at: list[tuple[float, float, float]] = []  # apples that failed a pick
         self._hold_at: float | None = None  # where the carriage must stay, while it must
         self.reference_lost: str | None = None  # why the counter may no longer match the arm
         self.supervisor: Supervisor | None = None
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
-        timeouts = config.pick.timeouts
-        limits = {
-            "homing": timeouts.homing_s,
-            "detecting": timeouts.detecting_s,
-            "planning": timeouts.planning_s,
-            "approaching": timeouts.approaching_s,
-            "detaching": timeouts.detaching_s,
-            "returning": timeouts.returning_s,
-            "releasing": timeouts.releasing_s,
-        }
         check_table(STATES, TRANSITIONS, "idle", ACTIVE_STATES)
+        timeouts = config.pick.timeouts  # one field per active state: ``<state>_s``
         states = [
-            {"name": s, "timeout": limits[s], "on_timeout": "_on_state_timeout"}
-            if s in limits
+            {"name": s, "timeout": getattr(timeouts, f"{s}_s"), "on_timeout": "_on_state_timeout"}
+            if s in ACTIVE_STATES
             else {"name": s}
             for s in STATES
         ]
@@ -596,10 +587,7 @@ class PickSession:
         """Failed picks so far at this apple (sightings within the merge distance)."""
         near = self.config.planner.merge_distance_m
         centre = target.sighting.centre_base_m
-        return sum(n for where, n in self._tries if math.dist(where, centre) < near)
-
-    def _tried(self, target: Target) -> None:
-        self._tries.append((target.sighting.centre_base_m, 1))
+        return sum(math.dist(where, centre) < near for where in self._failed_at)
 
     async def harvest(self, max_picks: int | None = None) -> HarvestSummary:
         """Detect, plan and pick until nothing reachable is left or ``max_picks`` attempts."""
@@ -619,7 +607,7 @@ class PickSession:
                         break
                     empty_surveys += 1
                     await self.robot.platform.advance()  # this section is picked clean
-                    self._tries.clear()
+                    self._failed_at.clear()
                     continue
                 fresh = [
                     t for t in survey.queue if self._tries_at(t) < rules.max_attempts_per_apple
@@ -629,7 +617,7 @@ class PickSession:
                 if not fresh and self.robot.platform is not None and empty_surveys < 1:
                     empty_surveys += 1
                     await self.robot.platform.advance()  # what is left here cannot be picked
-                    self._tries.clear()
+                    self._failed_at.clear()
                     continue
                 if not fresh:
                     break
@@ -642,7 +630,7 @@ class PickSession:
                         log.info("target_unreachable", reason=str(exc))
                         continue
                     if record.outcome != "picked":
-                        self._tried(target)
+                        self._failed_at.append(target.sighting.centre_base_m)
                     # The survey served the whole queue: charge each pick its share.
                     record.phases_s["detect"] = survey_s * 0.6 / len(queue)
                     record.phases_s["plan"] = survey_s * 0.4 / len(queue)
