@@ -54,7 +54,15 @@ def _keys(lines: dict[Loc, int]) -> set[str | int]:
 def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
     """Validate YAML ``text``; ``source`` names it in error messages."""
     try:
-        root = yaml.compose(text)
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            # A configuration has no use for aliases, and they can nest into a document that
+            # expands exponentially or refers to itself: refuse them before anything expands.
+            if isinstance(event, yaml.AliasEvent):
+                line = event.start_mark.line + 1
+                raise ConfigError(
+                    [f"{source}:{line}: (yaml): aliases (*{event.anchor}) are not allowed"]
+                )
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)

@@ -120,3 +120,12 @@ def test_show_config_output_is_a_valid_config() -> None:
     text = render_config(HarvestdConfig(), "header")
     assert parse_config(text) == HarvestdConfig()
     assert "# pan-tilt centre to tube mouth (> 0.0, <= 3.0)" in text
+
+
+@pytest.mark.parametrize(
+    "text", ["a: &a [*a]\n", "sim: &s {seed: *s}\n", "l0: &l0 [x]\nl1: &l1 [*l0, *l0]\n"]
+)
+def test_aliases_are_refused_before_they_expand(text: str) -> None:
+    (error,) = _errors(text)
+    assert "aliases" in error
+    assert error.startswith("bad.yaml:")
