@@ -58,7 +58,7 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
             # A configuration has no use for aliases, and they can nest into a document that
             # expands exponentially or refers to itself: refuse them before anything expands.
             if isinstance(event, yaml.AliasEvent):
-                line = event.start_mark.line + 1
+                line = event.start_mark.line + 1 if event.start_mark is not None else 1
                 raise ConfigError(
                     [f"{source}:{line}: (yaml): aliases (*{event.anchor}) are not allowed"]
                 )
