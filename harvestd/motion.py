@@ -77,8 +77,18 @@ class Feedback:
         )
 
     async def revolute(self, now_s: float) -> tuple[float, float]:
-        """(pan, tilt) in radians; ``MotionFault('stale_feedback')`` if the reading is old."""
-        reading = await self._robot.counter.read()
+        """(pan, tilt) in radians; ``MotionFault('stale_feedback')`` if the reading is old, or
+        does not come within the same bound (a dead link must not leave the servos blind for a
+        whole reply-and-retry budget)."""
+        try:
+            # asyncio.timeout, not wait_for: on 3.11 wait_for can swallow a cancel (an e-stop)
+            # that arrives as the read completes.
+            async with asyncio.timeout(self._stale_s):
+                reading = await self._robot.counter.read()
+        except TimeoutError:
+            raise MotionFault(
+                "stale_feedback", f"no counter reading within {self._stale_s * 1e3:.1f} ms"
+            ) from None
         age = now_s - reading.stamp_s
         if age > self._stale_s:
             raise MotionFault("stale_feedback", f"counter reading is {age * 1e3:.1f} ms old")

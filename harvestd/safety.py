@@ -35,7 +35,8 @@ async def make_safe(robot: Robot, config: HarvestdConfig, *, vacuum: bool = True
     failures: list[str] = []
     for name, step in steps:
         try:
-            await asyncio.wait_for(step(), _STEP_TIMEOUT_S)
+            async with asyncio.timeout(_STEP_TIMEOUT_S):
+                await step()
         except Exception as exc:  # every step must be tried, whatever the last one raised
             failures.append(f"{name}: {type(exc).__name__}: {exc}")
             log.error("safe_state_step_failed", step=name, error=str(exc))

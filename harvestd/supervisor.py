@@ -56,7 +56,8 @@ class Supervisor:
         arm = self._config.arm
         now = asyncio.get_running_loop().time()
         try:
-            reading = await asyncio.wait_for(self._robot.counter.read(), rules.feedback_timeout_s)
+            async with asyncio.timeout(rules.feedback_timeout_s):
+                reading = await self._robot.counter.read()
         except TimeoutError:
             return f"stale_feedback: no counter reading within {rules.feedback_timeout_s:.3f} s"
         except DriverError as exc:

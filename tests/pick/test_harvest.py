@@ -86,16 +86,17 @@ def test_counter_link_loss_during_approach_stops_the_servos_within_two_periods()
             with pytest.raises(Fault) as info:
                 await task
             trace = [s for s in world.trace if s.t_s >= injected]
-            # The host learns of the loss when the counter's reply times out (retries included).
-            link = config.drivers.link
-            detectable = injected + link.reply_timeout_ms * 1e-3 * (1 + link.retries) + period
+            # The loop learns of the loss when no reading has come for the staleness bound
+            # (feedback_timeout_periods), not only when the link's retries run out.
+            stale = config.control.feedback_timeout_periods * period
+            detectable = injected + period + stale
             moving_after = [s.t_s for s in trace if abs(s.pan_pulse_hz) + abs(s.tilt_pulse_hz) > 0]
             last_pulse = max(moving_after, default=injected)
             record = r.session.records[-1]
             return info.value.reason, last_pulse, detectable, f"{r.session.state}/{record.outcome}"
 
     reason, last_pulse, detectable, state = clock.run(main(), realtime=False)
-    assert "LinkLost" in reason
+    assert reason.startswith("stale_feedback: no counter reading within 15.0 ms")
     assert state == "faulted/fault"
     assert last_pulse <= detectable + 2 * period
 

@@ -102,4 +102,4 @@ def test_supervisor_trip_during_a_motion_names_the_fault_in_the_pick_record() ->
     outcome, fault, state = clock.run(main(), realtime=False)
     assert (outcome, state) == ("fault", "faulted")
     assert fault is not None
-    assert "LinkLost" in fault
+    assert fault.startswith("stale_feedback")  # the motion's own bound beats the supervisor's

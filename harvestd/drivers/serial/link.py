@@ -213,7 +213,8 @@ class SerialLink:
     async def wait_up(self, timeout_s: float) -> None:
         """Until the link is up again (after a reconnect); ``LinkLost`` after ``timeout_s``."""
         try:
-            await asyncio.wait_for(self._up_event.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self._up_event.wait()
         except TimeoutError:
             raise LinkLost(f"{self.name}: not back within {timeout_s} s ({self._reason})") from None
 
@@ -301,7 +302,8 @@ class SerialLink:
 
     async def _wait_ready(self) -> None:
         try:
-            await asyncio.wait_for(self._ready_event.wait(), self.port.ready_timeout_s)
+            async with asyncio.timeout(self.port.ready_timeout_s):
+                await self._ready_event.wait()
         except TimeoutError:
             # A board whose reset-on-open is disabled says nothing; HELLO decides.
             log.info("serial.no_ready_banner", link=self.name, timeout_s=self.port.ready_timeout_s)
@@ -406,7 +408,10 @@ class SerialLink:
                     self._write_raw(b"\x00")
                 self._write(frame, message, seq)
                 try:
-                    packet = await asyncio.wait_for(future, timeout_s)
+                    # asyncio.timeout, not wait_for: on 3.11 wait_for can swallow a cancel (an
+                    # e-stop of the motion awaiting this reply) that lands as the reply arrives.
+                    async with asyncio.timeout(timeout_s):
+                        packet = await future
                 except TimeoutError:
                     self.stats.timeouts += 1
                     continue
