@@ -1,5 +1,5 @@
-# harvestd configuration: the simulated robot on the built-in defaults (the paper's robot).
-# Every field, its meaning, unit and bounds. Regenerate: harvestd show-config > configs/sim.yaml
+# harvestd configuration: the built-in defaults (the paper's robot on simulated drivers).
+# Every field with its meaning, unit and bounds (harvestd show-config).
 # Links d1, d2, d3 of eq. 1, the three joints and the home pose.
 arm:
   # height of the pan-tilt centre (> 0.0, <= 2.0)
@@ -123,6 +123,8 @@ pick:
     # state on any fault or stop
     safe_state: 'off'
     pressure_sensor_fitted: true
+    # with the vacuum on, less than this (an open tube reads ~1 kPa) means it is not running: a fault (>= 0.0, <= 20.0)
+    min_running_kpa: 0.4
     # vacuum off at home: time for the apple to drop (> 0.0, <= 10.0)
     release_s: 0.3
   # Longest time each active state may take before it is a fault.
@@ -155,6 +157,18 @@ planner:
   order: shortest
   # mean carriage speed for the ordering's time estimate (> 0.0, <= 5.0)
   carriage_speed_m_s: 0.7
+# Checks that run beside the state machine, in every state, at ``rate_hz``.
+supervisor:
+  # how often the robot is checked (>= 1.0, <= 1000.0)
+  rate_hz: 50.0
+  # a counter or transducer reading older than this (> 0.0, <= 10.0)
+  feedback_timeout_s: 0.1
+  # a joint this far past its limit is a fault (>= 0.0, <= 10.0)
+  joint_margin_deg: 1.0
+  # the carriage this far outside its stroke is a fault (>= 0.0, <= 0.5)
+  carriage_margin_m: 0.02
+  # a holding carriage that moves this far (air loss) (> 0.0, <= 0.5)
+  carriage_drift_m: 0.02
 # Which camera backend, its geometry and its depth range.
 camera:
   kind: sim
@@ -194,15 +208,15 @@ camera:
   max_depth_m: 3.0
   # (> 0.0, <= 30.0)
   capture_timeout_s: 1.0
-  # The simulated camera's picture: foliage, background, lighting and the D435-like depth
+  # The simulated camera's picture (kind: sim only): foliage, background, light, depth errors.
   render:
     # free leaves scattered through the canopy volume (>= 0, <= 5000)
     leaves: 180
     # extra leaves hung around each apple, some in front of it (>= 0, <= 20)
     leaves_per_apple: 2
-    # (> 0.0, <= 0.5)
+    # shortest leaf blade (> 0.0, <= 0.5)
     leaf_length_min_m: 0.05
-    # (> 0.0, <= 0.5)
+    # longest leaf blade (> 0.0, <= 0.5)
     leaf_length_max_m: 0.09
     # limbs across the canopy, plus a trunk (>= 0, <= 100)
     branches: 5
@@ -223,11 +237,11 @@ camera:
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
   detector: colour
-  # surface: robust depth over the apple's pixels, corrected to its centre; paper: mean depth over the box, back-projected from the box centre
+  # surface: robust depth over the apple's pixels, the centre from a circle fitted to its silhouette (robust to occlusion), corrected from the surface to the centre; centroid: the same from the visible pixels' centroid; paper: mean depth over the box, back-projected from the box centre
   localization: surface
   # detections scoring less are dropped (>= 0.0, <= 1.0)
   min_score: 0.4
-  # The colour/shape detector. Redness is (R - G) / (R + G + 8) per pixel (-1..1); sizes are
+  # The colour/shape detector: red, round blobs; defaults tuned on real orchard images.
   colour:
     # a blob must hold pixels at least this red (>= -1.0, <= 1.0)
     seed_redness: 0.22
@@ -251,8 +265,24 @@ perception:
     max_size_frac: 0.5
     # touching apples: distance-transform peaks at least this fraction of the largest are separate apples (>= 0.0, <= 1.0)
     split_ratio: 0.55
-  # assumed for the correction (> 0.0, <= 0.2)
+  # assumed apple radius: the surface-to-centre correction (> 0.0, <= 0.2)
   apple_radius_m: 0.04
+  # The occlusion-robust centre (``surface`` localisation): a circle of the apple's apparent
+  silhouette:
+    # how far outside the mask's edge to look for something nearer than the apple (beyond the band of missing depth along depth edges) (>= 1, <= 50)
+    search_px: 6
+    # the depth sensor's noise, sigma = this * z^2 (a D435 at 1280x720: 3 mm at 1 m); depths within 3 sigma of the apple's own range are the apple (>= 0.0, <= 0.1)
+    depth_sigma_m_per_m2: 0.003
+    # prior spread of the apple's true radius around apple_radius_m, as a fraction (0 = the radius is fixed); a long silhouette arc measures it (>= 0.0, <= 1.0)
+    radius_spread: 0.08
+    # how far inside the apple's true outline the detector's mask edge lies, pixels (the colour detector's smoothed, opened mask: 2.5 px, measured on rendered apples; 0.5 for a mask of exactly the apple's pixels) (>= 0.0, <= 20.0)
+    edge_inset_px: 2.5
+    # the band of missing depth inside an object's outline along a depth edge, pixels: where the colour mask missed part of an apple, its outline is taken from the depth, which ends this far inside it (>= 0.0, <= 20.0)
+    depth_edge_holes_px: 2.0
+    # fewer silhouette pixels than this: the outline in depth is tried, then the centroid of the apple's visible pixels (>= 3, <= 10000)
+    min_silhouette_px: 10
+    # the silhouette must span at least this much of the outline, degrees, or the outline in depth is tried, then the centroid (>= 0.0, <= 360.0)
+    min_arc_deg: 30.0
 # On the wall clock perception runs in worker processes (the GIL would stall the control
 vision:
   # perception worker processes (real time) (>= 1, <= 8)

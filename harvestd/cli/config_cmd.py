@@ -33,7 +33,11 @@ def register(sub: Any) -> None:
 
 def _show_config(args: argparse.Namespace) -> int:
     source = args.config or "the built-in defaults (the paper's robot on simulated drivers)"
-    sys.stdout.write(render_config(config_from(args), f"harvestd configuration: {source}"))
+    header = (
+        f"harvestd configuration: {source}.\n"
+        "Every field with its meaning, unit and bounds (harvestd show-config).\n"
+    )
+    sys.stdout.write(render_config(config_from(args), header))
     return EXIT_OK
 
 

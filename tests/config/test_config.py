@@ -108,10 +108,15 @@ def test_empty_file_is_the_defaults() -> None:
     assert parse_config("") == HarvestdConfig()
 
 
-def test_sim_yaml_is_the_built_in_defaults() -> None:
-    """configs/sim.yaml documents the defaults field by field: it must stay equal to them
-    (regenerate with ``harvestd show-config > configs/sim.yaml``)."""
-    assert load_config(REPO / "configs" / "sim.yaml") == HarvestdConfig()
+def test_sim_yaml_is_the_built_in_defaults(capsys: pytest.CaptureFixture[str]) -> None:
+    """configs/sim.yaml documents the defaults field by field: it must stay what
+    ``harvestd show-config`` prints (regenerate: ``harvestd show-config > configs/sim.yaml``)."""
+    from harvestd.cli import main
+
+    shipped = REPO / "configs" / "sim.yaml"
+    assert load_config(shipped) == HarvestdConfig()
+    assert main(["show-config"]) == 0
+    assert capsys.readouterr().out == shipped.read_text()
 
 
 def test_show_config_output_is_a_valid_config() -> None:
