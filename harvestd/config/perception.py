@@ -50,17 +50,78 @@ class ColourDetectorConfig(Section):
     )
 
 
+class SilhouetteConfig(Section):
+    """The occlusion-robust centre (``surface`` localisation): a circle of the apple's apparent
+    radius fitted to the part of the mask's outline that is the apple's own silhouette (the
+    depth beyond it is farther than the apple), not the edge of a leaf or fruit in front."""
+
+    search_px: int = Field(
+        6,
+        ge=1,
+        le=50,
+        description="how far outside the mask's edge to look for something nearer than the "
+        "apple (beyond the band of missing depth along depth edges)",
+    )
+    depth_sigma_m_per_m2: float = Field(
+        0.003,
+        ge=0.0,
+        le=0.1,
+        description="the depth sensor's noise, sigma = this * z^2 (a D435 at 1280x720: 3 mm at "
+        "1 m); depths within 3 sigma of the apple's own range are the apple",
+    )
+    radius_spread: float = Field(
+        0.08,
+        ge=0.0,
+        le=1.0,
+        description="prior spread of the apple's true radius around apple_radius_m, as a "
+        "fraction (0 = the radius is fixed); a long silhouette arc measures it",
+    )
+    edge_inset_px: float = Field(
+        2.5,
+        ge=0.0,
+        le=20.0,
+        description="how far inside the apple's true outline the detector's mask edge lies, "
+        "pixels (the colour detector's smoothed, opened mask: 2.5 px, measured on rendered "
+        "apples; 0.5 for a mask of exactly the apple's pixels)",
+    )
+    depth_edge_holes_px: float = Field(
+        2.0,
+        ge=0.0,
+        le=20.0,
+        description="the band of missing depth inside an object's outline along a depth edge, "
+        "pixels: where the colour mask missed part of an apple, its outline is taken from the "
+        "depth, which ends this far inside it",
+    )
+    min_silhouette_px: int = Field(
+        10,
+        ge=3,
+        le=10000,
+        description="fewer silhouette pixels than this: the outline in depth is tried, then "
+        "the centroid of the apple's visible pixels",
+    )
+    min_arc_deg: float = Field(
+        30.0,
+        ge=0.0,
+        le=360.0,
+        description="the silhouette must span at least this much of the outline, degrees, "
+        "or the outline in depth is tried, then the centroid",
+    )
+
+
 class PerceptionConfig(Section):
     """The detector and the localisation method (pixels + depth -> camera-frame point)."""
 
     detector: Literal["colour"] = "colour"
-    localization: Literal["surface", "paper"] = Field(
+    localization: Literal["surface", "centroid", "paper"] = Field(
         "surface",
-        description="surface: robust depth over the apple's pixels, corrected to its centre; "
-        "paper: mean depth over the box, back-projected from the box centre",
+        description="surface: robust depth over the apple's pixels, the centre from a circle "
+        "fitted to its silhouette (robust to occlusion), corrected from the surface to the "
+        "centre; centroid: the same from the visible pixels' centroid; paper: mean depth over "
+        "the box, back-projected from the box centre",
     )
     min_score: float = Field(0.4, ge=0.0, le=1.0, description="detections scoring less are dropped")
     colour: ColourDetectorConfig = ColourDetectorConfig()
     apple_radius_m: float = Field(
         0.04, gt=0.0, le=0.2, description="assumed apple radius: the surface-to-centre correction"
     )
+    silhouette: SilhouetteConfig = SilhouetteConfig()

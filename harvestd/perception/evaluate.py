@@ -1,6 +1,13 @@
-"""Scoring boxes against labelled ones: IoU, one-to-one matching, YOLO label files."""
+"""Scoring detections against labelled ones: IoU, one-to-one matching, YOLO label files, and
+which labelled mask a detection's pixels lie on."""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from harvestd.perception.detection import BoolArray, Detection
 
 Box = tuple[float, float, float, float]
 
@@ -54,3 +61,28 @@ def match(
             taken.add(best_j)
             pairs.append((i, best_j))
     return pairs
+
+
+def mask_owner(
+    detection: Detection, masks: Sequence[tuple[tuple[int, int], BoolArray]]
+) -> int | None:
+    """The index of the mask, each given as ((column, row) of its top-left pixel, mask), that
+    holds most of the detection's pixels, if it holds at least half of them."""
+    if detection.mask is None:
+        raise ValueError("mask_owner needs a detection with a mask")
+    best, most = None, 0
+    for index, ((x0, y0), mask) in enumerate(masks):
+        # The overlap of the two boxes, in image pixels.
+        u0, v0 = max(x0, detection.x0), max(y0, detection.y0)
+        u1 = min(x0 + mask.shape[1], detection.x1)
+        v1 = min(y0 + mask.shape[0], detection.y1)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        mine = mask[v0 - y0 : v1 - y0, u0 - x0 : u1 - x0]
+        theirs = detection.mask[
+            v0 - detection.y0 : v1 - detection.y0, u0 - detection.x0 : u1 - detection.x0
+        ]
+        overlap = int(np.count_nonzero(mine & theirs))
+        if overlap > most:
+            best, most = index, overlap
+    return best if 2 * most >= np.count_nonzero(detection.mask) else None

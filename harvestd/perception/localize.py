@@ -8,11 +8,18 @@ Two methods:
   row behind, which pull the depth away from the fruit, and the depth is that of the visible
   surface, not the centre, so the point lies short by about two thirds of the radius even on
   a clean box.
-- ``surface`` (the default): only the apple's own pixels (its mask), holes and pixels far from
-  the fruit's depth rejected; each pixel's surface point is carried to the front of the sphere
-  on the ray through the mask's centroid (the sphere's profile, from the pixel's distance to
-  the centroid), the median of those is the surface distance, and the centre is that surface
-  point pushed one radius further along the viewing ray.
+- ``surface`` (the default): only the apple's own pixels (its mask, less the pixels whose
+  depth puts them on something else); the centre's ray from a circle of the apple's apparent
+  radius fitted to the part of the outline that is its own silhouette, not the edge of a leaf
+  or fruit in front (``harvestd.perception.silhouette``), and the distance from the pixels'
+  depths on a sphere around that ray. Under occlusion the visible pixels' centroid is off
+  the centre by up to a radius; the silhouette is not.
+- ``centroid``: only the apple's own pixels (its mask), holes and pixels far from the fruit's
+  depth rejected; each pixel's surface point is carried to the front of the sphere on the ray
+  through the mask's centroid (the sphere's profile, from the pixel's distance to the
+  centroid), the median of those is the surface distance, and the centre is that surface point
+  pushed one radius further along the viewing ray. Exact for a clear apple; a leaf over one
+  side pulls the centroid, and the point, to the other.
 """
 
 from __future__ import annotations
@@ -23,12 +30,14 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from harvestd.config.perception import SilhouetteConfig
 from harvestd.drivers.interfaces import Intrinsics
 from harvestd.perception.detection import BoolArray, Detection
 from harvestd.perception.geometry import deproject
+from harvestd.perception.silhouette import Fix, locate_centre
 
 F64 = npt.NDArray[np.float64]
-Method = Literal["surface", "paper"]
+Method = Literal["surface", "centroid", "paper"]
 
 
 def localize(
@@ -37,11 +46,29 @@ def localize(
     detection: Detection,
     method: Method = "surface",
     radius_m: float = 0.04,
+    silhouette: SilhouetteConfig | None = None,
 ) -> F64 | None:
     """The apple's centre (3,) in the optical frame, or None if the box holds no depth."""
     if method == "paper":
         return localize_paper(depth_m, intrinsics, detection)
-    return localize_surface(depth_m, intrinsics, detection, radius_m)
+    if method == "centroid":
+        return localize_centroid(depth_m, intrinsics, detection, radius_m)
+    fix = localize_surface(depth_m, intrinsics, detection, radius_m, silhouette)
+    return None if fix is None else fix.centre_m
+
+
+def localize_surface(
+    depth_m: npt.NDArray[np.float32],
+    intrinsics: Intrinsics,
+    detection: Detection,
+    radius_m: float,
+    config: SilhouetteConfig | None = None,
+) -> Fix | None:
+    """The centre from the apple's silhouette and depth, with how much of the apple is seen."""
+    mask = detection.mask if detection.mask is not None else _inscribed_disc(detection)
+    return locate_centre(
+        depth_m, intrinsics, detection, mask, radius_m, config or SilhouetteConfig()
+    )
 
 
 def localize_paper(
@@ -56,13 +83,14 @@ def localize_paper(
     return deproject(u, v, float(valid.mean(dtype=np.float64)), intrinsics)
 
 
-def localize_surface(
+def localize_centroid(
     depth_m: npt.NDArray[np.float32],
     intrinsics: Intrinsics,
     detection: Detection,
     radius_m: float,
 ) -> F64 | None:
-    """Robust front-surface depth over the apple's pixels, corrected to its centre."""
+    """Robust front-surface depth over the apple's pixels, corrected to its centre on the ray
+    through the mask's centroid."""
     mask = detection.mask if detection.mask is not None else _inscribed_disc(detection)
     rows, cols = np.nonzero(mask)
     if rows.size == 0:

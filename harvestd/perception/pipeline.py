@@ -54,7 +54,12 @@ def locate(
     out = []
     for detection in make_detector(config).detect(rgb):
         centre = localize(
-            depth_m, intrinsics, detection, config.localization, config.apple_radius_m
+            depth_m,
+            intrinsics,
+            detection,
+            config.localization,
+            config.apple_radius_m,
+            config.silhouette,
         )
         if centre is None:
             continue

@@ -15,6 +15,7 @@ from harvestd.drivers.sim.scene import Scene, generate_scene
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 REAL = SHARED / "data" / "applebbch81-val"
 SEEDS = (11, 12, 13, 14)
+LEAFY_SEEDS = (21, 22, 23, 24)
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,19 @@ def shots(config: HarvestdConfig) -> list[Shot]:
     for seed in SEEDS:
         scene = generate_scene(config.sim.scene, np.random.default_rng(seed))
         out.append(Shot(scene, Renderer(config.camera, np.random.default_rng(seed)).render(scene)))
+    return out
+
+
+@pytest.fixture(scope="session")
+def leafy_shots(config: HarvestdConfig) -> list[Shot]:
+    """Scenes with more leaves hung around each apple (five, not two): many apples partly
+    hidden, by leaves and by one another."""
+    render = config.camera.render.model_copy(update={"leaves_per_apple": 5})
+    camera = config.camera.model_copy(update={"render": render})
+    out = []
+    for seed in LEAFY_SEEDS:
+        scene = generate_scene(config.sim.scene, np.random.default_rng(seed))
+        out.append(Shot(scene, Renderer(camera, np.random.default_rng(seed)).render(scene)))
     return out
 
 
