@@ -38,12 +38,16 @@ def main() -> None:
         f"({summary['success_rate'] * 100:.1f}%), outcomes {summary['outcomes']}"
     )
     print(
-        f"cycle per apple: mean {summary['cycle_s']['mean']:.2f} s, p95 "
-        f"{summary['cycle_s']['p95']:.2f} s; approach error mean {err['mean']:.1f} mm, "
+        f"cycle per attempt: mean {summary['cycle_s']['mean']:.2f} s, p95 "
+        f"{summary['cycle_s']['p95']:.2f} s; harvest time per picked apple "
+        f"{summary['harvest_s_per_picked']:.2f} s; approach error mean {err['mean']:.1f} mm, "
         f"p95 {err['p95']:.1f} mm, max {err['max']:.1f} mm; picked within 20 mm: "
         f"{(summary['picked_within_20mm'] or 0) * 100:.0f}%"
     )
-    rows = [[p, f"{summary['phases_s'][p]:.2f}", PAPER_S.get(p, "-")] for p in PHASES]
+    phases = summary["phases_s"]
+    rows = [
+        [p, "-" if phases[p] is None else f"{phases[p]:.2f}", PAPER_S.get(p, "-")] for p in PHASES
+    ]
     print(table(["phase", "sim mean s", "paper s"], rows))
     print(f"simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s wall")
     print(f"wrote {save('harvest', {'picks': args.picks, 'seed': args.seed, 'summary': summary})}")

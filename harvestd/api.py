@@ -5,7 +5,7 @@ Framing: UTF-8 JSON, one object per line (``\\n``). A client sends requests::
 
     {"request": "pick", "at": [0.85, 0.10, 0.20], "id": 1}   # base frame, metres
     {"request": "pick"}                                        # pick what the camera sees
-    {"request": "status"} | {"request": "home"} | {"request": "stop"}
+    {"request": "status"} | {"request": "home", "declare": false} | {"request": "stop"}
     {"request": "estop", "reason": "..."} | {"request": "reset"} | {"request": "watch"}
 
 and gets one reply per request, carrying the request's ``id`` if it had one::
@@ -111,8 +111,12 @@ class StatusRequest(_Request):
 
 
 class HomeRequest(_Request):
+    """Drive the arm home; with ``declare``, the operator has put the arm at its home pose by
+    hand and the present pose becomes home (after a fault that lost the pan/tilt reference)."""
+
     streams_events: ClassVar[bool] = True
     request: Literal["home"] = "home"
+    declare: bool = False
 
 
 class StopRequest(_Request):
@@ -668,8 +672,8 @@ class ControlClient:
     async def status(self) -> Reply:
         return await self.request(StatusRequest())
 
-    async def home(self, on_event: EventCallback | None = None) -> Reply:
-        return await self.request(HomeRequest(), on_event=on_event)
+    async def home(self, on_event: EventCallback | None = None, *, declare: bool = False) -> Reply:
+        return await self.request(HomeRequest(declare=declare), on_event=on_event)
 
     async def stop(self) -> Reply:
         return await self.request(StopRequest())

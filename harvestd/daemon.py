@@ -5,8 +5,8 @@ Lifecycle (``Daemon.run``), always on the wall clock, the simulated robot includ
 1. the control socket's path is checked (another daemon listening there is an error; a stale
    socket is removed), the perception workers are started and warmed up, the pick log is opened;
 2. the drivers come up as one transaction (``open_robot`` closes what it opened if a device
-   fails), the arm is homed, the feedback heartbeat starts, the control socket listens, and
-   ``READY=1`` goes to systemd; ``STATUS=`` follows the state from then on;
+   fails), the session's supervisor starts, the arm is homed, the feedback heartbeat starts, the
+   control socket listens, and ``READY=1`` goes to systemd; ``STATUS=`` follows the state;
 3. SIGTERM or SIGINT: motions are refused, the current one is stopped (``request_stop``; the
    session writes the interrupted pick's record, outcome ``stopped``), the robot is made safe
    (servos at zero, carriage holding, vacuum in its safe state) and the servos are checked to be
@@ -17,7 +17,9 @@ The watchdog (``WATCHDOG=1``) pings only while ``FeedbackHeartbeat`` beat in the
 control periods. A beat proves that the event loop runs its timers on time (a blocked loop beats
 no more), that the daemon's own tasks are alive, and that the pulse counter answers with fresh
 readings (and the carriage transducer, when fitted): the feedback the velocity loop steers by. It
-does not prove that a running approach tracks well; the loop faults on that itself.
+does not prove that a running approach tracks well; the loop faults on that itself. The
+supervisor faults the session when the feedback is lost and pauses until a reset; the heartbeat
+goes on reading, so the pings say whether the daemon can see its robot, faulted or not.
 
 ``Service`` serves the requests from the pick session: one motion at a time (a second one gets
 ``busy``); ``stop`` and ``estop`` act at once, whatever runs.
@@ -61,12 +63,12 @@ from harvestd.config.daemon import socket_path as default_socket_path
 from harvestd.control.kinematics import Joints, Point
 from harvestd.drivers import Frame, Intrinsics, Robot, open_robot
 from harvestd.errors import DriverError, HarvestdError, UnreachableError
-from harvestd.fsm import ACTIVE_STATES, Event, Fault, PickSession, Stopped
+from harvestd.fsm import ACTIVE_STATES, Event, Fault, Locator, PickSession, Stopped
 from harvestd.logs import get_logger
 from harvestd.motion import Feedback, MotionFault
 from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
-from harvestd.records import OUTCOMES, PickRecord, SessionRecord, pick_to_dict
+from harvestd.records import OUTCOMES, PickRecord, pick_to_dict
 from harvestd.safety import make_safe
 from harvestd.vision import PerceptionRunner
 
@@ -81,37 +83,42 @@ _STILL_WINDOW_PERIODS = 10  # counter readings this many periods apart show the 
 
 class FeedbackHeartbeat:
     """An owned task that reads the joints every ``period_s`` (loop clock); each fresh reading
-    is a beat. ``recent(window_s)``: whether it beat within the window (the watchdog's progress
-    predicate). ``joints`` is the last reading, ``error`` why the last read failed (or None)."""
+    is a beat. ``alive()``: whether it beat within the last ``window_s`` (the watchdog's
+    progress predicate). ``joints`` is the last reading; ``error`` why the last read failed, or
+    None. A loss is logged once it has lasted ``window_s`` (a single late reading is not one)."""
 
-    def __init__(self, feedback: Feedback, period_s: float) -> None:
+    def __init__(self, feedback: Feedback, period_s: float, window_s: float) -> None:
         self._feedback = feedback
         self.period_s = period_s
+        self.window_s = window_s
         self.beats = 0
         self.last_beat_s = -math.inf
         self.joints: Joints | None = None
         self.error: str | None = None
         self._task: asyncio.Task[None] | None = None
 
-    def recent(self, window_s: float) -> bool:
-        return asyncio.get_running_loop().time() - self.last_beat_s <= window_s
+    def alive(self) -> bool:
+        return asyncio.get_running_loop().time() - self.last_beat_s <= self.window_s
 
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
         due = loop.time()
+        told = False  # that the feedback is lost
         while True:
             due = max(due + self.period_s, loop.time())  # late: skip, never burst
             await asyncio.sleep(due - loop.time())
             try:
                 joints = await self._feedback.joints(loop.time())
             except (MotionFault, DriverError) as exc:
-                if self.error is None:
-                    log.warning("feedback lost", error=str(exc))
                 self.error = f"{type(exc).__name__}: {exc}"
+                if not told and not self.alive():
+                    log.warning("feedback lost", error=self.error)
+                    told = True
                 continue
-            if self.error is not None:
+            if told:
                 log.info("feedback back", after=self.error)
-                self.error = None
+                told = False
+            self.error = None
             self.joints = joints
             self.beats += 1
             self.last_beat_s = loop.time()
@@ -127,24 +134,6 @@ class FeedbackHeartbeat:
         if task is not None:
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)
-
-
-class _SurveyCharge:
-    """The pick log as the session writes it, adding to each pick from a survey its share of
-    that survey's detect and plan time before the row is written (``PickSession.pick_at`` has
-    no way to take it)."""
-
-    def __init__(self, picklog: ThreadedPickLog) -> None:
-        self._log = picklog
-        self.charge: dict[str, float] = {}
-
-    def write_pick(self, record: PickRecord) -> None:
-        for phase, seconds in self.charge.items():
-            record.phases_s[phase] = record.phases_s.get(phase, 0.0) + seconds
-        self._log.write_pick(record)
-
-    def write_session(self, record: SessionRecord) -> None:
-        self._log.write_session(record)
 
 
 Work = Callable[[], Coroutine[Any, Any, dict[str, Any]]]
@@ -163,7 +152,7 @@ class Service:
         self,
         config: HarvestdConfig,
         robot: Robot,
-        locate: PerceptionRunner,
+        locate: Locator,
         picklog: ThreadedPickLog,
         *,
         notifier: Notifier,
@@ -176,11 +165,10 @@ class Service:
         self.notifier = notifier
         self.socket_path = socket_path
         self.db_path = db_path
-        self._log = _SurveyCharge(picklog)
+        self._log = picklog
         self.server: ControlServer | None = None
         self.heartbeat: FeedbackHeartbeat | None = None
         self.watchdog: Watchdog | None = None
-        self.homed = False
         self.stopping = False
         self.outcomes: Counter[str] = Counter()
         self._loop = asyncio.get_running_loop()
@@ -188,8 +176,6 @@ class Service:
         self._motion: asyncio.Task[dict[str, Any]] | None = None
         self._motion_name: str | None = None
         self._halt: tuple[str, str] | None = None  # ("stop" | "estop", reason)
-        self._phase_start_s: dict[str, float] = {}
-        self._phase_s: dict[str, float] = {}
         self._handling = 0
         self._idle = asyncio.Event()
         self._idle.set()
@@ -204,6 +190,10 @@ class Service:
             record_traces=True,
         )
 
+    @property
+    def homed(self) -> bool:
+        return self.session.homed
+
     # -- the session's events -------------------------------------------------------------------
 
     def _on_event(self, event: Event) -> None:
@@ -216,16 +206,9 @@ class Service:
 
     def _note(self, event: Event) -> None:
         kind = event.get("event")
-        now = self._loop.time()
         if kind == "phase":
-            phase = str(event.get("phase"))
             if event.get("status") == "start":
-                self._phase_start_s[phase] = now
                 self._apply_halt()
-            else:
-                self._phase_s[phase] = now - self._phase_start_s.get(phase, now)
-                if phase == "home":
-                    self.homed = True
         elif kind == "state":
             log.info("state", state=event.get("state"), fault=event.get("fault"))
             self.notifier.status(self.status_line())
@@ -276,7 +259,8 @@ class Service:
             point = Point(*at)
             return await self._run_motion("pick", ("idle",), lambda: self._pick_at(point))
         if isinstance(request, HomeRequest):
-            return await self._run_motion("home", ("idle", "stopped"), self._home)
+            declare = request.declare
+            return await self._run_motion("home", ("idle", "stopped"), lambda: self._home(declare))
         if isinstance(request, ResetRequest):
             return await self._run_motion("reset", ("idle", "stopped", "faulted"), self._reset)
         if isinstance(request, StopRequest):
@@ -337,6 +321,8 @@ class Service:
                 await self.session.estop(f"unhandled {reason}")
             raise ApiError(ErrorCode.FAULT, reason) from exc
         except HarvestdError as exc:
+            if self.session.state == "faulted":  # e.g. the supervisor tripped between steps
+                raise ApiError(ErrorCode.FAULT, self.session.fault_reason or str(exc)) from exc
             raise ApiError(ErrorCode.NOT_READY, str(exc)) from exc
 
     def _records(self, records: list[PickRecord]) -> list[dict[str, object]]:
@@ -349,8 +335,6 @@ class Service:
     async def _pick_seen(self) -> dict[str, Any]:
         """One survey, then every target of its queue in the planner's order; a fault or a
         stop ends the request (the records so far are in the log)."""
-        for phase in ("detect", "plan"):
-            self._phase_s.pop(phase, None)
         plan = await self.session.survey()
         rejected = [
             {"centre_base_m": list(r.sighting.centre_base_m), "reason": r.reason}
@@ -361,19 +345,17 @@ class Service:
                 ErrorCode.UNREACHABLE,
                 f"{len(plan.rejected)} apple(s) in view, none reachable: {plan.rejected[0].reason}",
             )
-        n = len(plan.queue)
-        share = {p: self._phase_s.get(p, 0.0) / n for p in ("detect", "plan")} if n else {}
+        share = self.session.survey_share(len(plan.queue))
         records: list[PickRecord] = []
         for target in plan.queue:
             if self._halt is not None:
                 break
-            self._log.charge = share
             try:
-                records.append(await self.session.pick_at(target.point, target=target))
+                records.append(
+                    await self.session.pick_at(target.point, target=target, shared_s=share)
+                )
             except UnreachableError as exc:
                 log.info("target unreachable", reason=str(exc))
-            finally:
-                self._log.charge = {}
         if self._halt is not None:  # halted between two picks, with nothing moving
             kind, reason = self._halt
             code = ErrorCode.FAULT if kind == "estop" else ErrorCode.STOPPED
@@ -384,17 +366,25 @@ class Service:
             "state": self.session.state,
         }
 
-    async def _home(self) -> dict[str, Any]:
-        await self.session.home()
-        return {"state": self.session.state, "homed": self.homed}
+    def _readiness(self) -> dict[str, Any]:
+        s = self.session
+        return {"state": s.state, "homed": self.homed, "reference_lost": s.reference_lost}
+
+    async def _home(self, declare: bool) -> dict[str, Any]:
+        await self.session.home(declare=declare)
+        return self._readiness()
 
     async def _reset(self) -> dict[str, Any]:
+        """Clear a fault or a stop, then home, unless the fault lost the pan/tilt reference:
+        then the reply says so and ``home`` with ``declare`` is the operator's next step."""
         if self.session.state in ("faulted", "stopped"):
-            await self.session.reset()
-            self.homed = False
-        if not (self.session.state == "idle" and self.homed):
+            try:
+                await self.session.reset()
+            except HarvestdError as exc:  # the supervisor still sees the cause
+                raise ApiError(ErrorCode.FAULT, str(exc)) from exc
+        if self.session.state == "idle" and not self.homed and self.session.reference_lost is None:
             await self.session.home()
-        return {"state": self.session.state, "homed": self.homed}
+        return self._readiness()
 
     async def _await_motion(self, timeout_s: float) -> bool:
         """Wait for the running motion to end; False if it is still running after the timeout."""
@@ -447,6 +437,7 @@ class Service:
             "state": s.state,
             "fault": s.fault_reason,
             "homed": self.homed,
+            "reference_lost": s.reference_lost,
             "busy": self._motion_name,
             "stopping": self.stopping,
             "session_id": s.session.session_id,
@@ -484,23 +475,30 @@ class Service:
     async def shutdown(self, reason: str) -> None:
         """Refuse motions, stop the running one safely, make the robot safe, check the servos
         are still, and let the replies already due go out."""
-        self.stopping = True
-        self._halt = ("stop", reason)
-        if self._motion is not None:
-            log.info("stopping the motion", request=self._motion_name, reason=reason)
-            self.session.request_stop(reason)
-            if not await self._await_motion(self.config.daemon.stop_timeout_s):
-                motion = self._motion
-                log.error("the motion did not stop in time; cancelling it", request=motion)
-                if motion is not None:
-                    motion.cancel()
-                    await asyncio.wait({motion}, timeout=_DRAIN_S)
+        await self._end_motion(reason)
         await self._make_safe()
         await self._check_still()
         try:
             await asyncio.wait_for(self._idle.wait(), _DRAIN_S)
         except TimeoutError:
             log.warning("requests still running at shutdown", requests=self._handling)
+
+    async def _end_motion(self, reason: str) -> None:
+        """Refuse new motions; stop the running one (its pick records it), and if it has not
+        ended within ``daemon.stop_timeout_s``, cancel it."""
+        self.stopping = True
+        self._halt = ("stop", reason)
+        if self._motion is None:
+            return
+        name = self._motion_name
+        log.info("stopping the motion", request=name, reason=reason)
+        self.session.request_stop(reason)
+        if not await self._await_motion(self.config.daemon.stop_timeout_s):
+            motion = self._motion
+            log.error("the motion did not stop in time; cancelling it", request=name)
+            if motion is not None:
+                motion.cancel()
+                await asyncio.wait({motion}, timeout=_DRAIN_S)
 
     async def _make_safe(self) -> None:
         failures = await make_safe(self.robot, self.config)
@@ -534,8 +532,9 @@ class Service:
                       tilt_counts_moved=tilt)  # fmt: skip
 
     async def close(self) -> None:
-        """Last words: the robot safe (if the shutdown did not get there) and the session row
-        closed with its end time."""
+        """Last words, whatever ended the daemon: no motion left running, the robot safe (if the
+        shutdown did not get there) and the session row closed with its end time."""
+        await self._end_motion("daemon closing")
         if not self._safe:
             await self._make_safe()
         self.session.session.ended_wall_time = time.time()
@@ -638,9 +637,13 @@ class Daemon:
                 db_path=self.db_path,
             )
             stack.push_async_callback(service.close)
+            # The supervisor watches the feedback, the links and the limits in every state.
+            await stack.enter_async_context(service.session.supervised())
             await service.start()
             heartbeat = FeedbackHeartbeat(
-                service.session.feedback, HEARTBEAT_PERIODS * config.control.period_s
+                service.session.feedback,
+                HEARTBEAT_PERIODS * config.control.period_s,
+                PROGRESS_WINDOW_S,
             )
             service.heartbeat = await stack.enter_async_context(heartbeat)
             server = ControlServer(
@@ -653,7 +656,7 @@ class Daemon:
             service.server = await stack.enter_async_context(server)
             watchdog = Watchdog.from_env(
                 self.notifier,
-                lambda: heartbeat.recent(PROGRESS_WINDOW_S),
+                heartbeat.alive,
                 fraction=config.daemon.watchdog_ping_fraction,
                 env=self._env,
             )

@@ -16,7 +16,7 @@ import math
 import time
 import uuid
 from collections import deque
-from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
@@ -189,6 +189,7 @@ class PickSession:
         self._hold_at: float | None = None  # where the carriage must stay, while it must
         self.reference_lost: str | None = None  # why the counter may no longer match the arm
         self.supervisor: Supervisor | None = None
+        self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
         check_table(STATES, TRANSITIONS, "idle", ACTIVE_STATES)
@@ -430,6 +431,11 @@ class PickSession:
             await asyncio.sleep(self.config.control.period_s)
         self._hold_at = position
 
+    @property
+    def homed(self) -> bool:
+        """Whether the arm has been homed since the session began or was last reset."""
+        return self._homed
+
     def _home_point(self) -> Point:
         home = self.config.arm.home
         q = Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m)
@@ -455,11 +461,17 @@ class PickSession:
     async def survey(self) -> Plan:
         """Detect and plan from one frame: the pick queue and what was rejected."""
         await self._require_ready()
+        loop = asyncio.get_running_loop()
+        self.last_survey_s = {}
         try:
             await self._fire("detect")
+            t0 = loop.time()
             sightings = await self._run("detect", self._sight())
+            self.last_survey_s["detect"] = loop.time() - t0
             await self._fire("detected")
+            t0 = loop.time()
             result = await self._run("plan", self._plan(sightings))
+            self.last_survey_s["plan"] = loop.time() - t0
             await self._fire("planned")
         except Fault as exc:
             await self._enter_fault(exc.reason)
@@ -481,9 +493,20 @@ class PickSession:
         here = await self.feedback.joints(asyncio.get_running_loop().time())
         return plan(self.config, sightings, here, self._release_after)
 
-    async def pick_at(self, point: Point, *, target: Target | None = None) -> PickRecord:
+    def survey_share(self, picks: int) -> dict[str, float]:
+        """Each of ``picks`` picks' share of the last survey's detect and plan time (s)."""
+        return {p: t / picks for p, t in self.last_survey_s.items()} if picks else {}
+
+    async def pick_at(
+        self,
+        point: Point,
+        *,
+        target: Target | None = None,
+        shared_s: Mapping[str, float] | None = None,
+    ) -> PickRecord:
         """Pick with the tube mouth sent to ``point`` (base frame). Raises ``UnreachableError``
-        before anything moves; a fault ends in ``faulted`` with a record written."""
+        before anything moves; a fault ends in ``faulted`` with a record written. ``shared_s``:
+        phase times this pick is charged from a survey that served several (``survey_share``)."""
         pick_id = f"{self.session.session_id}-{next(self._pick_seq):04d}"
         record = PickRecord(
             pick_id=pick_id,
@@ -493,6 +516,7 @@ class PickSession:
             law=self.config.control.law,
             target_base_m=(point.x_m, point.y_m, point.z_m),
         )
+        record.phases_s.update(shared_s or {})
         if target is not None:
             record.target_camera_m = target.sighting.centre_camera_m
             record.detection_score = target.sighting.score
@@ -594,13 +618,10 @@ class PickSession:
         rules = self.config.pick
         limit = max_picks if max_picks is not None else rules.max_picks
         summary = HarvestSummary(self.session)
-        loop = asyncio.get_running_loop()
         empty_surveys = 0
         try:
             while self.session.picks_attempted < limit:
-                t0 = loop.time()
                 survey = await self.survey()
-                survey_s = loop.time() - t0
                 summary.rejected.extend(r.reason for r in survey.rejected)
                 if not survey.queue:
                     if self.robot.platform is None or empty_surveys >= 1:
@@ -623,17 +644,15 @@ class PickSession:
                     break
                 empty_surveys = 0
                 queue = fresh[: limit - self.session.picks_attempted]
+                share = self.survey_share(len(queue))  # one survey served the whole queue
                 for target in queue:
                     try:
-                        record = await self.pick_at(target.point, target=target)
+                        record = await self.pick_at(target.point, target=target, shared_s=share)
                     except UnreachableError as exc:
                         log.info("target_unreachable", reason=str(exc))
                         continue
                     if record.outcome != "picked":
                         self._failed_at.append(target.sighting.centre_base_m)
-                    # The survey served the whole queue: charge each pick its share.
-                    record.phases_s["detect"] = survey_s * 0.6 / len(queue)
-                    record.phases_s["plan"] = survey_s * 0.4 / len(queue)
                     summary.records.append(record)
         except (Fault, Stopped):
             pass

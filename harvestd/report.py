@@ -14,6 +14,8 @@ compact view of it (``harvestd.summary``). Definitions, so the numbers mean one 
   what one apple in the bin cost, failures paid for.
 - ``phases_s``: each phase's mean over the attempts that ran it, whatever their outcome (a
   harvest detects once per survey, so not every attempt has a detect phase).
+- ``faults``: the reasons of the attempts that ended in a fault or a state timeout, by count (a
+  refused target or an operator's stop is an outcome, not a fault).
 - ``approach_error_mm``: over every attempt that measured one, whatever its outcome; the histogram
   has half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm. ``picked_within_20mm``: the share of
   picked attempts that measured an error below the tube's ~2 cm tolerance.
@@ -30,6 +32,8 @@ import numpy as np
 
 from harvestd.records import OUTCOMES, PHASES, PickRecord
 
+# Outcomes whose ``fault`` is a fault's reason (a refused target's or a stop's is not).
+FAULT_OUTCOMES = ("fault", "timeout")
 # The vacuum tube tolerates about 2 cm of approach error (paper, Section II).
 _TUBE_TOLERANCE_M = 0.02
 
@@ -110,7 +114,7 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
     cycles = [r.cycle_s for r in records if moved(r)]
     picked_errors = [r.approach_error_m for r in picked if r.approach_error_m is not None]
     by_outcome = Counter(r.outcome for r in records)
-    faults = Counter(r.fault for r in records if r.fault)
+    faults = Counter(r.fault for r in records if r.fault and r.outcome in FAULT_OUTCOMES)
     phases: dict[str, float | None] = {}
     for phase in PHASES:
         durations = [r.phases_s[phase] for r in records if phase in r.phases_s]

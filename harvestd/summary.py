@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from harvestd.records import PickRecord
+from harvestd.report import FAULT_OUTCOMES
 from harvestd.report import summarize as figures
 
 
@@ -27,5 +28,5 @@ def summarize(records: Sequence[PickRecord]) -> dict[str, Any]:
         "picked_within_20mm": report.picked_within_20mm,
         "phases_s": dict(report.phases_s),
         "outcomes": dict(report.outcomes),
-        "faults": [r.fault for r in records if r.fault],
+        "faults": [r.fault for r in records if r.fault and r.outcome in FAULT_OUTCOMES],
     }

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import multiprocessing
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from types import TracebackType
 from typing import Self
@@ -23,6 +24,13 @@ from harvestd.planner import Sighting
 
 # Perception workers yield the CPU to the control loop when both want it.
 _WORKER_NICENESS = 10
+
+
+def _worker_setup() -> None:
+    """In each perception worker: yield the CPU to the control loop, and leave Ctrl-C (SIGINT
+    to the whole process group) to the daemon, which shuts the pool down in order."""
+    os.nice(_WORKER_NICENESS)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
@@ -50,10 +58,7 @@ class PerceptionRunner:
             # forkserver: workers do not inherit the daemon's threads, sockets or serial ports.
             context = multiprocessing.get_context("forkserver")
             self._pool = ProcessPoolExecutor(
-                self._config.vision.workers,
-                mp_context=context,
-                initializer=os.nice,
-                initargs=(_WORKER_NICENESS,),
+                self._config.vision.workers, mp_context=context, initializer=_worker_setup
             )
         return self
 

@@ -73,7 +73,18 @@ def register(sub: Any) -> None:
         "--at", nargs=3, type=float, metavar=("X", "Y", "Z"), help="target, base frame, metres"
     )
     _add(sub, "status", "the daemon's state, joints, counters and last record", None)
-    _add(sub, "home", "bring the arm home", "Drive the arm home (from idle or stopped).")
+    home = _add(
+        sub,
+        "home",
+        "bring the arm home",
+        "Drive the arm home (from idle or stopped). With --declare, pan and tilt do not move: "
+        "they are at their home pose (put there by hand) and that pose becomes home, and the "
+        "carriage (which has its own position reading) goes home; needed after a fault that "
+        "lost the pan/tilt reference (the step counter has no absolute zero).",
+    )
+    home.add_argument(
+        "--declare", action="store_true", help="pan and tilt are at home: declare that pose home"
+    )
     _add(
         sub,
         "stop",
@@ -116,7 +127,7 @@ def _request(args: argparse.Namespace) -> Request:
     if command == "pick":
         return PickRequest(at=tuple(args.at) if args.at is not None else None)
     if command == "home":
-        return HomeRequest()
+        return HomeRequest(declare=args.declare)
     if command == "stop":
         return StopRequest()
     if command == "estop":
@@ -152,6 +163,8 @@ async def _talk(path: Path, request: Request, as_json: bool) -> int:
         print(PRINTERS[request.request](reply))
     if request.request == "pick" and not reply.get("records") and reply.get("rejected"):
         return EXIT_UNREACHABLE
+    if request.request in ("home", "reset") and not reply.get("homed"):
+        return EXIT_FAULT  # cleared, but not ready to pick: the reference must be declared
     return EXIT_OK
 
 
@@ -233,6 +246,12 @@ def _print_status(r: dict[str, Any]) -> str:
         ("harvestd", f"pid {r['pid']}, up {r['uptime_s']:.1f} s, session {r['session_id']}"),
         ("state", state + ("; stopping" if r.get("stopping") else "")),
         ("fault", r.get("fault") or "-"),
+        (
+            "reference",
+            f"lost ({r['reference_lost']}): harvestd home --declare"
+            if r.get("reference_lost")
+            else "ok",
+        ),
         ("busy", r.get("busy") or "-"),
         (
             "joints",
@@ -262,7 +281,13 @@ def _print_status(r: dict[str, Any]) -> str:
 
 
 def _print_motion(r: dict[str, Any]) -> str:
-    return f"state {r['state']}" + (", homed" if r.get("homed") else "")
+    text = f"state {r['state']}" + (", homed" if r.get("homed") else ", not homed")
+    if r.get("reference_lost"):
+        text += (
+            f"\npan/tilt reference lost ({r['reference_lost']}): put the arm at its home pose, "
+            "then harvestd home --declare"
+        )
+    return text
 
 
 def _print_stop(r: dict[str, Any]) -> str:

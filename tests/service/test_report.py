@@ -238,3 +238,23 @@ def test_summary_of_records_in_memory_equals_the_one_from_the_log(known_db: Path
     with PickLog(known_db, readonly=True) as log:
         from_log = summarize(log.picks())
     assert from_log == summarize(known_records())
+
+
+def test_sim_summary_is_the_report_in_its_compact_shape() -> None:
+    from harvestd.summary import summarize as sim_summary
+
+    refused = make_record("u2", "unreachable", phases={}, error_m=None, fault="pan needs 31 deg")
+    records = [*known_records(), refused]
+    report, compact = summarize(records), sim_summary(records)
+    assert compact["picks_attempted"] == report.picks_attempted == 8
+    assert compact["success_rate"] == report.success_rate == pytest.approx(4 / 8)
+    assert compact["cycle_s"] == {"mean": report.cycle_s.mean, "p95": report.cycle_s.p95}
+    assert report.cycle_s.n == 6  # neither refused target moved
+    assert compact["harvest_s_per_picked"] == pytest.approx(31.3 / 4)
+    assert compact["phases_s"] == report.phases_s
+    stats = report.approach_error_mm.stats
+    assert compact["approach_error_mm"] == {"mean": stats.mean, "p95": stats.p95, "max": stats.max}
+    assert compact["outcomes"] == report.outcomes
+    # A refused target's reason is an outcome's, not a fault's.
+    assert compact["faults"] == ["LinkLost: servo board"]
+    assert report.faults == {"LinkLost: servo board": 1}

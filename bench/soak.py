@@ -1,0 +1,441 @@
+"""A long harvest with faults injected at random: N simulated picks on virtual time.
+
+Every fault of the simulator (with random parameters and a random duration), stop and e-stop
+arrive at random (seeded, exponential gaps). After a harvest ends in ``faulted`` or ``stopped``
+the operator's routine runs: wait for the cause to clear, ``reset`` (again if refused),
+``home``; when the tree section is done the platform moves on. A fault that cost pan/tilt counts
+(counter-stall, lost-steps) leaves the arm off its counted pose, which no software check can
+see (docs/safety.md); so when the plant's truth shows the homed arm more than
+``--rereference-mm`` off its home, the soak does what the operator must: jog the arm to its true
+home and zero the counter (counted as ``rereferenced``).
+
+Watched, after a warm-up: unhandled exceptions, asyncio tasks, open file descriptors, the
+length of every container attribute in reach (session, supervisor, world, devices, renderer),
+resident memory (``/proc/self/statm``). Also the worst time to the safe state over the fault
+matrix (``tests/faults/matrix.py``).
+
+Resident memory: the camera's frames are 1-22 MB arrays. With glibc's default adaptive mmap
+threshold, freed frames stay in the heap and RSS wanders by tens of MB with fragmentation,
+whatever is live; so the soak re-runs itself with ``MALLOC_MMAP_THRESHOLD_=1048576`` (blocks of
+1 MiB and more are mmapped and returned when freed) and RSS follows what is really held.
+``--default-malloc`` measures with the default allocator instead.
+
+    .venv/bin/python bench/soak.py [--picks 10000] [--seed 1] [--fault-gap-s 30]
+        [--warmup-picks 500] [--no-matrix] [--default-malloc]
+
+Prints a table and writes bench/results/soak.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import gc
+import logging
+import math
+import os
+import random
+import resource
+import sys
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests.faults: the matrix
+
+from _common import save, table
+
+from harvestd import clock
+from harvestd.config import HarvestdConfig
+from harvestd.config.overrides import with_overrides
+from harvestd.config.sim import FAULT_NAMES
+from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
+from harvestd.errors import HarvestdError
+from harvestd.fsm import Event, PickSession
+from harvestd.logs import configure_logging
+from harvestd.vision import PerceptionRunner
+from tests.faults.operator import jog_to_true_home
+
+COMMANDS = ("stop", "e-stop")
+_CHUNK = 25  # picks per harvest call: between calls the operator looks at the arm
+PAGE = os.sysconf("SC_PAGE_SIZE")
+_MMAP_ENV = "MALLOC_MMAP_THRESHOLD_"
+_MMAP_BYTES = "1048576"
+
+
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * PAGE
+
+
+def open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+class _CountingHandler(logging.Handler):
+    """Counts log records by level (the soak's logs go nowhere else)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.counts: Counter[str] = Counter()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.counts[record.levelname] += 1
+
+
+@dataclass
+class Soak:
+    picks: int
+    seed: int
+    fault_gap_s: float
+    warmup_picks: int
+    rereference_m: float
+    injected: Counter[str] = field(default_factory=Counter)
+    fatal: Counter[str] = field(default_factory=Counter)
+    outcomes: Counter[str] = field(default_factory=Counter)
+    unhandled: list[str] = field(default_factory=list)
+    resets_refused: int = 0
+    homing_failed: int = 0
+    declared: int = 0
+    rereferenced: int = 0
+    platform_moves: int = 0
+    samples: list[dict[str, Any]] = field(default_factory=list)
+    baseline: dict[str, Any] | None = None
+
+
+def _fault_params(rng: random.Random, name: str) -> dict[str, Any]:
+    params: dict[str, Any] = {"duration_s": round(rng.uniform(0.2, 3.0), 3)}
+    if name == "link-loss":
+        params["board"] = rng.choice(["pulse", "counter", "both"])
+    elif name in ("counter-stall", "lost-steps"):
+        params["axis"] = rng.choice(["pan", "tilt", "both"])
+        if name == "lost-steps":
+            params["fraction"] = round(rng.uniform(0.02, 0.3), 3)
+    return params
+
+
+async def _chaos(soak: Soak, robot: SimRobot, session: PickSession, rng: random.Random) -> None:
+    """Inject a random fault (or operator command) after each random gap."""
+    loop = asyncio.get_running_loop()
+    world = robot.world
+    names = (*FAULT_NAMES, *COMMANDS)
+    while True:
+        await asyncio.sleep(rng.expovariate(1.0 / soak.fault_gap_s))
+        name = rng.choice(names)
+        if session.state in ("faulted", "stopped"):
+            continue  # the operator is already on it
+        soak.injected[name] += 1
+        if name == "stop":
+            session.request_stop("soak")
+        elif name == "e-stop":
+            session.request_estop("soak")
+        else:
+            world.advance_to(loop.time())
+            world.faults.inject(name, **_fault_params(rng, name))
+
+
+def _category(reason: str) -> str:
+    """The fault reason's kind: the text before the first colon (after 'supervisor: ')."""
+    text = reason.removeprefix("supervisor: ")
+    head = text.split(":", 1)[0]
+    if "LinkLost" in text:
+        return f"{head}: LinkLost" if head == "link" else "LinkLost"
+    return head
+
+
+async def _until_clear(robot: SimRobot) -> None:
+    world = robot.world
+    loop = asyncio.get_running_loop()
+    while True:
+        world.advance_to(loop.time())
+        if not world.faults.active_names():
+            return
+        await asyncio.sleep(0.1)
+
+
+async def _recover(soak: Soak, robot: SimRobot, session: PickSession) -> None:
+    """The operator's routine after a fault or a stop: wait for the cause to clear, reset,
+    home; if homing is refused for a lost pan/tilt reference, put the arm home by hand and
+    declare it."""
+    for _ in range(100):
+        await _until_clear(robot)
+        try:
+            if session.state in ("faulted", "stopped"):
+                await session.reset()
+            if session.reference_lost is not None:
+                soak.declared += 1
+                await jog_to_true_home(robot)
+                await session.home(declare=True)
+            else:
+                await session.home()
+        except HarvestdError as exc:
+            if "cannot reset" in str(exc):
+                soak.resets_refused += 1
+            else:
+                soak.homing_failed += 1
+            await asyncio.sleep(0.5)
+            continue
+        return
+    raise RuntimeError(f"could not recover from {session.state}: {session.fault_reason}")
+
+
+async def _rereference_if_needed(soak: Soak, robot: SimRobot, session: PickSession) -> None:
+    """Counts lost without any fault (lost steps) leave the arm off its counted pose. When the
+    plant's truth shows the arm more than ``rereference_m`` off where the counter says, do what
+    the operator does once the misses show: drive home, put it home by hand, declare it."""
+    if session.state != "idle":
+        return
+    world = robot.world
+    loop = asyncio.get_running_loop()
+    world.advance_to(loop.time())
+    config = session.config
+    truth = world.joint_truth()
+    pan = math.radians(config.arm.home.pan_deg) + world.pan.counted / config.arm.pan.counts_per_rad
+    tilt = math.radians(config.arm.home.tilt_deg) + (
+        world.tilt.counted / config.arm.tilt.counts_per_rad
+    )
+    off_m = config.arm.d3_m * math.hypot(truth.pan_rad - pan, truth.tilt_rad - tilt)
+    if off_m <= soak.rereference_m:
+        return
+    try:
+        await session.home()
+        await jog_to_true_home(robot)
+        await session.home(declare=True)
+    except HarvestdError:
+        return  # a fault struck meanwhile: the next round recovers from it
+    soak.rereferenced += 1
+
+
+_CONTAINERS = (list, dict, set, deque, bytearray)
+
+
+def _sizes(prefix: str, obj: object) -> dict[str, int]:
+    """The length of every container attribute of ``obj`` (its growing structures)."""
+    names = list(getattr(obj, "__dict__", {}))
+    for cls in type(obj).__mro__:
+        names += [n for n in getattr(cls, "__slots__", ()) if isinstance(n, str)]
+    out = {}
+    for name in dict.fromkeys(names):
+        value = getattr(obj, name, None)
+        if isinstance(value, _CONTAINERS):
+            out[f"{prefix}.{name}"] = len(value)
+    return out
+
+
+def _sample(soak: Soak, robot: SimRobot, session: PickSession, wall_s: float) -> dict[str, Any]:
+    world = robot.world
+    sizes: dict[str, int] = {}
+    for prefix, obj in (
+        ("session", session),
+        ("session.session", session.session),
+        ("supervisor", session.supervisor),
+        ("feedback", session.feedback),
+        ("world", world),
+        ("world.vacuum", world.vacuum),
+        ("world.faults", world.faults),
+        ("world.scene", world.scene),
+        ("world.pulse_board", world.pulse_board),
+        ("camera.renderer", getattr(robot.camera, "_renderer", None)),
+        *((f"robot.{d.__class__.__name__}", d) for d in robot.devices()),
+    ):
+        if obj is not None:
+            sizes.update(_sizes(prefix, obj))
+    return {
+        "picks": session.session.picks_attempted,
+        "wall_s": round(wall_s, 1),
+        "sim_s": round(world.elapsed_s, 1),
+        "rss_mb": round(rss_bytes() / 2**20, 2),
+        "tasks": len(asyncio.all_tasks()),
+        "fds": open_fds(),
+        "gc_objects": len(gc.get_objects()),
+        "sizes": sizes,
+        "tree_sections": _tree_sections(world),
+    }
+
+
+def _tree_sections(world: Any) -> int:
+    """Tree sections the platform has been at (apple ids run on from one section to the next)."""
+    ids = [a.apple_id for a in world.scene.apples]
+    per_tree = max(1, world.config.sim.scene.apples)
+    return (max(ids, default=-1) + 1 + per_tree - 1) // per_tree
+
+
+async def run_soak(soak: Soak, config: HarvestdConfig) -> dict[str, Any]:
+    rng = random.Random(soak.seed)
+    wall0 = time.perf_counter()
+    async with open_sim_robot(config) as robot, PerceptionRunner(config) as locate:
+
+        def on_event(event: Event) -> None:
+            if event.get("event") == "record":
+                soak.outcomes[str(event["outcome"])] += 1
+
+        session = PickSession(config, robot, locate, on_event=on_event)
+        async with session.supervised():
+            chaos = asyncio.create_task(_chaos(soak, robot, session, rng), name="soak-chaos")
+            try:
+                await _harvest_all(soak, robot, session, wall0)
+            finally:
+                chaos.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await chaos
+            end = _sample(soak, robot, session, time.perf_counter() - wall0)
+    return end
+
+
+async def _harvest_all(soak: Soak, robot: SimRobot, session: PickSession, wall0: float) -> None:
+    next_sample = soak.warmup_picks
+    step = max(1, soak.picks // 20)
+    while (done := session.session.picks_attempted) < soak.picks:
+        before = done
+        try:
+            if session.state != "idle":
+                await _recover(soak, robot, session)
+            await session.harvest(min(soak.picks, done + _CHUNK))
+            await _rereference_if_needed(soak, robot, session)
+        except Exception as exc:  # the soak's finding: anything the session let escape
+            soak.unhandled.append(f"{type(exc).__name__}: {exc}")
+            if len(soak.unhandled) > 50:
+                raise
+        if session.state == "faulted" and session.fault_reason is not None:
+            soak.fatal[_category(session.fault_reason)] += 1
+        elif session.state == "stopped":
+            soak.fatal["stopped"] += 1
+        elif (
+            session.state == "idle"
+            and session.session.picks_attempted == before
+            and robot.platform is not None
+        ):
+            await robot.platform.advance()  # this section gave nothing more
+            soak.platform_moves += 1
+        if session.session.picks_attempted >= next_sample:
+            gc.collect()
+            sample = _sample(soak, robot, session, time.perf_counter() - wall0)
+            if soak.baseline is None:
+                soak.baseline = sample
+            soak.samples.append(sample)
+            print(
+                f"  {sample['picks']:6d} picks  wall {sample['wall_s']:7.1f} s  sim "
+                f"{sample['sim_s']:8.0f} s  rss {sample['rss_mb']:.1f} MB  tasks "
+                f"{sample['tasks']}  fds {sample['fds']}",
+                file=sys.stderr,
+                flush=True,
+            )
+            next_sample = sample["picks"] + step
+
+
+def _matrix_worst() -> dict[str, Any]:
+    from tests.faults.matrix import cases, run_case, worst_times
+
+    results = [run_case(key, point) for key, point in cases()]
+    return worst_times(results)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--picks", type=int, default=10_000)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--fault-gap-s", type=float, default=30.0, help="mean virtual s")
+    parser.add_argument("--warmup-picks", type=int, default=500)
+    parser.add_argument("--rereference-mm", type=float, default=20.0, help="see the top")
+    parser.add_argument("--no-matrix", action="store_true", help="skip the matrix's worst case")
+    parser.add_argument("--default-malloc", action="store_true", help="see the top")
+    args = parser.parse_args()
+    if not args.default_malloc and os.environ.get(_MMAP_ENV) != _MMAP_BYTES:
+        os.execve(
+            sys.executable, [sys.executable, *sys.argv], {**os.environ, _MMAP_ENV: _MMAP_BYTES}
+        )
+
+    counting = _CountingHandler()
+    configure_logging(json=True, level="WARNING", stream=open(os.devnull, "w"))  # noqa: SIM115
+    logging.getLogger().addHandler(counting)
+
+    config = with_overrides(HarvestdConfig(), {"sim": {"seed": args.seed}})
+    soak = Soak(
+        args.picks,
+        args.seed,
+        args.fault_gap_s,
+        min(args.warmup_picks, args.picks),
+        args.rereference_mm / 1000.0,
+    )
+    wall0 = time.perf_counter()
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    print(
+        f"soak: {args.picks} picks, seed {args.seed}, a fault every ~{args.fault_gap_s} s",
+        file=sys.stderr,
+    )
+    end = clock.run(run_soak(soak, config), realtime=False)
+    wall = time.perf_counter() - wall0
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    base = soak.baseline or end
+    growth = {key: end[key] - base[key] for key in ("rss_mb", "tasks", "fds", "gc_objects")}
+    grown = {
+        key: [base["sizes"].get(key, 0), size]
+        for key, size in end["sizes"].items()
+        if size > base["sizes"].get(key, 0)
+    }
+    matrix = None if args.no_matrix else _matrix_worst()
+    attempted = sum(soak.outcomes.values())
+    payload: dict[str, Any] = {
+        "picks": args.picks,
+        "seed": args.seed,
+        "fault_gap_s": args.fault_gap_s,
+        "malloc_mmap_threshold": os.environ.get(_MMAP_ENV, "glibc default (adaptive)"),
+        "wall_s": round(wall, 1),
+        "cpu_s": round(cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime, 1),
+        "sim_s": end["sim_s"],
+        "outcomes": dict(soak.outcomes),
+        "success_rate": round(soak.outcomes["picked"] / attempted, 4) if attempted else None,
+        "injected": dict(soak.injected),
+        "ended_in": dict(soak.fatal),
+        "resets_refused": soak.resets_refused,
+        "homing_failed": soak.homing_failed,
+        "declared_home": soak.declared,
+        "rereferenced": soak.rereferenced,
+        "platform_moves_by_soak": soak.platform_moves,
+        "tree_sections": end["tree_sections"],
+        "unhandled_exceptions": soak.unhandled,
+        "log_records": dict(counting.counts),
+        "warmup": base,
+        "end": end,
+        "growth_after_warmup": growth,
+        "structures_grown_after_warmup": grown,
+        "rss_growth_mb": round(end["rss_mb"] - base["rss_mb"], 2),
+        "series": soak.samples,
+        "matrix_worst": matrix,
+    }
+    rows = [
+        ["picks attempted", attempted],
+        ["picked", f"{soak.outcomes['picked']} ({(payload['success_rate'] or 0) * 100:.1f}%)"],
+        ["faults injected", sum(soak.injected.values())],
+        ["harvests ended faulted/stopped", sum(soak.fatal.values())],
+        ["resets refused (cause still there)", soak.resets_refused],
+        ["home declared after a lost reference", soak.declared],
+        ["re-referenced after unseen lost steps", soak.rereferenced],
+        ["unhandled exceptions", len(soak.unhandled)],
+        ["tree sections harvested", end["tree_sections"]],
+        ["simulated time", f"{end['sim_s']:.0f} s"],
+        ["wall time", f"{wall:.0f} s"],
+        ["RSS after warm-up -> end", f"{base['rss_mb']:.1f} -> {end['rss_mb']:.1f} MB"],
+        ["asyncio tasks warm-up -> end", f"{base['tasks']} -> {end['tasks']}"],
+        ["open fds warm-up -> end", f"{base['fds']} -> {end['fds']}"],
+    ]
+    rows.append(["gc objects warm-up -> end", f"{base['gc_objects']} -> {end['gc_objects']}"])
+    for key, (before, after) in sorted(grown.items()):
+        rows.append([f"len({key}) warm-up -> end", f"{before} -> {after}"])
+    if not grown:
+        rows.append(["containers grown after warm-up", "none"])
+    if matrix is not None:
+        rows.append(["matrix: worst detectable -> safe", f"{matrix['reaction_ms']:.1f} ms"])
+        rows.append(["matrix: worst fault -> safe", f"{matrix['fault_to_safe_ms']:.1f} ms"])
+    print(table(["soak", "value"], rows))
+    print(f"outcomes {dict(soak.outcomes)}")
+    print(f"ended in {dict(soak.fatal)}")
+    print(f"wrote {save('soak', payload)}")
+
+
+if __name__ == "__main__":
+    main()

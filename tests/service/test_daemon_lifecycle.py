@@ -1,0 +1,273 @@
+"""``harvestd run`` as systemd sees it, each test with a daemon of its own: ``READY=1``,
+``STATUS=`` and ``STOPPING=1`` on a fake ``NOTIFY_SOCKET``; ``WATCHDOG=1`` only while the
+feedback flows (a ``link-loss`` of the counter board, scheduled in the sim's config, really
+stalls it); SIGTERM in the middle of an approach; ``kill -9`` and a new daemon after it."""
+
+from __future__ import annotations
+
+import itertools
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from harvestd.picklog import PickLog
+
+from .test_daemon import (
+    CONFIG,
+    REACHABLE,
+    START_TIMEOUT_S,
+    Conn,
+    DaemonProcess,
+    cli,
+    cli_json,
+    state_is,
+)
+
+# Fixed 2 s trajectories: an approach long enough to be interrupted in its middle.
+SLOW = CONFIG.replace("duration_s: 1.5", "duration_s: 2.0")
+# The counter board's link is lost from 3 s to 5.5 s after the robot came up.
+STALL_START_S, STALL_S = 3.0, 2.5
+STALLED = CONFIG.replace(
+    "  scene: {apples: 3}\n",
+    "  scene: {apples: 3}\n  faults:\n"
+    f"    - {{name: link-loss, board: counter, start_s: {STALL_START_S}, "
+    f"duration_s: {STALL_S}}}\n",
+)
+WATCHDOG_USEC = 200_000  # pings every 0.1 s (daemon.watchdog_ping_fraction 0.5)
+
+
+@pytest.fixture
+def systemd(tmp_path: Path) -> Iterator[socket.socket]:
+    """What systemd listens on: a datagram socket; the test reads what the daemon sent."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(tmp_path / "n.sock"))
+    yield sock
+    sock.close()
+
+
+def receive(sock: socket.socket, timeout_s: float) -> str | None:
+    """One datagram, or None after ``timeout_s``."""
+    sock.settimeout(timeout_s)
+    try:
+        return sock.recv(4096).decode()
+    except TimeoutError:
+        return None
+
+
+def wait_ready(sock: socket.socket, d: DaemonProcess) -> str:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        message = receive(sock, 0.5)
+        if message is not None and message.startswith("READY=1"):
+            return message
+        if d.proc.poll() is not None:
+            pytest.fail(f"daemon exited {d.proc.returncode}:\n{d.log_tail()}")
+    pytest.fail(f"no READY=1 after {START_TIMEOUT_S} s:\n{d.log_tail()}")
+
+
+def test_sigterm_in_the_middle_of_an_approach_stops_safely_and_exits_0(
+    tmp_path: Path, systemd: socket.socket
+) -> None:
+    d = DaemonProcess(tmp_path, SLOW, env={"NOTIFY_SOCKET": systemd.getsockname()})
+    try:
+        ready = wait_ready(systemd, d)
+        with Conn(d.socket) as conn:
+            conn.send({"request": "pick", "at": list(REACHABLE), "id": 1})
+            conn.until(state_is("approaching"))
+            d.proc.terminate()  # SIGTERM
+            rest = conn.until(lambda m: "event" not in m)
+        code = d.wait_exit()
+        notes = []
+        while (message := receive(systemd, 0.2)) is not None:
+            notes.append(message)
+    finally:
+        d.close()
+    assert ready.startswith("READY=1\nSTATUS=idle")
+    assert rest[-1] == {
+        "ok": False,
+        "id": 1,
+        "error": {"code": "stopped", "message": "stop: SIGTERM"},
+    }
+    assert [m["outcome"] for m in rest if m.get("event") == "record"] == ["stopped"]
+    assert code == 0
+    assert any(n.startswith("STATUS=approaching (pick ") for n in notes)
+    assert any(n.startswith("STOPPING=1") for n in notes)
+
+    # What the daemon reports of its shutdown, in order; the counter shows the servos still.
+    log = d.log()
+    events = [r["event"] for r in log]
+    order = ["signal received; stopping", "stopping the motion", "safe state", "servos stopped"]
+    assert [events.index(e) for e in order] == sorted(events.index(e) for e in order)
+    assert events[-1] == "stopped"
+    assert "servos still moving" not in events
+    safe = next(r for r in log if r["event"] == "safe state")
+    assert (safe["servos"], safe["carriage"], safe["vacuum"]) == ("stopped", "holding", "off")
+
+    with PickLog(d.db, readonly=True) as picklog:
+        (record,) = picklog.picks()
+        (session,) = picklog.sessions()
+    assert (record.outcome, record.fault) == ("stopped", "stop: SIGTERM")
+    assert "approach" in record.phases_s
+    assert "detach" not in record.phases_s
+    assert session.ended_wall_time is not None
+    assert session.picks_attempted == 1
+    assert not d.socket.exists()
+
+
+def test_watchdog_pings_only_while_the_feedback_flows(
+    tmp_path: Path, systemd: socket.socket
+) -> None:
+    env = {"NOTIFY_SOCKET": systemd.getsockname(), "WATCHDOG_USEC": str(WATCHDOG_USEC)}
+    d = DaemonProcess(tmp_path, STALLED, env=env)
+    pings: list[float] = []
+    stalled_status = None
+    try:
+        wait_ready(systemd, d)
+        t_ready = time.monotonic()
+        deadline = t_ready + STALL_START_S + STALL_S + 30.0
+        while time.monotonic() < deadline:
+            message = receive(systemd, 0.1)
+            now = time.monotonic()
+            if message == "WATCHDOG=1":
+                pings.append(now)
+            # Since READY, about as long as since the robot came up (just before READY).
+            stall_began = pings and pings[-1] - t_ready > STALL_START_S - 1.0
+            if stalled_status is None and stall_began and now - pings[-1] > 0.8:
+                with Conn(d.socket) as conn:  # in the middle of the stall
+                    stalled_status = conn.request({"request": "status"})
+            gaps = [b - a for a, b in itertools.pairwise(pings)]
+            long_gap = next(
+                (
+                    i
+                    for i, g in enumerate(gaps)
+                    if g > 1.5 and pings[i] - t_ready > STALL_START_S - 1.0
+                ),
+                None,
+            )
+            if long_gap is not None and len(pings) - (long_gap + 1) >= 5:
+                break
+        else:
+            pytest.fail(f"no stall and recovery in the pings {pings}:\n{d.log_tail()}")
+        with Conn(d.socket) as conn:
+            recovered = conn.request({"request": "status"})
+            reset = conn.request({"request": "reset"})  # the cause has cleared
+            # Counts may have been missed while the counter was cut off: nothing moves until
+            # the operator declares the home pose.
+            pick = conn.request({"request": "pick", "at": list(REACHABLE)})
+            declared = conn.request({"request": "home", "declare": True})
+    finally:
+        d.close()
+    assert long_gap >= 5  # pings flowed before the stall
+    assert stalled_status is not None
+    assert stalled_status["feedback"]["ok"] is False
+    # The read gives up within the feedback bound, or the link says it is lost.
+    error = stalled_status["feedback"]["error"]
+    assert "stale_feedback" in error or "LinkLost" in error, error
+    # The control socket still answers; the supervisor faulted the session on the lost link.
+    assert stalled_status["state"] == "faulted"
+    fault = stalled_status["fault"]
+    assert fault.startswith("supervisor: ")
+    assert "link: counter: LinkLost" in fault or "stale_feedback" in fault, fault
+    assert recovered["feedback"]["ok"] is True
+    assert recovered["watchdog"]["missed"] > 0
+    assert (reset["ok"], reset.get("state"), reset.get("homed")) == (True, "idle", False), reset
+    assert reset["reference_lost"] == fault
+    assert (pick["ok"], pick["error"]["code"]) == (False, "not_ready")
+    assert "home with declare" in pick["error"]["message"]
+    assert (declared["ok"], declared["state"], declared["homed"]) == (True, "idle", True)
+    assert declared["reference_lost"] is None
+    events = [r["event"] for r in d.log()]
+    for event in (
+        "feedback lost",
+        "control loop made no progress; withholding watchdog pings",
+        "feedback back",
+        "control loop progressing again; watchdog pings resume",
+    ):
+        assert event in events
+
+
+def wait_committed(db: Path, attempts: int, timeout_s: float = 30.0) -> None:
+    """Until the session row of ``db`` counts ``attempts`` (read by another connection)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with PickLog(db, readonly=True) as picklog:
+            if [s.picks_attempted for s in picklog.sessions()] == [attempts]:
+                return
+        time.sleep(0.01)
+    pytest.fail(f"{db}: {attempts} attempt(s) not committed within {timeout_s} s")
+
+
+def test_kill_9_loses_no_logged_pick_and_a_new_daemon_takes_over(tmp_path: Path) -> None:
+    d = DaemonProcess(tmp_path, CONFIG)
+    try:
+        d.wait_listening()
+        with Conn(d.socket) as conn:
+            done = conn.request({"request": "pick", "at": list(REACHABLE)})
+            assert done["ok"], done
+            # The reply can outrun the commit by a few milliseconds (the log writes on its own
+            # thread): a kill -9 loses what is not yet committed, so wait for the commit.
+            wait_committed(d.db, attempts=1)
+            conn.send({"request": "pick", "at": list(REACHABLE)})
+            conn.until(state_is("approaching"))
+            d.proc.kill()  # SIGKILL, in the middle of the next approach
+            assert d.wait_exit() == -9
+    finally:
+        d.close()
+    (first,) = done["records"]
+    with PickLog(d.db, readonly=True) as picklog:
+        (logged,) = picklog.picks()  # the killed attempt never reached its end: no row
+        (killed,) = picklog.sessions()
+    assert (logged.pick_id, logged.outcome) == (first["pick_id"], first["outcome"])
+    assert logged.phases_s == pytest.approx(first["phases_s"])
+    assert killed.picks_attempted == 1
+    assert killed.ended_wall_time is None
+
+    # The dead daemon's socket is still there, and nobody listens on it.
+    assert d.socket.exists()
+    refused = cli("status", socket_path=d.socket)
+    assert refused.returncode == 5
+    assert "nobody listening" in refused.stderr
+
+    again = DaemonProcess(tmp_path, CONFIG)  # the same socket and log
+    try:
+        again.wait_listening()
+        code, status = cli_json("status", socket_path=again.socket)
+    finally:
+        again.close()
+    assert (code, status["state"], status["counts"]["attempts"]) == (0, "idle", 0)
+    with PickLog(d.db, readonly=True) as picklog:
+        sessions = picklog.sessions()
+        assert len(picklog.picks()) == 1
+    assert [s.session_id for s in sessions] == [killed.session_id, status["session_id"]]
+
+
+def test_start_up_failures_exit_2_for_the_socket_path_and_4_for_the_robot(tmp_path: Path) -> None:
+    taken = tmp_path / "taken"
+    taken.mkdir()
+    (taken / "h.sock").write_text("not a socket")  # the daemon must not touch it
+    d = DaemonProcess(taken, CONFIG)
+    try:
+        assert d.wait_exit() == 2
+    finally:
+        d.close()
+    assert (taken / "h.sock").read_text() == "not a socket"
+    assert any(r["event"] == "cannot start" and "not a socket" in r["error"] for r in d.log())
+
+    # The counter board never answers: the bring-up fails, nothing listens, exit 4.
+    dead = tmp_path / "dead"
+    dead.mkdir()
+    scene = "  scene: {apples: 3}\n"
+    lost = CONFIG.replace(scene, scene + "  faults: [{name: link-loss}]\n")
+    d = DaemonProcess(dead, lost)
+    try:
+        assert d.wait_exit() == 4
+    finally:
+        d.close()
+    failure = next(r for r in d.log() if r["event"] == "cannot bring the robot up")
+    assert "LinkLost" in failure["error"]
+    assert not d.socket.exists()
+    events = [r["event"] for r in d.log()]
+    assert "ready" not in events
