@@ -9,7 +9,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from harvestd.logs import configure_logging
+
 RESULTS = Path(__file__).resolve().parent / "results"
+
+# Benchmarks print tables: only warnings and errors from the code they run.
+configure_logging(level="WARNING", cache_logger_on_first_use=False)
 
 
 def machine() -> dict[str, Any]:
