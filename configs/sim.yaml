@@ -334,24 +334,24 @@ drivers:
     ring_frames: 64
   # The BTL6 analog output at the pulse board, and the S2 set-point on the same scale.
   transducer:
+    # below this the sensor is faulted (>= -10000.0, <= 10000.0)
+    valid_min_mv: 200.0
+    # above this the BTL6 is faulted (>= -10000.0, <= 10000.0)
+    valid_max_mv: 9800.0
     # reading at 0 m (>= -10000.0, <= 10000.0)
     zero_mv: 500.0
     # slope, 9 V over 0.61 m (> 0.0, <= 1000000.0)
     mv_per_m: 14754.0
-    # below this the BTL6 is faulted (>= -10000.0, <= 10000.0)
-    valid_min_mv: 200.0
-    # above this the BTL6 is faulted (>= -10000.0, <= 10000.0)
-    valid_max_mv: 9800.0
   # The vacuum sensor at the tube: ``vacuum_kpa = (mv - zero_mv) / mv_per_kpa``.
   pressure_sensor:
+    # below this the sensor is faulted (>= -10000.0, <= 10000.0)
+    valid_min_mv: 200.0
+    # above this the sensor is faulted (>= -10000.0, <= 10000.0)
+    valid_max_mv: 4800.0
     # reading at no vacuum (>= -10000.0, <= 10000.0)
     zero_mv: 500.0
     # slope, 4 V over 100 kPa (> 0.0, <= 100000.0)
     mv_per_kpa: 40.0
-    # (>= -10000.0, <= 10000.0)
-    valid_min_mv: 200.0
-    # (>= -10000.0, <= 10000.0)
-    valid_max_mv: 4800.0
   # The emulated boards of ``kind: emulated`` (they speak the protocol over pseudo-ttys).
   emulator:
     # pulse board's reset-on-open until READY (a Uno: ~2 s) (>= 0.0, <= 10.0)

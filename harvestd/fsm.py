@@ -331,6 +331,20 @@ class PickSession:
         await self._enter_fault(f"supervisor: {reason}")
         self._write(self._bare_record("fault", f"supervisor: {reason}"))
 
+    @contextlib.asynccontextmanager
+    async def _ends_work(self) -> AsyncIterator[None]:
+        """Outside a pick: a fault or a stop enters its state and is recorded, then re-raised."""
+        try:
+            yield
+        except Fault as exc:
+            await self._enter_fault(exc.reason)
+            self._write(self._bare_record("fault", exc.reason))
+            raise
+        except Stopped as exc:
+            await self._enter_stopped(str(exc))
+            self._write(self._bare_record("stopped", str(exc)))
+            raise
+
     def _bare_record(self, outcome: Outcome, reason: str) -> PickRecord:
         """The record of a fault or stop outside a pick (no target yet)."""
         return PickRecord(
@@ -387,16 +401,8 @@ class PickSession:
         if declare:
             self._counter_zeroed = False
         await self._fire("go_home")
-        try:
+        async with self._ends_work():
             await self._run("home", self._go_home())
-        except Fault as exc:
-            await self._enter_fault(exc.reason)
-            self._write(self._bare_record("fault", exc.reason))
-            raise
-        except Stopped as exc:
-            await self._enter_stopped(str(exc))
-            self._write(self._bare_record("stopped", str(exc)))
-            raise
         self._homed = True
         await self._fire("homed")
 
@@ -463,7 +469,7 @@ class PickSession:
         await self._require_ready()
         loop = asyncio.get_running_loop()
         self.last_survey_s = {}
-        try:
+        async with self._ends_work():
             await self._fire("detect")
             t0 = loop.time()
             sightings = await self._run("detect", self._sight())
@@ -473,14 +479,6 @@ class PickSession:
             result = await self._run("plan", self._plan(sightings))
             self.last_survey_s["plan"] = loop.time() - t0
             await self._fire("planned")
-        except Fault as exc:
-            await self._enter_fault(exc.reason)
-            self._write(self._bare_record("fault", exc.reason))
-            raise
-        except Stopped as exc:
-            await self._enter_stopped(str(exc))
-            self._write(self._bare_record("stopped", str(exc)))
-            raise
         for r in result.rejected:
             log.info("target_rejected", centre=r.sighting.centre_base_m, reason=r.reason)
         return result

@@ -83,20 +83,15 @@ class LinkConfig(Section):
         return self
 
 
-class TransducerConfig(Section):
-    """The BTL6 analog output at the pulse board, and the S2 set-point on the same scale.
+class _AnalogSensor(Section):
+    """An analog sensor read in millivolts, linear between its valid limits (outside them the
+    sensor is faulted, not reading)."""
 
-    ``position_m = (mv - zero_mv) / mv_per_m``. The S2 compares its set-point input with the same
-    BTL6 signal, so a set-point is sent as the millivolts the BTL6 reads at the target.
-    """
-
-    zero_mv: float = Field(500.0, ge=-10000.0, le=10000.0, description="reading at 0 m")
-    mv_per_m: float = Field(14754.0, gt=0.0, le=1e6, description="slope, 9 V over 0.61 m")
     valid_min_mv: float = Field(
-        200.0, ge=-10000.0, le=10000.0, description="below this the BTL6 is faulted"
+        200.0, ge=-10000.0, le=10000.0, description="below this the sensor is faulted"
     )
     valid_max_mv: float = Field(
-        9800.0, ge=-10000.0, le=10000.0, description="above this the BTL6 is faulted"
+        4800.0, ge=-10000.0, le=10000.0, description="above this the sensor is faulted"
     )
 
     @model_validator(mode="after")
@@ -107,6 +102,23 @@ class TransducerConfig(Section):
                 f"({self.valid_max_mv})"
             )
         return self
+
+    def in_range(self, mv: float) -> bool:
+        return self.valid_min_mv <= mv <= self.valid_max_mv
+
+
+class TransducerConfig(_AnalogSensor):
+    """The BTL6 analog output at the pulse board, and the S2 set-point on the same scale.
+
+    ``position_m = (mv - zero_mv) / mv_per_m``. The S2 compares its set-point input with the same
+    BTL6 signal, so a set-point is sent as the millivolts the BTL6 reads at the target.
+    """
+
+    zero_mv: float = Field(500.0, ge=-10000.0, le=10000.0, description="reading at 0 m")
+    mv_per_m: float = Field(14754.0, gt=0.0, le=1e6, description="slope, 9 V over 0.61 m")
+    valid_max_mv: float = Field(
+        9800.0, ge=-10000.0, le=10000.0, description="above this the BTL6 is faulted"
+    )
 
     def position_m(self, mv: float) -> float:
         """Carriage position for a reading, metres along the stroke."""
@@ -116,26 +128,12 @@ class TransducerConfig(Section):
         """The reading (and S2 set-point) at ``position_m``."""
         return self.zero_mv + position_m * self.mv_per_m
 
-    def in_range(self, mv: float) -> bool:
-        return self.valid_min_mv <= mv <= self.valid_max_mv
 
-
-class PressureSensorConfig(Section):
+class PressureSensorConfig(_AnalogSensor):
     """The vacuum sensor at the tube: ``vacuum_kpa = (mv - zero_mv) / mv_per_kpa``."""
 
     zero_mv: float = Field(500.0, ge=-10000.0, le=10000.0, description="reading at no vacuum")
     mv_per_kpa: float = Field(40.0, gt=0.0, le=1e5, description="slope, 4 V over 100 kPa")
-    valid_min_mv: float = Field(200.0, ge=-10000.0, le=10000.0)
-    valid_max_mv: float = Field(4800.0, ge=-10000.0, le=10000.0)
-
-    @model_validator(mode="after")
-    def _ordered(self) -> Self:
-        if self.valid_min_mv >= self.valid_max_mv:
-            raise ValueError(
-                f"valid_min_mv ({self.valid_min_mv}) must be below valid_max_mv "
-                f"({self.valid_max_mv})"
-            )
-        return self
 
     def vacuum_kpa(self, mv: float) -> float:
         """kPa below ambient for a reading."""
@@ -143,9 +141,6 @@ class PressureSensorConfig(Section):
 
     def millivolts(self, vacuum_kpa: float) -> float:
         return self.zero_mv + vacuum_kpa * self.mv_per_kpa
-
-    def in_range(self, mv: float) -> bool:
-        return self.valid_min_mv <= mv <= self.valid_max_mv
 
 
 class EmulatorConfig(Section):
