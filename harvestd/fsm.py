@@ -189,6 +189,7 @@ class PickSession:
         self._hold_at: float | None = None  # where the carriage must stay, while it must
         self.reference_lost: str | None = None  # why the counter may no longer match the arm
         self.supervisor: Supervisor | None = None
+        self._faulting = False
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
@@ -276,17 +277,23 @@ class PickSession:
         self._emit({"event": "phase", "phase": phase, "status": "end"})
         return task.result()
 
-    async def _enter_fault(self, reason: str) -> None:
-        if reference_at_risk(reason):
-            self.reference_lost = reason
-        failures = await make_safe(self.robot, self.config)
-        if failures:
-            reason = f"{reason} (safe state incomplete: {'; '.join(failures)})"
-        self.fault_reason = reason
-        self.session.fault = reason
-        if self.state != "faulted":
-            await self.trigger("fault")
-        log.error("faulted", reason=reason)
+    async def _enter_fault(self, reason: str) -> str:
+        """Make safe and enter ``faulted``; returns the reason as the state holds it."""
+        self._faulting = True  # one fault at a time: the supervisor waits for this one
+        try:
+            if reference_at_risk(reason):
+                self.reference_lost = reason
+            failures = await make_safe(self.robot, self.config)
+            if failures:
+                reason = f"{reason} (safe state incomplete: {'; '.join(failures)})"
+            self.fault_reason = reason
+            self.session.fault = reason
+            if self.state != "faulted":
+                await self.trigger("fault")
+            log.error("faulted", reason=reason)
+            return reason
+        finally:
+            self._faulting = False
 
     async def _enter_stopped(self, reason: str) -> None:
         await make_safe(self.robot, self.config)
@@ -326,10 +333,10 @@ class PickSession:
         if self._motion is not None and not self._motion.done():
             self._cancel(f"supervisor: {reason}")
             return
-        if self.state in ("faulted", "stopped"):
-            return
-        await self._enter_fault(f"supervisor: {reason}")
-        self._write(self._bare_record("fault", f"supervisor: {reason}"))
+        if self._faulting or self.state in ("faulted", "stopped"):
+            return  # a fault already being entered has its own record
+        held = await self._enter_fault(f"supervisor: {reason}")
+        self._write(self._bare_record("fault", held))
 
     @contextlib.asynccontextmanager
     async def _ends_work(self) -> AsyncIterator[None]:
@@ -337,8 +344,8 @@ class PickSession:
         try:
             yield
         except Fault as exc:
-            await self._enter_fault(exc.reason)
-            self._write(self._bare_record("fault", exc.reason))
+            held = await self._enter_fault(exc.reason)
+            self._write(self._bare_record("fault", held))
             raise
         except Stopped as exc:
             await self._enter_stopped(str(exc))
@@ -369,8 +376,9 @@ class PickSession:
     async def estop(self, reason: str = "e-stop") -> None:
         """E-stop: cancel any motion, make safe, and fault, even when idle."""
         self.request_estop(reason)
-        if self._motion is None and self.state != "faulted":
-            await self._enter_fault(f"estop: {reason}")
+        if self._motion is None and self.state != "faulted" and not self._faulting:
+            held = await self._enter_fault(f"estop: {reason}")
+            self._write(self._bare_record("fault", held))
 
     async def reset(self) -> None:
         """From faulted or stopped back to idle; the arm must be homed again before it picks."""
@@ -531,8 +539,7 @@ class PickSession:
                 await self._pick_attempts(point, record)
             except Fault as exc:
                 record.outcome = "timeout" if exc.reason.startswith("timeout") else "fault"
-                record.fault = exc.reason
-                await self._enter_fault(exc.reason)
+                record.fault = await self._enter_fault(exc.reason)
                 self._write(record)
                 raise
             except Stopped as exc:
