@@ -1,9 +1,11 @@
 """Runs perception off the event loop: frame -> sighted apples in the camera and base frames.
 
 On the wall clock the work goes to worker processes, so the control loop never waits on the GIL
-(DESIGN.md: a thread pool costs the loop 2-6 ms p99). On virtual time a worker's wall time is
-invisible to the clock and would break determinism, so the work runs inline and the clock is
-charged a modeled latency instead.
+(DESIGN.md: a thread pool costs the loop 2-6 ms p99). Pickling a 1280x720 RGB-D frame (6.4 MB)
+to a worker would itself hold the GIL for milliseconds, so frames go through a shared memory
+file instead, copied a slice at a time between control ticks; only its shape crosses the pipe.
+On virtual time a worker's wall time is invisible to the clock and would break determinism, so
+the work runs inline and the clock is charged a modeled latency instead.
 """
 
 from __future__ import annotations
@@ -12,23 +14,34 @@ import asyncio
 import multiprocessing
 import os
 import signal
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 from typing import Self
 
+import numpy as np
+
 from harvestd import clock
 from harvestd.config import HarvestdConfig
-from harvestd.drivers import Frame
+from harvestd.drivers import Frame, Intrinsics
 from harvestd.perception.pipeline import locate
 from harvestd.planner import Sighting
 
 # Perception workers yield the CPU to the control loop when both want it.
 _WORKER_NICENESS = 10
+# Bytes copied into the shared frame between two yields to the loop (~50 us of memcpy).
+_SLICE_BYTES = 512 * 1024
+
+_worker_config: HarvestdConfig | None = None
 
 
-def _worker_setup() -> None:
-    """In each perception worker: yield the CPU to the control loop, and leave Ctrl-C (SIGINT
-    to the whole process group) to the daemon, which shuts the pool down in order."""
+def _worker_setup(config: HarvestdConfig) -> None:
+    """In each perception worker: keep the configuration, yield the CPU to the control loop,
+    and leave Ctrl-C (SIGINT to the whole process group) to the daemon."""
+    global _worker_config
+    _worker_config = config
     os.nice(_WORKER_NICENESS)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -44,21 +57,56 @@ def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
     ]
 
 
+@dataclass(frozen=True, slots=True)
+class _SharedFrame:
+    """Where a frame lies in the shared file: RGB (H, W, 3) uint8, then depth (H, W) float32."""
+
+    path: str
+    height: int
+    width: int
+    intrinsics: Intrinsics
+    stamp_s: float
+
+    @property
+    def rgb_bytes(self) -> int:
+        return self.height * self.width * 3
+
+    @property
+    def size(self) -> int:
+        return self.rgb_bytes + self.height * self.width * 4
+
+
+def _sight_shared(shared: _SharedFrame) -> list[Sighting]:
+    """Worker side: map the shared frame and sight the apples in it."""
+    assert _worker_config is not None, "worker started without its configuration"
+    raw = np.memmap(shared.path, dtype=np.uint8, mode="r", shape=(shared.size,))
+    rgb = raw[: shared.rgb_bytes].reshape(shared.height, shared.width, 3)
+    depth = raw[shared.rgb_bytes :].view(np.float32).reshape(shared.height, shared.width)
+    frame = Frame(np.array(rgb), np.array(depth), shared.intrinsics, shared.stamp_s)
+    return sight_apples(frame, _worker_config)
+
+
 class PerceptionRunner:
     """``await runner(frame)`` -> sightings. Use as ``async with PerceptionRunner(config)``."""
 
     def __init__(self, config: HarvestdConfig) -> None:
         self._config = config
         self._pool: ProcessPoolExecutor | None = None
-        self._virtual = True
+        self._dir: tempfile.TemporaryDirectory[str] | None = None
+        self._buffer: np.memmap | None = None
+        self._lock = asyncio.Lock()  # one frame in the shared file at a time
 
     async def __aenter__(self) -> Self:
-        self._virtual = clock.is_virtual(asyncio.get_running_loop())
-        if not self._virtual:
+        if not clock.is_virtual(asyncio.get_running_loop()):
+            # /dev/shm when there is one: the frame never touches a disk.
+            base = "/dev/shm" if os.path.isdir("/dev/shm") else None  # noqa: ASYNC240 - once
+            self._dir = tempfile.TemporaryDirectory(prefix="harvestd-frames-", dir=base)
             # forkserver: workers do not inherit the daemon's threads, sockets or serial ports.
-            context = multiprocessing.get_context("forkserver")
             self._pool = ProcessPoolExecutor(
-                self._config.vision.workers, mp_context=context, initializer=_worker_setup
+                self._config.vision.workers,
+                mp_context=multiprocessing.get_context("forkserver"),
+                initializer=_worker_setup,
+                initargs=(self._config,),
             )
         return self
 
@@ -68,11 +116,38 @@ class PerceptionRunner:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        self._buffer = None
+        if self._dir is not None:
+            self._dir.cleanup()
+            self._dir = None
+
+    async def _share(self, frame: Frame) -> _SharedFrame:
+        assert self._dir is not None
+        height, width = frame.depth_m.shape
+        shared = _SharedFrame(
+            str(Path(self._dir.name) / "frame"), height, width, frame.intrinsics, frame.stamp_s
+        )
+        if self._buffer is None or self._buffer.size != shared.size:
+            self._buffer = np.memmap(shared.path, dtype=np.uint8, mode="w+", shape=(shared.size,))
+        parts = (
+            np.ascontiguousarray(frame.rgb).reshape(-1).view(np.uint8),
+            np.ascontiguousarray(frame.depth_m, dtype=np.float32).reshape(-1).view(np.uint8),
+        )
+        at = 0
+        for part in parts:
+            for start in range(0, part.size, _SLICE_BYTES):
+                piece = part[start : start + _SLICE_BYTES]
+                self._buffer[at : at + piece.size] = piece
+                at += piece.size
+                await asyncio.sleep(0)  # let a control tick in between slices
+        return shared
 
     async def __call__(self, frame: Frame) -> list[Sighting]:
         if self._pool is None:
             sightings = sight_apples(frame, self._config)
             await asyncio.sleep(self._config.vision.modeled_latency_s)
             return sightings
-        loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(self._pool, sight_apples, frame, self._config)
+        async with self._lock:
+            shared = await self._share(frame)
+            loop = asyncio.get_running_loop()
+            return await loop.run_in_executor(self._pool, _sight_shared, shared)

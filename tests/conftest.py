@@ -25,6 +25,19 @@ from harvestd import clock
 GRACE_S = 1.0
 
 
+def _process_helper_fds() -> set[str]:
+    """Descriptors of multiprocessing's process-wide helpers (the forkserver and the resource
+    tracker): started by the first worker pool and kept for the life of the process, by design."""
+    import multiprocessing.forkserver as forkserver
+    import multiprocessing.resource_tracker as resource_tracker
+
+    held = (
+        getattr(forkserver._forkserver, "_forkserver_alive_fd", None),
+        getattr(resource_tracker._resource_tracker, "_fd", None),
+    )
+    return {str(fd) for fd in held if fd is not None}
+
+
 def _open_fds() -> dict[str, str]:
     out: dict[str, str] = {}
     for fd in os.listdir("/proc/self/fd"):
@@ -102,7 +115,9 @@ def no_leaks(request: pytest.FixtureRequest) -> Iterator[None]:
         fds = {
             fd: target
             for fd, target in _open_fds().items()
-            if fds_before.get(fd) != target and not target.startswith("/proc/")
+            if fds_before.get(fd) != target
+            and not target.startswith("/proc/")
+            and fd not in _process_helper_fds()
         }
         if not (threads or fds) or time.monotonic() > deadline:
             break
