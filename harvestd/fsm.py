@@ -189,7 +189,7 @@ class PickSession:
         self._hold_at: float | None = None  # where the carriage must stay, while it must
         self.reference_lost: str | None = None  # why the counter may no longer match the arm
         self.supervisor: Supervisor | None = None
-        self._faulting = False
+        self._fault_lock = asyncio.Lock()
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
@@ -279,8 +279,7 @@ class PickSession:
 
     async def _enter_fault(self, reason: str) -> str:
         """Make safe and enter ``faulted``; returns the reason as the state holds it."""
-        self._faulting = True  # one fault at a time: the supervisor waits for this one
-        try:
+        async with self._fault_lock:  # one fault at a time; a second one waits for the first
             if reference_at_risk(reason):
                 self.reference_lost = reason
             failures = await make_safe(self.robot, self.config)
@@ -292,8 +291,6 @@ class PickSession:
                 await self.trigger("fault")
             log.error("faulted", reason=reason)
             return reason
-        finally:
-            self._faulting = False
 
     async def _enter_stopped(self, reason: str) -> None:
         await make_safe(self.robot, self.config)
@@ -330,10 +327,12 @@ class PickSession:
 
     async def _trip(self, reason: str) -> None:
         """The supervisor saw a fault: stop the motion (its pick records it), or fault now."""
-        if self._motion is not None and not self._motion.done():
+        if self._motion is not None:
+            # The motion's owner records how it ended; a motion that just failed on its own
+            # (its owner not yet resumed) has the same cause the supervisor saw.
             self._cancel(f"supervisor: {reason}")
             return
-        if self._faulting or self.state in ("faulted", "stopped"):
+        if self._fault_lock.locked() or self.state in ("faulted", "stopped"):
             return  # a fault already being entered has its own record
         held = await self._enter_fault(f"supervisor: {reason}")
         self._write(self._bare_record("fault", held))
@@ -376,7 +375,7 @@ class PickSession:
     async def estop(self, reason: str = "e-stop") -> None:
         """E-stop: cancel any motion, make safe, and fault, even when idle."""
         self.request_estop(reason)
-        if self._motion is None and self.state != "faulted" and not self._faulting:
+        if self._motion is None and self.state != "faulted" and not self._fault_lock.locked():
             held = await self._enter_fault(f"estop: {reason}")
             self._write(self._bare_record("fault", held))
 
