@@ -21,8 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests.faults:
 from _common import save, table
 
 from harvestd.logs import configure_logging
-from tests.faults.matrix import case_times_ms, cases, run_case, summarise, worst_times
+from tests.faults.matrix import case_times_ms, run_case, summarise, worst_times
 from tests.faults.safety_table import render, replace_section
+from tests.faults.specs import cases
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "safety.md"
 

@@ -21,7 +21,8 @@ whatever is live; so the soak re-runs itself with ``MALLOC_MMAP_THRESHOLD_=10485
 ``--default-malloc`` measures with the default allocator instead.
 
     .venv/bin/python bench/soak.py [--picks 10000] [--seed 1] [--fault-gap-s 30]
-        [--warmup-picks 500] [--no-matrix] [--default-malloc]
+        [--warmup-picks 500] [--no-matrix] [--default-malloc] [--write-doc]
+    .venv/bin/python bench/soak.py --doc-only   # docs/safety.md from bench/results/soak.json
 
 Prints a table and writes bench/results/soak.json.
 """
@@ -32,6 +33,7 @@ import argparse
 import asyncio
 import contextlib
 import gc
+import json
 import logging
 import math
 import os
@@ -54,11 +56,14 @@ from harvestd.config import HarvestdConfig
 from harvestd.config.overrides import with_overrides
 from harvestd.config.sim import FAULT_NAMES
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
+from harvestd.drivers.sim.world import World
 from harvestd.errors import HarvestdError
 from harvestd.fsm import Event, PickSession
 from harvestd.logs import configure_logging
 from harvestd.vision import PerceptionRunner
-from tests.faults.operator import jog_to_true_home
+from tests.faults.by_hand import jog_to_true_home
+from tests.faults.matrix import run_case, worst_times
+from tests.faults.specs import cases
 
 COMMANDS = ("stop", "e-stop")
 _CHUNK = 25  # picks per harvest call: between calls the operator looks at the arm
@@ -257,7 +262,7 @@ def _sample(soak: Soak, robot: SimRobot, session: PickSession, wall_s: float) ->
     }
 
 
-def _tree_sections(world: Any) -> int:
+def _tree_sections(world: World) -> int:
     """Tree sections the platform has been at (apple ids run on from one section to the next)."""
     ids = [a.apple_id for a in world.scene.apples]
     per_tree = max(1, world.config.sim.scene.apples)
@@ -278,11 +283,16 @@ async def run_soak(soak: Soak, config: HarvestdConfig) -> dict[str, Any]:
             chaos = asyncio.create_task(_chaos(soak, robot, session, rng), name="soak-chaos")
             try:
                 await _harvest_all(soak, robot, session, wall0)
+                gc.collect()
+                # Sampled as the warm-up was: with the chaos task still there.
+                end = _sample(soak, robot, session, time.perf_counter() - wall0)
             finally:
                 chaos.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await chaos
-            end = _sample(soak, robot, session, time.perf_counter() - wall0)
+    # Everything the soak started is gone once the robot is closed.
+    end["tasks_after_close"] = len(asyncio.all_tasks())
+    end["fds_after_close"] = open_fds()
     return end
 
 
@@ -328,10 +338,65 @@ async def _harvest_all(soak: Soak, robot: SimRobot, session: PickSession, wall0:
 
 
 def _matrix_worst() -> dict[str, Any]:
-    from tests.faults.matrix import cases, run_case, worst_times
-
     results = [run_case(key, point) for key, point in cases()]
     return worst_times(results)
+
+
+DOC = Path(__file__).resolve().parent.parent / "docs" / "safety.md"
+DOC_BEGIN = "<!-- soak:begin (written by bench/soak.py --write-doc) -->"
+DOC_END = "<!-- soak:end -->"
+
+
+def write_doc(payload: dict[str, Any]) -> None:
+    """The soak's figures into docs/safety.md, between its markers."""
+    base, end = payload["warmup"], payload["end"]
+    machine = payload.get("machine", {})
+    grown = payload["structures_grown_after_warmup"]
+    rows = [
+        ["picks attempted", f"{sum(payload['outcomes'].values())}"],
+        ["outcomes", ", ".join(f"{k} {v}" for k, v in sorted(payload["outcomes"].items()))],
+        ["faults injected", ", ".join(f"{k} {v}" for k, v in sorted(payload["injected"].items()))],
+        [
+            "harvests ended in",
+            ", ".join(f"{k} {v}" for k, v in sorted(payload["ended_in"].items())),
+        ],
+        ["resets refused (cause still there)", str(payload["resets_refused"])],
+        ["home declared after a lost reference", str(payload["declared_home"])],
+        ["re-referenced after unseen lost steps", str(payload["rereferenced"])],
+        ["unhandled exceptions", str(len(payload["unhandled_exceptions"]))],
+        ["tree sections", str(payload["tree_sections"])],
+        ["simulated / wall time", f"{payload['sim_s']:.0f} s / {payload['wall_s']:.0f} s"],
+        [f"RSS at {base['picks']} picks -> end", f"{base['rss_mb']:.1f} -> {end['rss_mb']:.1f} MB"],
+        [
+            "asyncio tasks, open fds",
+            f"{base['tasks']} -> {end['tasks']}, {base['fds']} -> {end['fds']}",
+        ],
+        *[[f"`{k}`", f"{a} -> {b}"] for k, (a, b) in sorted(grown.items())],
+    ]
+    matrix = payload.get("matrix_worst")
+    if matrix:
+        rows.append(
+            [
+                "matrix: worst detectable -> safe",
+                f"{matrix['reaction_ms']:.1f} ms ({matrix['reaction_case']})",
+            ]
+        )
+    lines = [
+        DOC_BEGIN,
+        "",
+        f"Measured {machine.get('date_utc', '?')} UTC on {machine.get('cpus', '?')} CPUs "
+        f"({machine.get('machine', '?')}, Python {machine.get('python', '?')}), seed "
+        f"{payload['seed']}, malloc mmap threshold {payload['malloc_mmap_threshold']}:",
+        "",
+        "| soak | value |",
+        "|---|---|",
+        *[f"| {a} | {b} |" for a, b in rows],
+        "",
+        DOC_END,
+    ]
+    text = DOC.read_text()
+    start, stop = text.index(DOC_BEGIN), text.index(DOC_END) + len(DOC_END)
+    DOC.write_text(text[:start] + "\n".join(lines) + text[stop:])
 
 
 def main() -> None:
@@ -343,7 +408,14 @@ def main() -> None:
     parser.add_argument("--rereference-mm", type=float, default=20.0, help="see the top")
     parser.add_argument("--no-matrix", action="store_true", help="skip the matrix's worst case")
     parser.add_argument("--default-malloc", action="store_true", help="see the top")
+    parser.add_argument("--write-doc", action="store_true", help="figures into docs/safety.md")
+    parser.add_argument("--doc-only", action="store_true", help="docs/safety.md from the JSON")
     args = parser.parse_args()
+    if args.doc_only:
+        write_doc(
+            json.loads((Path(__file__).resolve().parent / "results" / "soak.json").read_text())
+        )
+        return
     if not args.default_malloc and os.environ.get(_MMAP_ENV) != _MMAP_BYTES:
         os.execve(
             sys.executable, [sys.executable, *sys.argv], {**os.environ, _MMAP_ENV: _MMAP_BYTES}
@@ -377,7 +449,6 @@ def main() -> None:
         for key, size in end["sizes"].items()
         if size > base["sizes"].get(key, 0)
     }
-    matrix = None if args.no_matrix else _matrix_worst()
     attempted = sum(soak.outcomes.values())
     payload: dict[str, Any] = {
         "picks": args.picks,
@@ -405,8 +476,9 @@ def main() -> None:
         "structures_grown_after_warmup": grown,
         "rss_growth_mb": round(end["rss_mb"] - base["rss_mb"], 2),
         "series": soak.samples,
-        "matrix_worst": matrix,
+        "matrix_worst": None,
     }
+    save("soak", payload)  # the soak's figures are kept whatever the matrix does next
     rows = [
         ["picks attempted", attempted],
         ["picked", f"{soak.outcomes['picked']} ({(payload['success_rate'] or 0) * 100:.1f}%)"],
@@ -422,19 +494,38 @@ def main() -> None:
         ["RSS after warm-up -> end", f"{base['rss_mb']:.1f} -> {end['rss_mb']:.1f} MB"],
         ["asyncio tasks warm-up -> end", f"{base['tasks']} -> {end['tasks']}"],
         ["open fds warm-up -> end", f"{base['fds']} -> {end['fds']}"],
+        [
+            "tasks, fds after the robot closed",
+            f"{end['tasks_after_close']}, {end['fds_after_close']}",
+        ],
     ]
     rows.append(["gc objects warm-up -> end", f"{base['gc_objects']} -> {end['gc_objects']}"])
     for key, (before, after) in sorted(grown.items()):
         rows.append([f"len({key}) warm-up -> end", f"{before} -> {after}"])
     if not grown:
         rows.append(["containers grown after warm-up", "none"])
-    if matrix is not None:
-        rows.append(["matrix: worst detectable -> safe", f"{matrix['reaction_ms']:.1f} ms"])
-        rows.append(["matrix: worst fault -> safe", f"{matrix['fault_to_safe_ms']:.1f} ms"])
+    if not args.no_matrix:
+        matrix = payload["matrix_worst"] = _matrix_worst()
+        rows.append(
+            [
+                "matrix: worst detectable -> safe",
+                f"{matrix['reaction_ms']:.1f} ms ({matrix['reaction_case']})",
+            ]
+        )
+        rows.append(
+            [
+                "matrix: worst fault -> safe",
+                f"{matrix['fault_to_safe_ms']:.1f} ms ({matrix['fault_to_safe_case']})",
+            ]
+        )
     print(table(["soak", "value"], rows))
     print(f"outcomes {dict(soak.outcomes)}")
     print(f"ended in {dict(soak.fatal)}")
-    print(f"wrote {save('soak', payload)}")
+    path = save("soak", payload)
+    print(f"wrote {path}")
+    if args.write_doc:
+        write_doc(json.loads(path.read_text()))
+        print(f"wrote {DOC}")
 
 
 if __name__ == "__main__":

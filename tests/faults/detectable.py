@@ -1,0 +1,282 @@
+"""When each fault became detectable: the latest moment the design's own rule must have seen it,
+from the configuration, the session's events and the plant's trace (loop seconds).
+
+The rules, one per fault, are listed in ``docs/safety.md`` ("How detectable is defined").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from harvestd.config import HarvestdConfig
+from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
+from harvestd.control.laws import tracking_error
+from harvestd.control.trajectory import QuinticYZ, fastest_duration
+from harvestd.drivers.sim.world import World
+from harvestd.fsm import Event
+from tests.faults.specs import FaultSpec
+
+_MOTION_PHASES = ("home", "approach", "return")
+
+
+@dataclass(slots=True)
+class Mark:
+    """One session event, when it happened, and the plant then: the counted steps and the
+    true joints."""
+
+    t_s: float
+    event: Event
+    counts: tuple[int, int]
+    truth: Joints
+
+
+def counted_joints(config: HarvestdConfig, counts: tuple[int, int]) -> tuple[float, float]:
+    """pan, tilt (rad) the host computes from counter counts (home angle + counts / cpr)."""
+    arm = config.arm
+    return (
+        math.radians(arm.home.pan_deg) + counts[0] / arm.pan.counts_per_rad,
+        math.radians(arm.home.tilt_deg) + counts[1] / arm.tilt.counts_per_rad,
+    )
+
+
+def pose_error_m(config: HarvestdConfig, mark: Mark) -> float:
+    """How far the true tube mouth is from where the counted pan and tilt put it, metres."""
+    links = ArmModel.from_config(config.arm).links
+    pan, tilt = counted_joints(config, mark.counts)
+    true = forward(links, mark.truth)
+    counted = forward(links, Joints(pan, tilt, mark.truth.prismatic_m))
+    return math.dist((true.x_m, true.y_m, true.z_m), (counted.x_m, counted.y_m, counted.z_m))
+
+
+@dataclass(frozen=True, slots=True)
+class Motion:
+    """An approach or a return: when it started (and ended normally, or None), the counted
+    steps at its start, and where it went (tube mouth, base frame; carriage, m)."""
+
+    phase: str
+    start_s: float
+    end_s: float | None
+    start_counts: tuple[int, int]
+    target: Point
+    carriage_target_m: float
+
+
+def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) -> list[Motion]:
+    """The approach and return motions of the run, from the phase marks. ``targets`` are the
+    approach targets in the order of the approaches."""
+    model = ArmModel.from_config(config.arm)
+    home = config.arm.home
+    home_q = Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m)
+    release = forward(model.links, home_q)
+    out: list[Motion] = []
+    opened: Mark | None = None
+    target = release
+    approaches = 0
+    for mark in marks:
+        if not (
+            is_phase(mark, ("approach", "return"), "start")
+            or is_phase(mark, ("approach", "return"), "end")
+        ):
+            continue
+        if mark.event["status"] == "start":
+            if opened is not None:
+                out.append(_motion(opened, None, target, model))
+            if mark.event["phase"] == "approach":
+                target = targets[min(approaches, len(targets) - 1)]
+                approaches += 1
+            else:
+                # pick.release_carriage: home (the default) returns the whole arm home.
+                target = release
+            opened = mark
+        elif opened is not None:
+            out.append(_motion(opened, mark.t_s, target, model))
+            opened = None
+    if opened is not None:
+        out.append(_motion(opened, None, target, model))
+    return out
+
+
+def _motion(mark: Mark, end_s: float | None, target: Point, model: ArmModel) -> Motion:
+    return Motion(
+        str(mark.event["phase"]),
+        mark.t_s,
+        end_s,
+        mark.counts,
+        target,
+        solve(model, target).prismatic_m,
+    )
+
+
+def _reference(config: HarvestdConfig, motion: Motion) -> QuinticYZ:
+    """The quintic the motion tracked, rebuilt as ``move_to`` builds it."""
+    model = ArmModel.from_config(config.arm)
+    pan, tilt = counted_joints(config, motion.start_counts)
+    y0, z0 = forward_yz(model.links, pan, tilt)
+    ty, tz = motion.target.y_m, motion.target.z_m
+    duration = config.control.trajectory.duration_s
+    if duration == "fastest":
+        duration = fastest_duration(
+            model, y0, z0, ty, tz, floor_s=config.control.trajectory.min_duration_s
+        )
+    return QuinticYZ(y0, z0, ty, tz, duration)
+
+
+def _first_motion_at_or_after(motions: list[Motion], t_s: float) -> Motion | None:
+    """The motion running at ``t_s`` (started at or before, not ended), else the next one."""
+    for motion in motions:
+        if motion.start_s <= t_s and (motion.end_s is None or motion.end_s > t_s):
+            return motion
+        if motion.start_s >= t_s:
+            return motion
+    return None
+
+
+def _in_motion(motions: list[Motion], t_s: float) -> bool:
+    return any(m.start_s <= t_s and (m.end_s is None or m.end_s > t_s) for m in motions)
+
+
+def detectable_s(
+    spec: FaultSpec,
+    config: HarvestdConfig,
+    inject_s: float,
+    inject_counts: tuple[int, int],
+    marks: list[Mark],
+    motions: list[Motion],
+    world: World,
+) -> float | None:
+    """The latest moment the design's rule for ``spec`` must have seen the fault (loop s), or
+    None if nothing in this run could see it (it never mattered, or it cannot be seen)."""
+    period = config.control.period_s
+    supervisor_period = 1.0 / config.supervisor.rate_hz
+    link = config.drivers.link
+    budget = link.reply_timeout_ms / 1000.0 * (1 + link.retries)
+    if spec.kind == "stop" or spec.key == "e-stop":
+        return inject_s
+    if spec.key == "link-loss(counter)":
+        # In a motion, the next tick's read (within a period) may take at most the staleness
+        # bound; otherwise the supervisor's next read gives up after the reply budget (or its
+        # own feedback timeout).
+        if _in_motion(motions, inject_s):
+            return inject_s + period + config.control.feedback_timeout_periods * period
+        return inject_s + supervisor_period + min(budget, config.supervisor.feedback_timeout_s)
+    if spec.key == "link-loss(pulse)":
+        # Only the board can act on its own link's loss: its watchdog, from the last frame.
+        last = world.pulse_board.last_frame_s
+        return None if last is None else last + link.watchdog_ms / 1000.0
+    if spec.key == "camera-timeout":
+        starts = [
+            m.t_s
+            for m in marks
+            if m.event.get("event") == "phase"
+            and m.event.get("phase") == "detect"
+            and m.event.get("status") == "start"
+            and m.t_s >= inject_s
+        ]
+        return starts[0] + config.camera.capture_timeout_s if starts else None
+    if spec.key == "counter-stall":
+        return _stall_seen_s(config, inject_s, inject_counts, motions)
+    if spec.key == "vacuum-fail":
+        # Checked when the detach's hold ends (open loop) or its seal wait runs out.
+        detach = config.pick.detach
+        wait = detach.hold_s if detach.mode == "open_loop" else detach.seal_timeout_s
+        starts = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s >= inject_s]
+        return starts[0] + wait if starts else None
+    if spec.key in ("valve-stuck", "air-loss"):
+        return _carriage_fault_seen_s(config, inject_s, marks, motions, world)
+    return None
+
+
+def _stall_seen_s(
+    config: HarvestdConfig,
+    inject_s: float,
+    frozen: tuple[int, int],
+    motions: list[Motion],
+) -> float | None:
+    """The first control tick, in the first motion from the stall on, at which the counted
+    (frozen) (y, z) is beyond the tracking-error limit from the reference."""
+    motion = _first_motion_at_or_after(motions, inject_s)
+    if motion is None:
+        return None
+    model = ArmModel.from_config(config.arm)
+    reference = _reference(config, motion)
+    pan, tilt = counted_joints(config, frozen)
+    period = config.control.period_s
+    limit = config.control.tracking_error_limit_m
+    horizon = reference.duration_s + config.control.settle_timeout_s
+    for k in range(1, math.ceil(horizon / period) + 2):
+        t = motion.start_s + k * period
+        if t < inject_s:
+            continue
+        e_y, e_z = tracking_error(model.links, pan, tilt, reference.sample(k * period))
+        if math.hypot(e_y, e_z) > limit:
+            return t
+    return None
+
+
+def _carriage_fault_seen_s(
+    config: HarvestdConfig,
+    inject_s: float,
+    marks: list[Mark],
+    motions: list[Motion],
+    world: World,
+) -> float | None:
+    """A carriage that does not obey. In a motion from the fault on whose carriage never came
+    within the most lenient arrival the motion accepts (3 x ``prismatic_tolerance_m``, plus the
+    transducer's error): one tick after t_f + ``settle_timeout_s``. While holding: one
+    supervisor period after the true carriage has moved more than ``carriage_drift_m`` plus
+    the transducer's error (two readings) from where it stopped. The earliest of these."""
+    control = config.control
+    sim = config.sim.carriage
+    sensor_error = 3.0 * sim.transducer_noise_m + sim.transducer_resolution_m / 2.0
+    candidates: list[float] = []
+    for motion in motions:
+        if motion.end_s is not None and motion.end_s <= inject_s:
+            continue
+        give_up = motion.start_s + _reference(config, motion).duration_s + control.settle_timeout_s
+        near = 3.0 * control.prismatic_tolerance_m + sensor_error
+        arrived = any(
+            abs(s.carriage_m - motion.carriage_target_m) <= near
+            for s in world.trace
+            if max(motion.start_s, inject_s) <= s.t_s <= give_up
+        )
+        if not arrived:
+            candidates.append(give_up + control.period_s)
+            break
+    bound = config.supervisor.carriage_drift_m + 2.0 * sensor_error
+    supervisor_period = 1.0 / config.supervisor.rate_hz
+    for begin, end in _hold_intervals(marks):
+        held = _carriage_at(world, begin)
+        if held is None or (end is not None and end <= inject_s):
+            continue
+        for sample in world.trace:
+            if sample.t_s < max(begin, inject_s) or (end is not None and sample.t_s >= end):
+                continue
+            if abs(sample.carriage_m - held) > bound:
+                candidates.append(sample.t_s + supervisor_period)
+                break
+    return min(candidates, default=None)
+
+
+def _hold_intervals(marks: list[Mark]) -> list[tuple[float, float | None]]:
+    """Where the carriage must hold: from the end of each motion (homing included) to the start
+    of the next one."""
+    ends = [m.t_s for m in marks if is_phase(m, _MOTION_PHASES, "end")]
+    starts = [m.t_s for m in marks if is_phase(m, _MOTION_PHASES, "start")]
+    out: list[tuple[float, float | None]] = []
+    for end in ends:
+        later = [s for s in starts if s > end]
+        out.append((end, min(later) if later else None))
+    return out
+
+
+def is_phase(mark: Mark, phases: tuple[str, ...], status: str) -> bool:
+    ev = mark.event
+    return ev.get("event") == "phase" and ev.get("phase") in phases and ev.get("status") == status
+
+
+def _carriage_at(world: World, t_s: float) -> float | None:
+    for sample in world.trace:
+        if sample.t_s >= t_s:
+            return sample.carriage_m
+    return None

@@ -1,0 +1,229 @@
+"""The rows of the fault matrix: each fault the simulator can inject (and the operator's stop
+and e-stop), where in the pick cycle it is injected, what class of fault it is, and the words
+of ``docs/safety.md`` for it (how it is detected, the reaction, the recovery)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+Kind = Literal["fatal", "stop", "tolerable", "undetected"]
+
+STANDARD_POINTS = ("detect", "approach", "detach", "return")
+# Mid-motion points too, where the fault acts on a motion.
+MOTION_POINTS = (*STANDARD_POINTS, "mid-approach", "mid-return")
+
+
+@dataclass(frozen=True, slots=True)
+class FaultSpec:
+    """One row of the matrix: what is injected, where, what class of fault it is, and (for the
+    doc) how it is detected, the reaction and the recovery."""
+
+    key: str
+    sim_name: str | None  # the simulator's fault name; None: an operator command
+    params: Mapping[str, Any]
+    kind: Kind
+    reason: str  # regex the fault reason must match (fatal and stop)
+    detected_by: str
+    reaction: str
+    recovery: str
+    points: tuple[str, ...] = STANDARD_POINTS
+    loses_reference: bool = False  # home is refused until declared (the counts may be off)
+
+
+_SAFE = "servos stopped, carriage held, vacuum to its safe state"
+
+FAULTS: tuple[FaultSpec, ...] = (
+    FaultSpec(
+        key="link-loss(pulse)",
+        sim_name="link-loss",
+        params={"board": "pulse"},
+        kind="fatal",
+        reason=r"LinkLost",
+        detected_by="board: its watchdog, no frame for `drivers.link.watchdog_ms`; host: a "
+        "pulse-board call, or the supervisor's transducer read, gets no reply within "
+        "`reply_timeout_ms` x (1 + `retries`)",
+        reaction="the board's watchdog stops the pulses, holds the valve and puts the vacuum in "
+        "its safe state; the host faults with `LinkLost` (its own safe-state commands cannot "
+        "reach the board)",
+        recovery="`reset` refused while the link is down; once it answers: reset, home, pick",
+        points=MOTION_POINTS,
+    ),
+    FaultSpec(
+        key="link-loss(counter)",
+        sim_name="link-loss",
+        params={"board": "counter"},
+        kind="fatal",
+        reason=r"LinkLost|stale_feedback",
+        detected_by="in a motion: a control tick's counter read does not come within "
+        "`control.feedback_timeout_periods` periods (`stale_feedback`); otherwise the "
+        "supervisor's read gets no reply within `reply_timeout_ms` x (1 + `retries`)",
+        reaction=f"{_SAFE}; `faulted` with `stale_feedback` or `LinkLost`",
+        recovery="`reset` refused while the link is down; then the counts may be off: home is "
+        "refused until the operator puts the arm home and declares it (`home --declare`)",
+        points=MOTION_POINTS,
+        loses_reference=True,
+    ),
+    FaultSpec(
+        key="counter-stall",
+        sim_name="counter-stall",
+        params={},
+        kind="fatal",
+        reason=r"^tracking_error",
+        detected_by="in a motion: the first control tick at which the counted (y, z) is more "
+        "than `control.tracking_error_limit_m` off the reference; unseen while nothing moves",
+        reaction=f"{_SAFE}; `faulted` with `tracking_error`",
+        recovery="reset; the counts missed while stalled are lost: home is refused until the "
+        "operator puts the arm home and declares it (`home --declare`)",
+        points=MOTION_POINTS,
+        loses_reference=True,
+    ),
+    FaultSpec(
+        key="lost-steps",
+        sim_name="lost-steps",
+        params={"fraction": 0.3},
+        kind="undetected",
+        reason=r"",
+        detected_by="**not detected**: the counter counts the pulses the motor missed, so the "
+        "counted pose follows the reference while the arm falls short",
+        reaction="none: picks miss (`slipped` / `no_seal`) and the harvest goes on",
+        recovery="none automatic: the arm stays off its counted pose until the operator puts it "
+        "home and declares it (`home --declare`)",
+        points=MOTION_POINTS,
+    ),
+    FaultSpec(
+        key="valve-stuck",
+        sim_name="valve-stuck",
+        params={},
+        kind="fatal",
+        reason=r"carriage_stalled|carriage_drift",
+        detected_by="in a motion: the carriage not at its target by t_f + "
+        "`control.settle_timeout_s` (`carriage_stalled`); while holding: the supervisor sees "
+        "it move more than `supervisor.carriage_drift_m` (`carriage_drift`)",
+        reaction=f"{_SAFE} (a stuck spool may not obey the hold); `faulted` with the reason",
+        recovery="reset, home, pick once the valve works",
+        points=MOTION_POINTS,
+    ),
+    FaultSpec(
+        key="air-loss",
+        sim_name="air-loss",
+        params={},
+        kind="fatal",
+        reason=r"carriage_stalled|carriage_drift",
+        detected_by="as valve-stuck: `carriage_stalled` at the end of a motion, or "
+        "`carriage_drift` while holding away from the stroke's end",
+        reaction=f"{_SAFE} (without air it sags); `faulted` with the reason",
+        recovery="reset is accepted, but homing faults (`carriage_stalled`) until the air is "
+        "back; then reset, home, pick",
+        points=MOTION_POINTS,
+    ),
+    FaultSpec(
+        key="vacuum-fail",
+        sim_name="vacuum-fail",
+        params={},
+        kind="fatal",
+        reason=r"^vacuum_fail",
+        detected_by="at the end of the detach's hold (a pressure-judged detach: when no seal "
+        "forms) the pressure is below `pick.vacuum.min_running_kpa`",
+        reaction=f"{_SAFE}; `faulted` with `vacuum_fail` (a held apple falls)",
+        recovery="reset, home, pick once the vacuum runs",
+    ),
+    FaultSpec(
+        key="vacuum-fail(0.3 s)",
+        sim_name="vacuum-fail",
+        params={"duration_s": 0.3},
+        kind="tolerable",
+        reason=r"",
+        detected_by="a dropout while carrying the apple: at home the pressure shows no apple "
+        "(`slipped`)",
+        reaction="the apple is retried (`pick.detach.retries`); the harvest goes on",
+        recovery="none needed",
+        points=("return",),
+    ),
+    FaultSpec(
+        key="seal-leak",
+        sim_name="seal-leak",
+        params={},
+        kind="tolerable",
+        reason=r"",
+        detected_by="at home the pressure shows no apple (`slipped`)",
+        reaction="the apple is retried, then left; the harvest goes on",
+        recovery="none needed",
+    ),
+    FaultSpec(
+        key="camera-timeout",
+        sim_name="camera-timeout",
+        params={},
+        kind="fatal",
+        reason=r"DeviceTimeout: camera",
+        detected_by="the next capture gets no frame within `camera.capture_timeout_s`",
+        reaction="nothing is moving (detect runs with the arm home); `faulted` with "
+        "`DeviceTimeout`",
+        recovery="reset, home, pick once frames arrive",
+    ),
+    FaultSpec(
+        key="apple-sway",
+        sim_name="apple-sway",
+        params={},
+        kind="tolerable",
+        reason=r"",
+        detected_by="the seal forms or not; a missed apple shows as `slipped` at home",
+        reaction="a missed apple is retried, then left; the harvest goes on",
+        recovery="none needed",
+    ),
+    FaultSpec(
+        key="stop",
+        sim_name=None,
+        params={},
+        kind="stop",
+        reason=r"^stop:",
+        detected_by="the operator's `stop` (SIGTERM to the daemon): `session.request_stop()`",
+        reaction=f"the motion task is cancelled; {_SAFE}; `stopped`",
+        recovery="reset, home, pick",
+        points=MOTION_POINTS,
+    ),
+    FaultSpec(
+        key="e-stop",
+        sim_name=None,
+        params={},
+        kind="fatal",
+        reason=r"^estop:",
+        detected_by="the operator's `estop`: `session.request_estop()`",
+        reaction=f"the motion task is cancelled; {_SAFE}; `faulted`",
+        recovery="reset, home, pick",
+        points=MOTION_POINTS,
+    ),
+)
+FAULTS_BY_KEY = {spec.key: spec for spec in FAULTS}
+
+
+@dataclass(frozen=True, slots=True)
+class InjectionPoint:
+    """Inject ``offset_s`` after the start of ``phase`` (its first start in the harvest)."""
+
+    name: str
+    phase: str
+    offset_s: float = 0.0
+
+
+POINTS: tuple[InjectionPoint, ...] = (
+    InjectionPoint("detect", "detect"),
+    InjectionPoint("approach", "approach"),
+    # Half a control period off the 5 ms tick grid, so the order of same-time timers is moot.
+    InjectionPoint("mid-approach", "approach", 0.1525),
+    InjectionPoint("detach", "detach"),
+    InjectionPoint("return", "return"),
+    InjectionPoint("mid-return", "return", 0.1525),
+)
+POINTS_BY_NAME = {p.name: p for p in POINTS}
+
+
+def cases() -> list[tuple[str, str]]:
+    """Every (fault key, injection point name) of the matrix."""
+    return [(spec.key, point) for spec in FAULTS for point in spec.points]
+
+
+def reason_matches(spec: FaultSpec, reason: str | None) -> bool:
+    return reason is not None and re.search(spec.reason, reason) is not None

@@ -1,0 +1,67 @@
+"""A device fault through the daemon (``harvestd run`` on the simulated robot, wall clock): the
+camera delivers no frames. A pick ends faulted with the device named (exit 4); ``status`` still
+answers and names it; the pick log has the record; ``reset`` clears the state but does not hide
+the cause: the next pick names it again."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from harvestd.picklog import PickLog
+from tests.service.test_daemon import CONFIG, DaemonProcess, cli, cli_json, status
+
+DEAD_CAMERA = CONFIG + "  faults: [{name: camera-timeout}]\ncamera: {capture_timeout_s: 0.5}\n"
+
+
+@pytest.fixture
+def dead_camera_daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
+    d = DaemonProcess(tmp_path_factory.mktemp("hd-fault"), DEAD_CAMERA)
+    try:
+        d.wait_listening()
+        yield d
+    finally:
+        d.close()
+
+
+def test_a_dead_camera_faults_the_pick_and_the_daemon_answers(
+    dead_camera_daemon: DaemonProcess,
+) -> None:
+    d = dead_camera_daemon
+    assert status(d)["state"] == "idle"
+    code, reply = cli_json("pick", socket_path=d.socket)
+    assert code == 4, reply
+    assert reply["error"]["code"] == "fault"
+    assert "DeviceTimeout: camera" in reply["error"]["message"]
+    now = status(d)
+    assert now["state"] == "faulted"
+    assert "DeviceTimeout: camera" in now["fault"]
+    # Faulted: a pick is refused until reset, naming the fault.
+    refused = cli("pick", "--at", "0.9", "0.05", "0.05", socket_path=d.socket)
+    assert refused.returncode == 4
+    assert "DeviceTimeout: camera" in refused.stderr
+    code, reset = cli_json("reset", socket_path=d.socket)
+    assert (code, reset.get("state")) == (0, "idle"), reset
+    # The camera is still dead: the next pick says so again.
+    code, again = cli_json("pick", socket_path=d.socket)
+    assert code == 4, again
+    assert "DeviceTimeout: camera" in again["error"]["message"]
+    assert d.proc.poll() is None
+    # The pick log has both, each naming the device.
+    faults = _logged_faults(d)
+    assert len(faults) == 2, faults
+    assert all("DeviceTimeout: camera" in (f or "") for f in faults)
+
+
+def _logged_faults(d: DaemonProcess, timeout_s: float = 30.0) -> list[str | None]:
+    """The fault records in the daemon's pick log, once both are committed (the log writes on
+    a thread of its own)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with PickLog(d.db, readonly=True) as picklog:
+            faults = [r.fault for r in picklog.picks() if r.outcome == "fault"]
+        if len(faults) >= 2 or time.monotonic() > deadline:
+            return faults
+        time.sleep(0.05)
