@@ -158,7 +158,10 @@ async def test_unplug_mid_motion_raises_link_lost_and_the_board_stops_the_pulses
         assert last_frame <= cut
         watchdog_s = config.drivers.link.watchdog_ms / 1000.0
         stopped = pulses_stopped_since(robot.world, last_frame)
-        assert stopped <= watchdog_s + config.sim.substep_s + 1e-9
+        # The board checks its watchdog once per emulator tick, on the wall clock: allow that
+        # tick and one plant substep beyond the watchdog time.
+        slack = config.drivers.emulator.tick_s + config.sim.substep_s
+        assert stopped <= watchdog_s + slack + 1e-9
         assert not robot.world.vacuum.on  # the configured safe state
         assert robot.world.pulse_board.watchdog_trips >= 1
 
