@@ -3,11 +3,12 @@
 Every fault of the simulator (with random parameters and a random duration), stop and e-stop
 arrive at random (seeded, exponential gaps). After a harvest ends in ``faulted`` or ``stopped``
 the operator's routine runs: wait for the cause to clear, ``reset`` (again if refused),
-``home``; when the tree section is done the platform moves on. A fault that cost pan/tilt counts
-(counter-stall, lost-steps) leaves the arm off its counted pose, which no software check can
-see (docs/safety.md); so when the plant's truth shows the homed arm more than
-``--rereference-mm`` off its home, the soak does what the operator must: jog the arm to its true
-home and zero the counter (counted as ``rereferenced``).
+``home``; after a fault that lost the pan/tilt reference, push the arm home by hand and
+``home(declare=True)`` (which also leaves ``faulted``: counts left past a joint limit refuse a
+plain reset); when the tree section is done the platform moves on. Lost steps leave the arm off
+its counted pose with no fault, which no software check can see (docs/safety.md); so when the
+plant's truth shows the homed arm more than ``--rereference-mm`` off its home, the soak does
+what the operator must: put the arm home by hand and declare it (counted as ``rereferenced``).
 
 Watched, after a warm-up: unhandled exceptions, asyncio tasks, open file descriptors, the
 length of every container attribute in reach (session, supervisor, world, devices, renderer),
@@ -57,11 +58,11 @@ from harvestd.config.overrides import with_overrides
 from harvestd.config.sim import FAULT_NAMES
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.world import World
-from harvestd.errors import HarvestdError
+from harvestd.errors import HarvestdError, ResetRefused
 from harvestd.fsm import Event, PickSession
 from harvestd.logs import configure_logging
 from harvestd.vision import PerceptionRunner
-from tests.faults.by_hand import jog_to_true_home
+from tests.faults.by_hand import push_home_by_hand
 from tests.faults.matrix import run_case, worst_times
 from tests.faults.specs import cases
 
@@ -106,6 +107,7 @@ class Soak:
     resets_refused: int = 0
     homing_failed: int = 0
     declared: int = 0
+    stuck: str | None = None
     rereferenced: int = 0
     platform_moves: int = 0
     samples: list[dict[str, Any]] = field(default_factory=list)
@@ -164,28 +166,31 @@ async def _until_clear(robot: SimRobot) -> None:
 
 async def _recover(soak: Soak, robot: SimRobot, session: PickSession) -> None:
     """The operator's routine after a fault or a stop: wait for the cause to clear, reset,
-    home; if homing is refused for a lost pan/tilt reference, put the arm home by hand and
-    declare it."""
+    home; after a lost pan/tilt reference (the counts may be anywhere, past a limit even),
+    put the arm home by hand and declare it, which also leaves ``faulted``."""
     for _ in range(100):
         await _until_clear(robot)
         try:
-            if session.state in ("faulted", "stopped"):
-                await session.reset()
             if session.reference_lost is not None:
                 soak.declared += 1
-                await jog_to_true_home(robot)
+                push_home_by_hand(robot)
                 await session.home(declare=True)
             else:
+                if session.state in ("faulted", "stopped"):
+                    await session.reset()
                 await session.home()
-        except HarvestdError as exc:
-            if "cannot reset" in str(exc):
-                soak.resets_refused += 1
-            else:
-                soak.homing_failed += 1
-            await asyncio.sleep(0.5)
-            continue
-        return
-    raise RuntimeError(f"could not recover from {session.state}: {session.fault_reason}")
+        except ResetRefused:
+            soak.resets_refused += 1
+        except HarvestdError:
+            soak.homing_failed += 1
+        else:
+            return
+        await asyncio.sleep(0.5)
+    raise Stuck(f"could not recover from {session.state}: {session.fault_reason}")
+
+
+class Stuck(Exception):
+    """The operator's routine could not bring the session back."""
 
 
 async def _rereference_if_needed(soak: Soak, robot: SimRobot, session: PickSession) -> None:
@@ -208,7 +213,7 @@ async def _rereference_if_needed(soak: Soak, robot: SimRobot, session: PickSessi
         return
     try:
         await session.home()
-        await jog_to_true_home(robot)
+        push_home_by_hand(robot)
         await session.home(declare=True)
     except HarvestdError:
         return  # a fault struck meanwhile: the next round recovers from it
@@ -306,6 +311,9 @@ async def _harvest_all(soak: Soak, robot: SimRobot, session: PickSession, wall0:
                 await _recover(soak, robot, session)
             await session.harvest(min(soak.picks, done + _CHUNK))
             await _rereference_if_needed(soak, robot, session)
+        except Stuck as exc:
+            soak.stuck = str(exc)
+            return  # the figures up to here are still reported
         except Exception as exc:  # the soak's finding: anything the session let escape
             soak.unhandled.append(f"{type(exc).__name__}: {exc}")
             if len(soak.unhandled) > 50:
@@ -327,6 +335,7 @@ async def _harvest_all(soak: Soak, robot: SimRobot, session: PickSession, wall0:
             if soak.baseline is None:
                 soak.baseline = sample
             soak.samples.append(sample)
+            save("soak_progress", {"series": soak.samples, "outcomes": dict(soak.outcomes)})
             print(
                 f"  {sample['picks']:6d} picks  wall {sample['wall_s']:7.1f} s  sim "
                 f"{sample['sim_s']:8.0f} s  rss {sample['rss_mb']:.1f} MB  tasks "
@@ -362,6 +371,7 @@ def write_doc(payload: dict[str, Any]) -> None:
         ],
         ["resets refused (cause still there)", str(payload["resets_refused"])],
         ["home declared after a lost reference", str(payload["declared_home"])],
+        ["stuck (could not recover)", str(payload["stuck"] or "no")],
         ["re-referenced after unseen lost steps", str(payload["rereferenced"])],
         ["unhandled exceptions", str(len(payload["unhandled_exceptions"]))],
         ["tree sections", str(payload["tree_sections"])],
@@ -465,6 +475,7 @@ def main() -> None:
         "resets_refused": soak.resets_refused,
         "homing_failed": soak.homing_failed,
         "declared_home": soak.declared,
+        "stuck": soak.stuck,
         "rereferenced": soak.rereferenced,
         "platform_moves_by_soak": soak.platform_moves,
         "tree_sections": end["tree_sections"],
@@ -486,6 +497,7 @@ def main() -> None:
         ["harvests ended faulted/stopped", sum(soak.fatal.values())],
         ["resets refused (cause still there)", soak.resets_refused],
         ["home declared after a lost reference", soak.declared],
+        ["stuck (could not recover)", soak.stuck or "no"],
         ["re-referenced after unseen lost steps", soak.rereferenced],
         ["unhandled exceptions", len(soak.unhandled)],
         ["tree sections harvested", end["tree_sections"]],

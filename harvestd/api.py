@@ -112,7 +112,8 @@ class StatusRequest(_Request):
 
 class HomeRequest(_Request):
     """Drive the arm home; with ``declare``, the operator has put the arm at its home pose by
-    hand and the present pose becomes home (after a fault that lost the pan/tilt reference)."""
+    hand and the present pose becomes home (after a fault that lost the pan/tilt reference, or
+    left the counts past a joint limit: declared, home also leaves ``faulted``)."""
 
     streams_events: ClassVar[bool] = True
     request: Literal["home"] = "home"

@@ -62,7 +62,7 @@ from harvestd.config.daemon import db_path as default_db_path
 from harvestd.config.daemon import socket_path as default_socket_path
 from harvestd.control.kinematics import Joints, Point
 from harvestd.drivers import Frame, Intrinsics, Robot, open_robot
-from harvestd.errors import DriverError, HarvestdError, UnreachableError
+from harvestd.errors import DriverError, HarvestdError, ResetRefused, UnreachableError
 from harvestd.fsm import ACTIVE_STATES, Event, Fault, Locator, PickSession, Stopped
 from harvestd.logs import get_logger
 from harvestd.motion import Feedback, MotionFault
@@ -260,7 +260,9 @@ class Service:
             return await self._run_motion("pick", ("idle",), lambda: self._pick_at(point))
         if isinstance(request, HomeRequest):
             declare = request.declare
-            return await self._run_motion("home", ("idle", "stopped"), lambda: self._home(declare))
+            # Declared, home also leaves faulted: the operator has put the arm home by hand.
+            allowed = ("idle", "stopped", "faulted") if declare else ("idle", "stopped")
+            return await self._run_motion("home", allowed, lambda: self._home(declare))
         if isinstance(request, ResetRequest):
             return await self._run_motion("reset", ("idle", "stopped", "faulted"), self._reset)
         if isinstance(request, StopRequest):
@@ -313,6 +315,8 @@ class Service:
             raise ApiError(ErrorCode.STOPPED, str(exc)) from exc
         except (UnreachableError, ApiError):
             raise
+        except ResetRefused as exc:  # the supervisor still sees the cause
+            raise ApiError(ErrorCode.FAULT, str(exc)) from exc
         except (MotionFault, DriverError) as exc:
             # An error the session let through outside a motion task: it may be left in an
             # active state with nothing running. Fault it, so that reset gets it going again.
@@ -378,10 +382,7 @@ class Service:
         """Clear a fault or a stop, then home, unless the fault lost the pan/tilt reference:
         then the reply says so and ``home`` with ``declare`` is the operator's next step."""
         if self.session.state in ("faulted", "stopped"):
-            try:
-                await self.session.reset()
-            except HarvestdError as exc:  # the supervisor still sees the cause
-                raise ApiError(ErrorCode.FAULT, str(exc)) from exc
+            await self.session.reset()
         if self.session.state == "idle" and not self.homed and self.session.reference_lost is None:
             await self.session.home()
         return self._readiness()

@@ -37,6 +37,10 @@ class UnreachableError(HarvestdError):
         super().__init__(msg)
 
 
+class ResetRefused(HarvestdError):
+    """``reset`` was refused: the fault's cause is still there (the message names it)."""
+
+
 class DriverError(HarvestdError):
     """A device did not do what it was asked, or could not be reached."""
 

@@ -28,7 +28,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, solve
 from harvestd.detach import detach, holding
 from harvestd.drivers import Frame, Robot
-from harvestd.errors import DriverError, HarvestdError, UnreachableError
+from harvestd.errors import DriverError, HarvestdError, ResetRefused, UnreachableError
 from harvestd.motion import Feedback, MotionFault, MotionResult, move_to
 from harvestd.planner import Plan, Sighting, Target, plan
 from harvestd.records import Outcome, PickRecord, SessionRecord
@@ -379,15 +379,26 @@ class PickSession:
             held = await self._enter_fault(f"estop: {reason}")
             self._write(self._bare_record("fault", held))
 
-    async def reset(self) -> None:
-        """From faulted or stopped back to idle; the arm must be homed again before it picks."""
+    async def reset(self, *, declare_home: bool = False) -> None:
+        """From faulted or stopped back to idle; the arm must be homed again before it picks.
+
+        With ``declare_home`` the operator has put pan and tilt at their home pose by hand: the
+        counter is zeroed there before the fault check, so counts that a fault left past a
+        joint limit (or off after a lost reference) no longer hold the session faulted."""
         if self.state not in ("faulted", "stopped"):
             raise HarvestdError(f"reset only from faulted or stopped, not {self.state}")
         self._hold_at = None  # the arm is homed again before it moves; so is the carriage
+        if declare_home:
+            try:
+                await self.feedback.zero_at_home()
+            except DriverError as exc:
+                raise ResetRefused(f"cannot reset: cannot declare home: {exc}") from exc
+            self.reference_lost = None
+            self._counter_zeroed = False  # the next homing declares again, moving pan/tilt not
         if self.supervisor is not None:
             cause = await self.supervisor.check()
             if cause is not None:
-                raise HarvestdError(f"cannot reset: the fault persists: {cause}")
+                raise ResetRefused(f"cannot reset: the fault persists: {cause}")
             self.supervisor.rearm()
         self.fault_reason = None
         self._homed = False
@@ -399,12 +410,16 @@ class PickSession:
         """Bring the arm home. The first time, or with ``declare`` (the operator has put the arm
         at its home pose), the present pose is declared home: the pulse counter has no absolute
         reference. Otherwise the arm is driven home, which a fault that may have cost counts
-        forbids until home is declared again."""
+        forbids until home is declared again. With ``declare`` this also leaves ``faulted``
+        (a reset whose fault check sees the declared counts), else a reset comes first."""
         if self.reference_lost is not None and not declare:
             raise HarvestdError(
                 f"pan/tilt reference lost ({self.reference_lost}): put the arm at its home pose "
                 "and home with declare (harvestd home --declare)"
             )
+        if declare and self.state == "faulted":
+            # Counts a fault left past a joint limit hold the fault; declared, they are gone.
+            await self.reset(declare_home=True)
         if declare:
             self._counter_zeroed = False
         await self._fire("go_home")

@@ -38,7 +38,7 @@ from harvestd.drivers.sim.world import World
 from harvestd.errors import HarvestdError
 from harvestd.fsm import Event, PickSession
 from harvestd.vision import PerceptionRunner
-from tests.faults.by_hand import jog_to_true_home
+from tests.faults.by_hand import push_home_by_hand
 from tests.faults.detectable import Mark, detectable_s, motions_of, pose_error_m
 from tests.faults.specs import (
     FAULTS,
@@ -341,7 +341,7 @@ async def _recover(
             if session.reference_lost is None:
                 raise
             result.home_refused = str(exc)
-            await jog_to_true_home(robot)
+            push_home_by_hand(robot)
             await session.home(declare=True)
         world.advance_to(asyncio.get_running_loop().time())
         mouth = world.tube_mouth_m()

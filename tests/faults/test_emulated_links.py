@@ -21,7 +21,7 @@ from harvestd.drivers.sim.emulated import EmulatedRobot, open_emulated_robot
 from harvestd.errors import HarvestdError
 from harvestd.fsm import Event, Fault, PickSession
 from harvestd.planner import Sighting
-from tests.faults.by_hand import jog_to_true_home
+from tests.faults.by_hand import push_home_by_hand
 from tests.hardware.emulated_rig import emulated_config, wait_for
 from tests.pick.test_harvest import _approach_point
 
@@ -57,7 +57,7 @@ async def _recover(robot: EmulatedRobot, session: PickSession) -> None:
                 raise
             await asyncio.sleep(0.1)
     if session.reference_lost is not None:
-        await jog_to_true_home(robot)
+        push_home_by_hand(robot)
         await session.home(declare=True)
     else:
         await session.home()

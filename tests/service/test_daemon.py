@@ -489,6 +489,17 @@ def test_estop_when_idle_faults_and_reset_recovers(idle: DaemonProcess) -> None:
     assert (code, reply.get("state"), reply.get("homed")) == (0, "idle", True), reply
 
 
+def test_home_declare_leaves_faulted_and_plain_home_does_not(idle: DaemonProcess) -> None:
+    cli_json("estop", socket_path=idle.socket)
+    refused = cli("home", socket_path=idle.socket)
+    assert refused.returncode == 4
+    assert "faulted (estop: operator e-stop): reset first" in refused.stderr
+    code, reply = cli_json("home", "--declare", socket_path=idle.socket)
+    assert (code, reply.get("state"), reply.get("homed")) == (0, "idle", True), reply
+    assert reply["reference_lost"] is None
+    assert status(idle)["fault"] is None
+
+
 # --- no daemon, bad usage -------------------------------------------------------------------
 
 

@@ -113,6 +113,12 @@ class ServoAxis:
     def zero_count(self) -> None:
         self.counted = 0
 
+    def move_by_hand(self, joint_rad: float) -> None:
+        """The drive disabled, the joint pushed to ``joint_rad`` and the drive enabled again:
+        no pulse is generated or counted, and the drive holds its new shaft angle."""
+        self.joint_offset_rad += joint_rad - self.joint_rad
+        self.joint_rad = joint_rad
+
     # --- truth ---------------------------------------------------------------------------
 
     def is_idle(self) -> bool:
