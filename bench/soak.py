@@ -22,7 +22,7 @@ whatever is live; so the soak re-runs itself with ``MALLOC_MMAP_THRESHOLD_=10485
 ``--default-malloc`` measures with the default allocator instead.
 
     .venv/bin/python bench/soak.py [--picks 10000] [--seed 1] [--fault-gap-s 30]
-        [--warmup-picks 500] [--no-matrix] [--default-malloc] [--write-doc]
+        [--warmup-picks 1500] [--no-matrix] [--default-malloc] [--write-doc]
     .venv/bin/python bench/soak.py --doc-only   # docs/safety.md from bench/results/soak.json
 
 Prints a table and writes bench/results/soak.json.
@@ -414,7 +414,9 @@ def main() -> None:
     parser.add_argument("--picks", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--fault-gap-s", type=float, default=30.0, help="mean virtual s")
-    parser.add_argument("--warmup-picks", type=int, default=500)
+    # The bounded structures (the session's last 1000 records, the plant's last 1000 vacuum
+    # events) are full by then: growth after it is growth without bound.
+    parser.add_argument("--warmup-picks", type=int, default=1500)
     parser.add_argument("--rereference-mm", type=float, default=20.0, help="see the top")
     parser.add_argument("--no-matrix", action="store_true", help="skip the matrix's worst case")
     parser.add_argument("--default-malloc", action="store_true", help="see the top")

@@ -13,7 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from harvestd.records import PickRecord
-from harvestd.report import Report
+from harvestd.report import Report, moved
 
 Target = str | Path | BinaryIO  # a file name, or a binary file open for writing
 
@@ -36,16 +36,16 @@ def plot_report(records: Sequence[PickRecord], report: Report, target: Target) -
     ax_out.set_ylabel("attempts")
     ax_out.tick_params(axis="x", labelrotation=30)
 
-    cycles = [r.cycle_s for r in records if r.outcome == "picked"]
+    cycles = [r.cycle_s for r in records if moved(r)]  # the attempts report.cycle_s covers
     if cycles:
         ax_cycle.hist(cycles, bins=min(30, max(5, len(cycles) // 3)), color="tab:green")
         for value, label in ((report.cycle_s.mean, "mean"), (report.cycle_s.p95, "p95")):
             if value is not None:
                 ax_cycle.axvline(value, color="k", linestyle="--" if label == "p95" else "-")
                 ax_cycle.annotate(f"{label} {value:.2f} s", (value, 0), rotation=90, va="bottom")
-    ax_cycle.set_title("cycle time of picked apples")
+    ax_cycle.set_title("cycle time of attempts that moved the arm")
     ax_cycle.set_xlabel("s")
-    ax_cycle.set_ylabel("picks")
+    ax_cycle.set_ylabel("attempts")
 
     phases = [p for p, v in report.phases_s.items() if v is not None]
     ax_phase.barh(phases, [report.phases_s[p] or 0.0 for p in phases], color="tab:orange")

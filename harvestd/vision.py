@@ -15,8 +15,10 @@ import multiprocessing
 import os
 import signal
 import tempfile
+import threading
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -39,11 +41,23 @@ _worker_config: HarvestdConfig | None = None
 
 def _worker_setup(config: HarvestdConfig) -> None:
     """In each perception worker: keep the configuration, yield the CPU to the control loop,
-    and leave Ctrl-C (SIGINT to the whole process group) to the daemon."""
+    leave Ctrl-C (SIGINT to the whole process group) to the daemon, and end with the daemon."""
     global _worker_config
     _worker_config = config
     os.nice(_WORKER_NICENESS)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(
+            target=_exit_with, args=(parent,), name="harvestd-parent-watch", daemon=True
+        ).start()
+
+
+def _exit_with(parent: BaseProcess) -> None:
+    """Exit once the daemon is gone, however it ended (a kill -9 never shuts the pool down,
+    and a worker blocked on its call queue would otherwise outlive it)."""
+    parent.join()  # waits on the parent's sentinel: readable when its end of the pipe closes
+    os._exit(0)
 
 
 def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:

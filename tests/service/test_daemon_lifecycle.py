@@ -1,7 +1,8 @@
 """``harvestd run`` as systemd sees it, each test with a daemon of its own: ``READY=1``,
 ``STATUS=`` and ``STOPPING=1`` on a fake ``NOTIFY_SOCKET``; ``WATCHDOG=1`` only while the
 feedback flows (a ``link-loss`` of the counter board, scheduled in the sim's config, really
-stalls it); SIGTERM in the middle of an approach; ``kill -9`` and a new daemon after it."""
+stalls it); SIGTERM in the middle of an approach; ``kill -9`` (its perception workers go with
+it) and a new daemon after it."""
 
 from __future__ import annotations
 
@@ -200,6 +201,40 @@ def wait_committed(db: Path, attempts: int, timeout_s: float = 30.0) -> None:
     pytest.fail(f"{db}: {attempts} attempt(s) not committed within {timeout_s} s")
 
 
+def _stat(pid: int) -> tuple[str, int] | None:
+    """(state, parent pid) of a process, or None once it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()
+    return fields[0], int(fields[1])
+
+
+def descendants(root: int) -> list[int]:
+    """Every live process below ``root`` (children, their children, ...)."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and (stat := _stat(int(entry.name))) is not None:
+            parents[int(entry.name)] = stat[1]
+    found, frontier = [], [root]
+    while frontier:
+        below = [pid for pid, ppid in parents.items() if ppid in frontier]
+        found += below
+        frontier = below
+    return found
+
+
+def wait_gone(pids: list[int], timeout_s: float = 10.0) -> list[int]:
+    """The processes of ``pids`` still running (not exited, not zombies) after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        alive = [p for p in pids if (stat := _stat(p)) is not None and stat[0] != "Z"]
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.05)
+
+
 def test_kill_9_loses_no_logged_pick_and_a_new_daemon_takes_over(tmp_path: Path) -> None:
     d = DaemonProcess(tmp_path, CONFIG)
     try:
@@ -212,10 +247,14 @@ def test_kill_9_loses_no_logged_pick_and_a_new_daemon_takes_over(tmp_path: Path)
             wait_committed(d.db, attempts=1)
             conn.send({"request": "pick", "at": list(REACHABLE)})
             conn.until(state_is("approaching"))
+            helpers = descendants(d.proc.pid)  # the forkserver and the perception workers
             d.proc.kill()  # SIGKILL, in the middle of the next approach
             assert d.wait_exit() == -9
+        left = wait_gone(helpers)
     finally:
         d.close()
+    assert len(helpers) >= 2, helpers
+    assert left == [], f"outlived the daemon: {left}"
     (first,) = done["records"]
     with PickLog(d.db, readonly=True) as picklog:
         (logged,) = picklog.picks()  # the killed attempt never reached its end: no row

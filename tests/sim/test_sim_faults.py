@@ -34,6 +34,22 @@ def test_a_scheduled_fault_is_active_only_in_its_window() -> None:
     assert world.carriage.position_m == pytest.approx(0.19, abs=0.01)  # follows again
 
 
+def test_ended_faults_are_forgotten_and_live_ones_kept() -> None:
+    """A long run injects thousands of faults: the ended ones must not pile up, and forgetting
+    them must not touch one still active or one scheduled for later."""
+    world = quiet_world("sim:\n  faults:\n    - {name: air-loss, start_s: 900.0}\n")
+    world.faults.inject("valve-stuck")  # active until cleared
+    for k in range(2000):
+        world.advance_to(0.4 * k)
+        world.faults.inject("seal-leak", duration_s=0.2)
+    world.advance_to(800.0)
+    assert world.faults.active_names() == ["valve-stuck"]
+    assert world.faults.next_change_after(800.0) == 900.0
+    world.advance_to(900.5)
+    assert world.faults.active_names() == ["air-loss", "valve-stuck"]  # declared order
+    assert len(world.faults._entries) <= 3  # the live two and the last seal leak
+
+
 def test_valve_stuck_keeps_the_flow_it_had() -> None:
     world = quiet_world()
     board = world.pulse_board

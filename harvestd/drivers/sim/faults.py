@@ -51,8 +51,11 @@ class FaultSet:
         Raises ``ValueError`` for an unknown name or a bad parameter."""
         if name not in FAULT_NAMES:
             raise ValueError(f"unknown fault {name!r} (known: {', '.join(FAULT_NAMES)})")
-        params.setdefault("start_s", self._clock())
+        now = self._clock()
+        params.setdefault("start_s", now)
         fault = _ADAPTER.validate_python({"name": name, **params})
+        # Ended faults never act again: drop them, so a long run's set stays its live faults.
+        self._entries = [e for e in self._entries if e.end_s > now]
         self._entries.append(self._entry(fault))
         self._on_change()
         return fault

@@ -163,6 +163,7 @@ class Renderer:
             self._static = self._build_static(scene)
             self._static_scene = scene
             self._clean = None
+            self._looks.clear()  # a new tree: its apples have new ids (looks are re-derivable)
         drawn = [a for a in scene.apples if a.state in DRAWN_STATES]
         signature = tuple(
             (a.apple_id, a.state.value, np.round(a.centre_m, 5).tobytes()) for a in drawn

@@ -26,6 +26,7 @@ open level (slip or a seal pulled off).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,6 +37,7 @@ from harvestd.control.kinematics import Links
 from harvestd.drivers.sim.scene import Apple, AppleState
 
 XYZ = tuple[float, float, float]
+EVENTS_KEPT = 1000  # vacuum events kept for inspection; older ones are dropped
 
 
 @dataclass(slots=True)
@@ -97,7 +99,7 @@ class VacuumPlant:
         self.extra_slip_per_s = 0.0
         self.pressure_kpa = 0.0
         self.seal: Seal | None = None
-        self.events: list[VacuumEvent] = []
+        self.events: deque[VacuumEvent] = deque(maxlen=EVENTS_KEPT)  # the latest, for tests
 
     def active(self) -> bool:
         """Whether anything can change: otherwise ``run`` may be skipped."""
