@@ -7,8 +7,11 @@ counts and picks again, aiming true."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import math
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
 
 import pytest
 
@@ -25,15 +28,22 @@ CONFIG = scenario_config()
 RUNAWAY_DEG_S = 20.0  # a pan velocity nothing in the session commanded
 
 
-def _session(robot: SimRobot, locate: PerceptionRunner) -> tuple[PickSession, asyncio.Event]:
-    """A session on ``robot`` and an event set when it enters ``faulted``."""
+@contextlib.asynccontextmanager
+async def _homed_session() -> AsyncIterator[tuple[SimRobot, PickSession, asyncio.Event]]:
+    """A supervised, homed session on an empty tree, and an event set when it faults."""
     faulted = asyncio.Event()
 
     def on_event(event: Event) -> None:
         if event.get("event") == "state" and event.get("state") == "faulted":
             faulted.set()
 
-    return PickSession(CONFIG, robot, locate, on_event=on_event), faulted
+    async with open_sim_robot(CONFIG) as sim, PerceptionRunner(CONFIG) as locate:
+        robot = dataclasses.replace(sim, platform=None)
+        robot.world.replace_apples([])
+        session = PickSession(CONFIG, robot, locate, on_event=on_event)
+        async with session.supervised():
+            await session.home()
+            yield robot, session, faulted
 
 
 async def _drive_pan_past_its_limit(robot: SimRobot, faulted: asyncio.Event) -> None:
@@ -44,55 +54,65 @@ async def _drive_pan_past_its_limit(robot: SimRobot, faulted: asyncio.Event) -> 
         await faulted.wait()
 
 
+@dataclass
+class Recovery:
+    fault: str
+    reference_lost: str | None
+    counted_pan_deg: float
+    refused: str
+    state: str
+    homed: bool
+    reference_after: str | None
+    home_error_m: float
+    outcomes: list[str]
+    fresh: AppleState
+
+
 def test_a_pan_past_its_limit_is_declared_home_from_faulted_and_picks_again() -> None:
-    async def main() -> dict[str, object]:
-        seen: dict[str, object] = {}
-        async with open_sim_robot(CONFIG) as sim, PerceptionRunner(CONFIG) as locate:
-            robot = dataclasses.replace(sim, platform=None)
-            world = sim.world
-            world.replace_apples([])
-            session, faulted = _session(robot, locate)
-            async with session.supervised():
-                await session.home()
-                await _drive_pan_past_its_limit(robot, faulted)
-                seen["fault"] = session.fault_reason
-                seen["reference_lost"] = session.reference_lost
-                await asyncio.sleep(0.2)
-                reading = await robot.counter.read()
-                seen["counted_pan_deg"] = math.degrees(session.feedback.joints_from(reading)[0])
+    async def main() -> Recovery:
+        async with _homed_session() as (robot, session, faulted):
+            world = robot.world
+            await _drive_pan_past_its_limit(robot, faulted)
+            fault, reference_lost = session.fault_reason or "", session.reference_lost
+            await asyncio.sleep(0.2)
+            counted_pan_rad, _ = session.feedback.joints_from(await robot.counter.read())
 
-                push_home_by_hand(robot)
-                with pytest.raises(ResetRefused, match="joint_limit: pan") as refused:
-                    await session.reset()  # the counts still say past the limit
-                seen["refused"] = str(refused.value)
-                with pytest.raises(HarvestdError, match="reference lost"):
-                    await session.home()  # driving "home" on these counts goes elsewhere
+            push_home_by_hand(robot)
+            with pytest.raises(ResetRefused, match="joint_limit: pan") as refused:
+                await session.reset()  # the counts still say past the limit
+            with pytest.raises(HarvestdError, match="reference lost"):
+                await session.home()  # driving "home" on these counts goes elsewhere
 
-                await session.home(declare=True)
-                seen["state"], seen["homed"] = session.state, session.homed
-                seen["reference_after"] = session.reference_lost
-                world.advance_to(asyncio.get_running_loop().time())
-                mouth = world.tube_mouth_m()
-                seen["home_error_m"] = math.dist(
-                    (mouth.x_m, mouth.y_m, mouth.z_m), world.home_mouth
-                )
-                fresh = _apple(100, FRESH_APPLE_M)
-                world.replace_apples([fresh])
-                summary = await session.harvest(session.session.picks_attempted + 1)
-                seen["outcomes"] = [r.outcome for r in summary.records]
-                seen["fresh"] = fresh.state
-        return seen
+            await session.home(declare=True)
+            state, homed, reference_after = session.state, session.homed, session.reference_lost
+            world.advance_to(asyncio.get_running_loop().time())
+            mouth = world.tube_mouth_m()
+            home_error_m = math.dist((mouth.x_m, mouth.y_m, mouth.z_m), world.home_mouth)
+            fresh = _apple(100, FRESH_APPLE_M)
+            world.replace_apples([fresh])
+            summary = await session.harvest(session.session.picks_attempted + 1)
+            return Recovery(
+                fault,
+                reference_lost,
+                math.degrees(counted_pan_rad),
+                str(refused.value),
+                state,
+                homed,
+                reference_after,
+                home_error_m,
+                [r.outcome for r in summary.records],
+                fresh.state,
+            )
 
     seen = clock.run(main(), realtime=False)
-    fault = str(seen["fault"])
-    assert fault.startswith("supervisor: joint_limit: pan"), fault
-    assert seen["reference_lost"] == fault
-    assert float(str(seen["counted_pan_deg"])) > CONFIG.arm.pan.max_deg
-    assert "cannot reset: the fault persists" in str(seen["refused"])
-    assert (seen["state"], seen["homed"], seen["reference_after"]) == ("idle", True, None)
-    assert float(str(seen["home_error_m"])) < 0.005  # the declared pose is the true home
-    assert seen["outcomes"] == ["picked"]
-    assert seen["fresh"] is AppleState.HARVESTED
+    assert seen.fault.startswith("supervisor: joint_limit: pan"), seen.fault
+    assert seen.reference_lost == seen.fault
+    assert seen.counted_pan_deg > CONFIG.arm.pan.max_deg
+    assert seen.refused.startswith("cannot reset: the fault persists: joint_limit: pan")
+    assert (seen.state, seen.homed, seen.reference_after) == ("idle", True, None)
+    assert seen.home_error_m < 0.005  # the declared pose is the true home
+    assert seen.outcomes == ["picked"]
+    assert seen.fresh is AppleState.HARVESTED
 
 
 def test_declaring_home_needs_the_counter_and_moves_nothing_without_it() -> None:
@@ -100,24 +120,19 @@ def test_declaring_home_needs_the_counter_and_moves_nothing_without_it() -> None
     session stays faulted with its reference still lost, and no pulse goes out."""
 
     async def main() -> tuple[str, str | None, str | None, int]:
-        async with open_sim_robot(CONFIG) as sim, PerceptionRunner(CONFIG) as locate:
-            robot = dataclasses.replace(sim, platform=None)
-            world = sim.world
-            world.replace_apples([])
-            session, faulted = _session(robot, locate)
-            async with session.supervised():
-                await session.home()
-                world.faults.inject("link-loss", board="counter")
-                async with asyncio.timeout(1.0):
-                    await faulted.wait()
-                world.advance_to(asyncio.get_running_loop().time())
-                before = world.pan.generated + world.tilt.generated
-                with pytest.raises(ResetRefused) as refused:
-                    await session.home(declare=True)
-                await asyncio.sleep(0.2)
-                world.advance_to(asyncio.get_running_loop().time())
-                pulses = world.pan.generated + world.tilt.generated - before
-                return str(refused.value), session.state, session.reference_lost, pulses
+        async with _homed_session() as (robot, session, faulted):
+            world = robot.world
+            world.faults.inject("link-loss", board="counter")
+            async with asyncio.timeout(1.0):
+                await faulted.wait()
+            world.advance_to(asyncio.get_running_loop().time())
+            before = world.pan.generated + world.tilt.generated
+            with pytest.raises(ResetRefused) as refused:
+                await session.home(declare=True)
+            await asyncio.sleep(0.2)
+            world.advance_to(asyncio.get_running_loop().time())
+            pulses = world.pan.generated + world.tilt.generated - before
+            return str(refused.value), session.state, session.reference_lost, pulses
 
     refused, state, reference_lost, pulses = clock.run(main(), realtime=False)
     assert refused.startswith("cannot reset: cannot declare home: "), refused
