@@ -44,6 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from harvestd.errors import HarvestdError, UnreachableError
 from harvestd.logs import get_logger
+from harvestd.tasks import stop_tasks
 
 log = get_logger("harvestd.api")
 
@@ -549,10 +550,7 @@ class ControlServer:
         server, self._server = self._server, None
         if server is not None:
             server.close()
-        tasks = list(self._clients.values())
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        await stop_tasks(*self._clients.values())
         if server is not None:
             await server.wait_closed()
             self._unlink_ours()

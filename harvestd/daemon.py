@@ -36,7 +36,6 @@ from collections import Counter
 from collections.abc import Callable, Coroutine, Mapping
 from contextlib import AsyncExitStack
 from pathlib import Path
-from types import TracebackType
 from typing import Any, assert_never
 
 import numpy as np
@@ -70,6 +69,7 @@ from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
 from harvestd.records import OUTCOMES, PickRecord, pick_to_dict
 from harvestd.safety import make_safe
+from harvestd.tasks import OwnedLoop
 from harvestd.vision import PerceptionRunner
 
 log = get_logger("harvestd.daemon")
@@ -81,11 +81,13 @@ _DRAIN_S = 1.0  # at shutdown, longest wait for replies still being written
 _STILL_WINDOW_PERIODS = 10  # counter readings this many periods apart show the servos still
 
 
-class FeedbackHeartbeat:
-    """An owned task that reads the joints every ``period_s`` (loop clock); each fresh reading
+class FeedbackHeartbeat(OwnedLoop):
+    """An owned loop that reads the joints every ``period_s`` (loop clock); each fresh reading
     is a beat. ``alive()``: whether it beat within the last ``window_s`` (the watchdog's
     progress predicate). ``joints`` is the last reading; ``error`` why the last read failed, or
     None. A loss is logged once it has lasted ``window_s`` (a single late reading is not one)."""
+
+    task_name = "harvestd-heartbeat"
 
     def __init__(self, feedback: Feedback, period_s: float, window_s: float) -> None:
         self._feedback = feedback
@@ -95,7 +97,6 @@ class FeedbackHeartbeat:
         self.last_beat_s = -math.inf
         self.joints: Joints | None = None
         self.error: str | None = None
-        self._task: asyncio.Task[None] | None = None
 
     def alive(self) -> bool:
         return asyncio.get_running_loop().time() - self.last_beat_s <= self.window_s
@@ -122,18 +123,6 @@ class FeedbackHeartbeat:
             self.joints = joints
             self.beats += 1
             self.last_beat_s = loop.time()
-
-    async def __aenter__(self) -> FeedbackHeartbeat:
-        self._task = asyncio.create_task(self.run(), name="harvestd-heartbeat")
-        return self
-
-    async def __aexit__(
-        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        task, self._task = self._task, None
-        if task is not None:
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
 
 
 Work = Callable[[], Coroutine[Any, Any, dict[str, Any]]]

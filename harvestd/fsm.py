@@ -315,14 +315,11 @@ class PickSession:
         supervisor = Supervisor(
             self.config, self.robot, self.feedback, lambda: self._hold_at, self._trip
         )
-        task = asyncio.create_task(supervisor.run(), name="harvestd-supervisor")
         self.supervisor = supervisor
         try:
-            yield self
+            async with supervisor:
+                yield self
         finally:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
             self.supervisor = None
 
     async def _trip(self, reason: str) -> None:

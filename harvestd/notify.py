@@ -15,9 +15,9 @@ import asyncio
 import os
 import socket
 from collections.abc import Callable, Mapping
-from types import TracebackType
 
 from harvestd.logs import get_logger
+from harvestd.tasks import OwnedLoop
 
 log = get_logger("harvestd.notify")
 
@@ -116,13 +116,15 @@ class Heartbeat:
         return moved
 
 
-class Watchdog:
+class Watchdog(OwnedLoop):
     """Sends ``WATCHDOG=1`` every ``interval_s`` while ``progress()`` is true.
 
     ``progress`` is asked once per interval; when it says the loop is stuck, no ping is sent (and
     one warning is logged until it recovers), so systemd restarts the service. Owns one task,
     started by ``async with`` and cancelled on exit.
     """
+
+    task_name = "harvestd-watchdog"
 
     def __init__(self, notifier: Notifier, interval_s: float, progress: Callable[[], bool]) -> None:
         if not interval_s > 0.0:
@@ -132,7 +134,6 @@ class Watchdog:
         self.progress = progress
         self.pings = 0
         self.missed = 0
-        self._task: asyncio.Task[None] | None = None
 
     async def run(self) -> None:
         stalled = False
@@ -172,17 +173,3 @@ class Watchdog:
         except Exception:
             log.exception("watchdog progress check failed; counted as no progress")
             return False
-
-    async def __aenter__(self) -> Watchdog:
-        self._task = asyncio.create_task(self.run(), name="watchdog")
-        return self
-
-    async def __aexit__(
-        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        task, self._task = self._task, None
-        if task is not None:
-            task.cancel()
-            # Waits for the task without re-raising its own cancellation; a cancellation of the
-            # caller still propagates.
-            await asyncio.gather(task, return_exceptions=True)

@@ -19,13 +19,16 @@ from harvestd.control.loop import Ticker
 from harvestd.drivers import Robot
 from harvestd.errors import DriverError
 from harvestd.motion import Feedback
+from harvestd.tasks import OwnedLoop
 
 log = structlog.get_logger(__name__)
 
 
-class Supervisor:
-    """``await supervisor.run()`` in an owned task; ``trip(reason)`` is awaited once per fault,
+class Supervisor(OwnedLoop):
+    """Runs while ``async with supervisor`` lasts; ``trip(reason)`` is awaited once per fault,
     then checking pauses until ``rearm()``."""
+
+    task_name = "harvestd-supervisor"
 
     def __init__(
         self,
@@ -91,6 +94,15 @@ class Supervisor:
         return None
 
     async def run(self) -> None:
+        try:
+            await self._watch()
+        except Exception as exc:
+            # Unwatched is not safe: a supervisor that broke faults the session on its way out.
+            log.exception("supervisor failed")
+            await self._trip(f"internal: supervisor: {type(exc).__name__}: {exc}")
+            raise
+
+    async def _watch(self) -> None:
         period = 1.0 / self._rules.rate_hz
         async with Ticker(period, max_overruns_in_row=10**6) as ticker:
             while True:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
+import structlog
 
 from harvestd import clock
 from harvestd.errors import HarvestdError
@@ -103,3 +104,39 @@ def test_supervisor_trip_during_a_motion_names_the_fault_in_the_pick_record() ->
     assert (outcome, state) == ("fault", "faulted")
     assert fault is not None
     assert fault.startswith("stale_feedback")  # the motion's own bound beats the supervisor's
+
+
+def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
+    """A defect in a check must not leave the robot running unwatched: the session faults and
+    is made safe, and the failure is logged when the supervisor is stopped."""
+    config = config_from()
+
+    async def broken_check() -> str | None:
+        raise RuntimeError("a check broke")
+
+    async def main() -> tuple[str, str, bool, float]:
+        async with rig(config) as r:
+            await r.session.home()
+            await r.robot.vacuum.set(True)
+            supervisor = r.session.supervisor
+            assert supervisor is not None
+            supervisor.check = broken_check  # type: ignore[method-assign]
+            await asyncio.sleep(0.5)
+            last = r.robot.world.trace[-1]
+            return (
+                r.session.state,
+                r.session.fault_reason or "",
+                last.vacuum_on,
+                abs(last.pan_pulse_hz) + abs(last.tilt_pulse_hz),
+            )
+
+    with structlog.testing.capture_logs() as logs:
+        state, reason, vacuum_on, pulses = clock.run(main(), realtime=False)
+    assert state == "faulted"
+    assert reason == "supervisor: internal: supervisor: RuntimeError: a check broke"
+    assert not vacuum_on
+    assert pulses == 0.0
+    stopped = [e for e in logs if e["event"] == "background task had failed"]
+    assert [(e["task"], e["error"]) for e in stopped] == [
+        ("harvestd-supervisor", "RuntimeError: a check broke")
+    ]

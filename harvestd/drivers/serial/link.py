@@ -12,7 +12,6 @@ replays a command that a newer one has replaced.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import functools
 from collections import deque
 from collections.abc import Callable
@@ -26,6 +25,7 @@ import structlog
 from harvestd.config.drivers import LinkConfig, PortConfig
 from harvestd.drivers import wire
 from harvestd.errors import DeviceTimeout, DriverError, LinkLost, WrongDevice
+from harvestd.tasks import stop_tasks
 
 log = structlog.get_logger(__name__)
 
@@ -202,11 +202,7 @@ class SerialLink:
         self._reason = "closed"
         self._up_event.clear()
         tasks, self._tasks = self._tasks, []
-        for task in tasks:
-            task.cancel()
-        for task in tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+        await stop_tasks(*tasks)
         self._fail_pending(LinkLost(f"{self.name}: link closed"))
         await self._close_transport()
 

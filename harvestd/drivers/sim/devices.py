@@ -17,7 +17,6 @@ raises, and is idempotent.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 from collections.abc import Callable
 
@@ -34,6 +33,7 @@ from harvestd.drivers.interfaces import (
 )
 from harvestd.drivers.sim.world import World
 from harvestd.errors import DriverError, LinkLost, NotFitted, SensorFault
+from harvestd.tasks import stop_tasks
 
 # A BTL6 reading this far outside the stroke is a sensor fault, not a position.
 _TRANSDUCER_MARGIN_M = 0.01
@@ -67,9 +67,7 @@ class HostLink:
         if self._users > 0 or self._task is None:
             return
         task, self._task = self._task, None
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+        await stop_tasks(task)
 
     async def _keep_alive(self) -> None:
         loop = asyncio.get_running_loop()

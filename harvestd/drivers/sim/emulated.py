@@ -54,6 +54,7 @@ from harvestd.drivers.sim.firmware import (
 )
 from harvestd.drivers.sim.world import World
 from harvestd.errors import ConfigError
+from harvestd.tasks import owned
 
 log = structlog.get_logger(__name__)
 
@@ -331,19 +332,14 @@ async def open_emulated_boards(
         boot_s=emulator.boot_s,
         seed=config.sim.seed + 1,
     )
-    task: asyncio.Task[None] | None = None
     try:
         pulse.plug()
         counter.plug()
-        task = asyncio.get_running_loop().create_task(
+        async with owned(
             _run_boards(world, (pulse, counter), emulator.tick_s), name="emulated:boards"
-        )
-        yield pulse, counter
+        ):
+            yield pulse, counter
     finally:
-        if task is not None:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
         pulse.unplug()
         counter.unplug()
         shutil.rmtree(folder, ignore_errors=True)
