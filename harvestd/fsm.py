@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
 import structlog
+from transitions import MachineError
 from transitions.extensions.asyncio import AsyncMachine, AsyncTimeout
 from transitions.extensions.states import add_state_features
 
@@ -143,6 +144,11 @@ class Fault(HarvestdError):
         super().__init__(reason)
 
 
+class Refused(Fault):
+    """Work not begun because a fault holds the session, or is being entered: that fault ended
+    the work and has its own record."""
+
+
 class Stopped(HarvestdError):
     """The operator stopped the work (stop, SIGTERM)."""
 
@@ -190,6 +196,9 @@ class PickSession:
         self.reference_lost: str | None = None  # why the counter may no longer match the arm
         self.supervisor: Supervisor | None = None
         self._fault_lock = asyncio.Lock()
+        self._faulting: str | None = None  # the reason, while a fault is being entered
+        self._working = 0  # picks or surveys under way (nested: a survey homes first)
+        self._unrecorded: str | None = None  # a fault entered during one, not yet recorded
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
@@ -244,13 +253,32 @@ class PickSession:
             self._cancel_reason = reason
             self._motion.cancel()
 
+    def _refuse_if_faulting(self) -> None:
+        """``Refused`` while a fault holds the session or is being entered (by the supervisor
+        or an e-stop while no motion ran): nothing new may start behind its safe state."""
+        if self._faulting is not None:
+            raise Refused(self._faulting)
+        if self.state == "faulted":
+            raise Refused(self.fault_reason or "faulted")
+
     async def _fire(self, trigger: str) -> None:
-        if not await self.trigger(trigger):
+        self._refuse_if_faulting()
+        try:
+            fired = await self.trigger(trigger)
+        except MachineError:
+            fired = False
+        if not fired:
+            self._refuse_if_faulting()  # the fault came while the trigger waited its turn
             raise HarvestdError(f"transition {trigger!r} refused in state {self.state}")
 
     async def _run(self, phase: str, work: Coroutine[Any, Any, T]) -> T:
         """Run ``work`` as the owned motion task; a cancel (timeout, stop, e-stop) or an error in
         it becomes ``Fault`` or ``Stopped``, after the robot is made safe."""
+        try:
+            self._refuse_if_faulting()
+        except Refused:
+            work.close()  # never started
+            raise
         task: asyncio.Task[T] = asyncio.create_task(work, name=f"harvestd-{phase}")
         self._motion = task
         self._emit({"event": "phase", "phase": phase, "status": "start"})
@@ -280,15 +308,19 @@ class PickSession:
     async def _enter_fault(self, reason: str) -> str:
         """Make safe and enter ``faulted``; returns the reason as the state holds it."""
         async with self._fault_lock:  # one fault at a time; a second one waits for the first
-            if reference_at_risk(reason):
-                self.reference_lost = reason
-            failures = await make_safe(self.robot, self.config)
-            if failures:
-                reason = f"{reason} (safe state incomplete: {'; '.join(failures)})"
-            self.fault_reason = reason
-            self.session.fault = reason
-            if self.state != "faulted":
-                await self.trigger("fault")
+            self._faulting = self.fault_reason or reason
+            try:
+                if reference_at_risk(reason):
+                    self.reference_lost = reason
+                failures = await make_safe(self.robot, self.config)
+                if failures:
+                    reason = f"{reason} (safe state incomplete: {'; '.join(failures)})"
+                self.fault_reason = reason
+                self.session.fault = reason
+                if self.state != "faulted":
+                    await self.trigger("fault")
+            finally:
+                self._faulting = None
             log.error("faulted", reason=reason)
             return reason
 
@@ -331,22 +363,45 @@ class PickSession:
             return
         if self._fault_lock.locked() or self.state in ("faulted", "stopped"):
             return  # a fault already being entered has its own record
-        held = await self._enter_fault(f"supervisor: {reason}")
-        self._write(self._bare_record("fault", held))
+        await self._fault_between_motions(f"supervisor: {reason}")
+
+    async def _fault_between_motions(self, reason: str) -> None:
+        """Fault now: no motion runs to cancel. A pick or survey under way is refused at its
+        next step and records the fault itself; outside one, the fault is recorded here."""
+        held = await self._enter_fault(reason)
+        if self._working:
+            self._unrecorded = held
+        else:
+            self._write(self._bare_record("fault", held))
+
+    @contextlib.asynccontextmanager
+    async def _owning_work(self) -> AsyncIterator[None]:
+        """A pick or a survey under way: a fault entered between its motions is its to record.
+        One that came after its last step (nothing refused it) is recorded on its way out."""
+        self._working += 1
+        try:
+            yield
+        finally:
+            self._working -= 1
+            if not self._working and self._unrecorded is not None:
+                self._write(self._bare_record("fault", self._unrecorded))
+                self._unrecorded = None
 
     @contextlib.asynccontextmanager
     async def _ends_work(self) -> AsyncIterator[None]:
         """Outside a pick: a fault or a stop enters its state and is recorded, then re-raised."""
-        try:
-            yield
-        except Fault as exc:
-            held = await self._enter_fault(exc.reason)
-            self._write(self._bare_record("fault", held))
-            raise
-        except Stopped as exc:
-            await self._enter_stopped(str(exc))
-            self._write(self._bare_record("stopped", str(exc)))
-            raise
+        async with self._owning_work():
+            try:
+                yield
+            except Fault as exc:
+                held = await self._enter_fault(exc.reason)
+                self._unrecorded = None
+                self._write(self._bare_record("fault", held))
+                raise
+            except Stopped as exc:
+                await self._enter_stopped(str(exc))
+                self._write(self._bare_record("stopped", str(exc)))
+                raise
 
     def _bare_record(self, outcome: Outcome, reason: str) -> PickRecord:
         """The record of a fault or stop outside a pick (no target yet)."""
@@ -373,8 +428,7 @@ class PickSession:
         """E-stop: cancel any motion, make safe, and fault, even when idle."""
         self.request_estop(reason)
         if self._motion is None and self.state != "faulted" and not self._fault_lock.locked():
-            held = await self._enter_fault(f"estop: {reason}")
-            self._write(self._bare_record("fault", held))
+            await self._fault_between_motions(f"estop: {reason}")
 
     async def reset(self, *, declare_home: bool = False) -> None:
         """From faulted or stopped back to idle; the arm must be homed again before it picks.
@@ -399,7 +453,8 @@ class PickSession:
             self.supervisor.rearm()
         self.fault_reason = None
         self._homed = False
-        await self._fire("clear")
+        if not await self.trigger("clear"):  # not _fire: that refuses anything from faulted
+            raise HarvestdError(f"transition 'clear' refused in state {self.state}")
 
     # -- the cycle ------------------------------------------------------------------------------
 
@@ -478,6 +533,7 @@ class PickSession:
         return Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), d)
 
     async def _require_ready(self) -> None:
+        self._refuse_if_faulting()
         if self.state != "idle":
             raise HarvestdError(f"busy: state is {self.state}")
         if not self._homed:
@@ -546,20 +602,22 @@ class PickSession:
             raise
         await self._require_ready()
         with structlog.contextvars.bound_contextvars(pick_id=pick_id):
-            try:
-                await self._pick_attempts(point, record)
-            except Fault as exc:
-                record.outcome = "timeout" if exc.reason.startswith("timeout") else "fault"
-                record.fault = await self._enter_fault(exc.reason)
+            async with self._owning_work():
+                try:
+                    await self._pick_attempts(point, record)
+                except Fault as exc:
+                    record.outcome = "timeout" if exc.reason.startswith("timeout") else "fault"
+                    record.fault = await self._enter_fault(exc.reason)
+                    self._unrecorded = None
+                    self._write(record)
+                    raise
+                except Stopped as exc:
+                    record.outcome = "stopped"
+                    record.fault = str(exc)
+                    await self._enter_stopped(str(exc))
+                    self._write(record)
+                    raise
                 self._write(record)
-                raise
-            except Stopped as exc:
-                record.outcome = "stopped"
-                record.fault = str(exc)
-                await self._enter_stopped(str(exc))
-                self._write(record)
-                raise
-            self._write(record)
         return record
 
     async def _timed(self, record: PickRecord, phase: str, work: Coroutine[Any, Any, T]) -> T:

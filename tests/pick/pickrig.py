@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,9 +28,19 @@ def config_from(yaml_text: str = "") -> HarvestdConfig:
 
 
 @asynccontextmanager
-async def rig(config: HarvestdConfig, **session_kwargs: Any) -> AsyncIterator[Rig]:
+async def rig(
+    config: HarvestdConfig, on_event: Callable[[Event], None] | None = None, **session_kwargs: Any
+) -> AsyncIterator[Rig]:
+    """A supervised session on the simulated robot; its events are kept in ``Rig.events``, and
+    each is passed to ``on_event`` as it happens."""
     async with open_sim_robot(config) as robot, PerceptionRunner(config) as locate:
         events: list[Event] = []
-        session = PickSession(config, robot, locate, on_event=events.append, **session_kwargs)
+
+        def keep(event: Event) -> None:
+            events.append(event)
+            if on_event is not None:
+                on_event(event)
+
+        session = PickSession(config, robot, locate, on_event=keep, **session_kwargs)
         async with session.supervised():
             yield Rig(robot, session, events)

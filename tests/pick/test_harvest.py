@@ -10,7 +10,7 @@ import pytest
 from harvestd import clock
 from harvestd.control.kinematics import Point
 from harvestd.errors import UnreachableError
-from harvestd.fsm import STATES, TRANSITIONS, Fault, check_table, mermaid
+from harvestd.fsm import STATES, TRANSITIONS, Event, Fault, PickSession, check_table, mermaid
 from tests.pick.pickrig import config_from, rig
 
 
@@ -152,3 +152,41 @@ def test_mermaid_names_every_transition() -> None:
     for trigger, sources, dest in TRANSITIONS:
         for src in (sources,) if isinstance(sources, str) else sources:
             assert f"{src} --> {dest}: {trigger}" in text
+
+
+@pytest.mark.parametrize("between", ["planned", "picked"])
+def test_a_fault_between_two_steps_ends_the_harvest_with_its_record(between: str) -> None:
+    """A fault entered while nothing moves (here an e-stop, as the survey ends or as the first
+    pick is recorded) ends the harvest like any fault: no step after it starts, no error
+    escapes, and the fault has exactly one record."""
+    config = config_from("sim:\n  seed: 3\n")
+    struck: list[asyncio.Task[None]] = []
+    states: list[str] = []
+
+    def strike_once(event: Event, session: PickSession) -> None:
+        if event.get("event") == "state":
+            states.append(str(event["state"]))
+        survey_done = states[-2:] == ["planning", "idle"]
+        pick_done = event.get("event") == "record"
+        if not struck and (survey_done if between == "planned" else pick_done):
+            struck.append(asyncio.create_task(session.estop("between steps")))
+
+    async def main() -> tuple[str, list[str], str | None, list[str]]:
+        async with rig(config, on_event=lambda e: strike_once(e, r.session)) as r:
+            await r.session.home()
+            summary = await r.session.harvest(4)
+            await asyncio.gather(*struck)
+            return (
+                r.session.state,
+                [rec.outcome for rec in r.session.records],
+                r.session.fault_reason,
+                [rec.outcome for rec in summary.records],
+            )
+
+    state, outcomes, reason, harvested = clock.run(main(), realtime=False)
+    assert struck, "the e-stop never came"
+    assert state == "faulted"
+    assert reason == "estop: between steps"
+    assert outcomes[-1] == "fault"
+    assert outcomes.count("fault") == 1  # one record for the one fault
+    assert len(harvested) == (0 if between == "planned" else 1)
