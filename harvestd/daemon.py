@@ -13,13 +13,15 @@ Lifecycle (``Daemon.run``), always on the wall clock, the simulated robot includ
    still on the counter, ``STOPPING=1``, then the socket, the devices and the log are closed.
 
 The watchdog (``WATCHDOG=1``) pings only while ``FeedbackHeartbeat`` beat in the last
-``PROGRESS_WINDOW_S``. The heartbeat is a task that reads the joints every ``HEARTBEAT_PERIODS``
-control periods. A beat proves that the event loop runs its timers on time (a blocked loop beats
-no more), that the daemon's own tasks are alive, and that the pulse counter answers with fresh
-readings (and the carriage transducer, when fitted): the feedback the velocity loop steers by. It
-does not prove that a running approach tracks well; the loop faults on that itself. The
-supervisor faults the session when the feedback is lost and pauses until a reset; the heartbeat
-goes on reading, so the pings say whether the daemon can see its robot, faulted or not.
+``PROGRESS_WINDOW_S`` and the supervisor runs (one that broke has faulted the session, and
+only a restart brings it back). The heartbeat is a task that reads the joints every
+``HEARTBEAT_PERIODS`` control periods. A beat proves that the event loop runs its timers on time
+(a blocked loop beats no more), that the daemon's own tasks are alive, and that the pulse
+counter answers with fresh readings (and the carriage transducer, when fitted): the feedback
+the velocity loop steers by. It does not prove that a running approach tracks well; the loop
+faults on that itself. The supervisor faults the session when the feedback is lost and pauses
+until a reset; the heartbeat goes on reading, so the pings say whether the daemon can see its
+robot, faulted or not.
 
 ``Service`` serves the requests from the pick session: one motion at a time (a second one gets
 ``busy``); ``stop`` and ``estop`` act at once, whatever runs.
@@ -644,9 +646,15 @@ class Daemon:
                 client_queue_max=config.daemon.client_queue_max,
             )
             service.server = await stack.enter_async_context(server)
+            supervisor = service.session.supervisor
+            assert supervisor is not None  # entered above
+
+            def progressing() -> bool:
+                return heartbeat.alive() and supervisor.running
+
             watchdog = Watchdog.from_env(
                 self.notifier,
-                heartbeat.alive,
+                progressing,
                 fraction=config.daemon.watchdog_ping_fraction,
                 env=self._env,
             )

@@ -447,6 +447,11 @@ class PickSession:
             self.reference_lost = None
             self._counter_zeroed = False  # the next homing declares again, moving pan/tilt not
         if self.supervisor is not None:
+            if not self.supervisor.running:
+                raise ResetRefused(
+                    "cannot reset: the supervisor is not running (it failed: see the log); "
+                    "restart harvestd"
+                )
             cause = await self.supervisor.check()
             if cause is not None:
                 raise ResetRefused(f"cannot reset: the fault persists: {cause}")

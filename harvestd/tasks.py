@@ -53,6 +53,11 @@ class OwnedLoop:
     async def run(self) -> None:
         raise NotImplementedError
 
+    @property
+    def running(self) -> bool:
+        """Whether the loop runs now (started, and not ended, failed or stopped)."""
+        return self._task is not None and not self._task.done()
+
     async def __aenter__(self) -> Self:
         self._task = asyncio.create_task(self.run(), name=self.task_name)
         return self

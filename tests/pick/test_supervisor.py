@@ -107,8 +107,8 @@ def test_supervisor_trip_during_a_motion_names_the_fault_in_the_pick_record() ->
 
 
 def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
-    """A defect in a check must not leave the robot running unwatched: the session faults and
-    is made safe, and the failure is logged when the supervisor is stopped."""
+    """A defect in a check must not leave the robot running unwatched: the session faults, is
+    made safe and cannot be reset, and the failure is logged when the supervisor is stopped."""
     config = config_from()
 
     async def broken_check() -> str | None:
@@ -123,6 +123,8 @@ def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
             supervisor.check = broken_check  # type: ignore[method-assign]
             await asyncio.sleep(0.5)
             last = r.robot.world.trace[-1]
+            with pytest.raises(HarvestdError, match="the supervisor is not running"):
+                await r.session.reset()  # unwatched, it stays faulted
             return (
                 r.session.state,
                 r.session.fault_reason or "",
