@@ -53,7 +53,7 @@ STATES = ("idle", *ACTIVE_STATES, "faulted", "stopped")
 # (trigger, sources, destination)
 TRANSITIONS: tuple[tuple[str, tuple[str, ...] | str, str], ...] = (
     ("go_home", ("idle", "stopped"), "homing"),
-    ("homed", "homing", "idle"),
+    ("home_reached", "homing", "idle"),
     ("detect", "idle", "detecting"),
     ("detected", "detecting", "planning"),
     ("planned", "planning", "idle"),
@@ -483,7 +483,7 @@ class PickSession:
         async with self._ends_work():
             await self._run("home", self._go_home())
         self._homed = True
-        await self._fire("homed")
+        await self._fire("home_reached")
 
     async def _go_home(self) -> None:
         await self.robot.vacuum.set(self.config.pick.vacuum.safe_state == "on")
