@@ -381,8 +381,11 @@ def write_doc(payload: dict[str, Any]) -> None:
             "asyncio tasks, open fds",
             f"{base['tasks']} -> {end['tasks']}, {base['fds']} -> {end['fds']}",
         ],
+        ["gc objects", f"{base['gc_objects']} -> {end['gc_objects']}"],
         *[[f"`{k}`", f"{a} -> {b}"] for k, (a, b) in sorted(grown.items())],
     ]
+    if not grown:
+        rows.append(["containers grown after warm-up", "none"])
     matrix = payload.get("matrix_worst")
     if matrix:
         rows.append(
