@@ -197,7 +197,7 @@ class PickSession:
         self.supervisor: Supervisor | None = None
         self._fault_lock = asyncio.Lock()
         self._faulting: str | None = None  # the reason, while a fault is being entered
-        self._working = 0  # picks or surveys under way (nested: a survey homes first)
+        self._working = 0  # works under way, each in ``_ends_work``
         self._unrecorded: str | None = None  # a fault entered during one, not yet recorded
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self._pick_seq = itertools.count(1)
@@ -375,33 +375,37 @@ class PickSession:
             self._write(self._bare_record("fault", held))
 
     @contextlib.asynccontextmanager
-    async def _owning_work(self) -> AsyncIterator[None]:
-        """A pick or a survey under way: a fault entered between its motions is its to record.
-        One that came after its last step (nothing refused it) is recorded on its way out."""
+    async def _ends_work(self, record: PickRecord | None = None) -> AsyncIterator[None]:
+        """Work under way (a pick with its ``record``, or a survey or homing): a fault or a stop
+        enters its state and is recorded (in ``record``, else a bare record), then re-raised. A
+        fault entered between its motions is its to record too; one that came after its last
+        step (nothing refused it) is recorded on its way out."""
         self._working += 1
         try:
             yield
+        except Fault as exc:
+            held = await self._enter_fault(exc.reason)
+            self._unrecorded = None
+            if record is None:
+                record = self._bare_record("fault", held)
+            else:
+                record.outcome = "timeout" if exc.reason.startswith("timeout") else "fault"
+                record.fault = held
+            self._write(record)
+            raise
+        except Stopped as exc:
+            await self._enter_stopped(str(exc))
+            if record is None:
+                record = self._bare_record("stopped", str(exc))
+            else:
+                record.outcome, record.fault = "stopped", str(exc)
+            self._write(record)
+            raise
         finally:
             self._working -= 1
             if not self._working and self._unrecorded is not None:
                 self._write(self._bare_record("fault", self._unrecorded))
                 self._unrecorded = None
-
-    @contextlib.asynccontextmanager
-    async def _ends_work(self) -> AsyncIterator[None]:
-        """Outside a pick: a fault or a stop enters its state and is recorded, then re-raised."""
-        async with self._owning_work():
-            try:
-                yield
-            except Fault as exc:
-                held = await self._enter_fault(exc.reason)
-                self._unrecorded = None
-                self._write(self._bare_record("fault", held))
-                raise
-            except Stopped as exc:
-                await self._enter_stopped(str(exc))
-                self._write(self._bare_record("stopped", str(exc)))
-                raise
 
     def _bare_record(self, outcome: Outcome, reason: str) -> PickRecord:
         """The record of a fault or stop outside a pick (no target yet)."""
@@ -607,21 +611,8 @@ class PickSession:
             raise
         await self._require_ready()
         with structlog.contextvars.bound_contextvars(pick_id=pick_id):
-            async with self._owning_work():
-                try:
-                    await self._pick_attempts(point, record)
-                except Fault as exc:
-                    record.outcome = "timeout" if exc.reason.startswith("timeout") else "fault"
-                    record.fault = await self._enter_fault(exc.reason)
-                    self._unrecorded = None
-                    self._write(record)
-                    raise
-                except Stopped as exc:
-                    record.outcome = "stopped"
-                    record.fault = str(exc)
-                    await self._enter_stopped(str(exc))
-                    self._write(record)
-                    raise
+            async with self._ends_work(record):
+                await self._pick_attempts(point, record)
                 self._write(record)
         return record
 
