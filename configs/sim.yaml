@@ -283,10 +283,8 @@ perception:
     min_silhouette_px: 10
     # the silhouette must span at least this much of the outline, degrees, or the outline in depth is tried, then the centroid (>= 0.0, <= 360.0)
     min_arc_deg: 30.0
-# On the wall clock perception runs in worker processes (the GIL would stall the control
+# On the wall clock perception runs in one worker process (the GIL would stall the control
 vision:
-  # perception worker processes (real time) (>= 1, <= 8)
-  workers: 1
   # virtual time charged per frame (paper: 0.3 s) (>= 0.0, <= 10.0)
   modeled_latency_s: 0.3
 # ``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial

@@ -3,7 +3,7 @@
 Lifecycle (``Daemon.run``), always on the wall clock, the simulated robot included:
 
 1. the control socket's path is checked (another daemon listening there is an error; a stale
-   socket is removed), the perception workers are started and warmed up, the pick log is opened;
+   socket is removed), the perception worker is started and warmed up, the pick log is opened;
 2. the drivers come up as one transaction (``open_robot`` closes what it opened if a device
    fails), the session's supervisor starts, the arm is homed, the feedback heartbeat starts, the
    control socket listens, and ``READY=1`` goes to systemd; ``STATUS=`` follows the state;
@@ -533,16 +533,16 @@ class Service:
         self._log.write_session(self.session.session)
 
 
-async def _warm_up(locate: PerceptionRunner, workers: int) -> None:
-    """Run perception once per worker on a blank frame, so the first pick does not wait for the
-    worker processes to start (about a second) inside its detect time limit."""
+async def _warm_up(locate: PerceptionRunner) -> None:
+    """Run perception once on a blank frame, so the first pick does not wait for the worker
+    process to start (about a second) inside its detect time limit."""
     blank = Frame(
         rgb=np.zeros((16, 16, 3), dtype=np.uint8),
         depth_m=np.zeros((16, 16), dtype=np.float32),
         intrinsics=Intrinsics(16, 16, 16.0, 16.0, 8.0, 8.0),
         stamp_s=0.0,
     )
-    await asyncio.gather(*(locate(blank) for _ in range(workers)))
+    await locate(blank)
 
 
 class Daemon:
@@ -614,7 +614,7 @@ class Daemon:
         async with AsyncExitStack() as stack:
             await clear_stale_socket(self.socket_path)
             locate = await stack.enter_async_context(PerceptionRunner(config))
-            await _warm_up(locate, config.vision.workers)
+            await _warm_up(locate)
             picklog = ThreadedPickLog(self.db_path, synchronous=config.daemon.db_synchronous)
             stack.push_async_callback(picklog.aclose)
             robot = await stack.enter_async_context(open_robot(config))

@@ -115,9 +115,10 @@ class PerceptionRunner:
             # /dev/shm when there is one: the frame never touches a disk.
             base = "/dev/shm" if os.path.isdir("/dev/shm") else None  # noqa: ASYNC240 - once
             self._dir = tempfile.TemporaryDirectory(prefix="harvestd-frames-", dir=base)
-            # forkserver: workers do not inherit the daemon's threads, sockets or serial ports.
+            # forkserver: the worker does not inherit the daemon's threads, sockets or serial
+            # ports. One worker: one frame at a time goes through the shared file.
             self._pool = ProcessPoolExecutor(
-                self._config.vision.workers,
+                1,
                 mp_context=multiprocessing.get_context("forkserver"),
                 initializer=_worker_setup,
                 initargs=(self._config,),
@@ -128,7 +129,8 @@ class PerceptionRunner:
         self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
     ) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            # Off the loop: a frame still being sighted must not stall the links' heartbeats.
+            await asyncio.to_thread(self._pool.shutdown, wait=True, cancel_futures=True)
             self._pool = None
         self._buffer = None
         if self._dir is not None:

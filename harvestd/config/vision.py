@@ -8,10 +8,10 @@ from harvestd.config.base import Section
 
 
 class VisionConfig(Section):
-    """On the wall clock perception runs in worker processes (the GIL would stall the control
-    loop); on virtual time it runs inline and the clock is charged ``modeled_latency_s``."""
+    """On the wall clock perception runs in one worker process (the GIL would stall the control
+    loop; a survey sends one frame at a time, so more would only idle); on virtual time it runs
+    inline and the clock is charged ``modeled_latency_s``."""
 
-    workers: int = Field(1, ge=1, le=8, description="perception worker processes (real time)")
     modeled_latency_s: float = Field(
         0.3, ge=0.0, le=10.0, description="virtual time charged per frame (paper: 0.3 s)"
     )
