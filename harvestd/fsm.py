@@ -155,6 +155,9 @@ class Stopped(HarvestdError):
 
 @dataclass(slots=True)
 class HarvestSummary:
+    """One harvest: every record it wrote (as the pick log has them, the attempt a fault or a
+    stop ended included) and the planner's reasons for the targets it rejected."""
+
     session: SessionRecord
     records: list[PickRecord] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
@@ -199,6 +202,7 @@ class PickSession:
         self._faulting: str | None = None  # the reason, while a fault is being entered
         self._working = 0  # works under way, each in ``_ends_work``
         self._unrecorded: str | None = None  # a fault entered during one, not yet recorded
+        self._harvest: HarvestSummary | None = None  # the harvest under way, if one is
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
@@ -332,6 +336,8 @@ class PickSession:
 
     def _write(self, record: PickRecord) -> None:
         self.records.append(record)
+        if self._harvest is not None:
+            self._harvest.records.append(record)
         self.session.picks_attempted += 1
         if record.outcome == "picked":
             self.session.picked += 1
@@ -361,8 +367,9 @@ class PickSession:
             # (its owner not yet resumed) has the same cause the supervisor saw.
             self._cancel(f"supervisor: {reason}")
             return
-        if self._fault_lock.locked() or self.state in ("faulted", "stopped"):
+        if self._fault_lock.locked() or self.state == "faulted":
             return  # a fault already being entered has its own record
+        # From stopped too: the supervisor has disarmed itself, and reset must see the fault.
         await self._fault_between_motions(f"supervisor: {reason}")
 
     async def _fault_between_motions(self, reason: str) -> None:
@@ -688,6 +695,7 @@ class PickSession:
         rules = self.config.pick
         limit = max_picks if max_picks is not None else rules.max_picks
         summary = HarvestSummary(self.session)
+        self._harvest = summary
         empty_surveys = 0
         try:
             while self.session.picks_attempted < limit:
@@ -723,10 +731,10 @@ class PickSession:
                         continue
                     if record.outcome != "picked":
                         self._failed_at.append(target.sighting.centre_base_m)
-                    summary.records.append(record)
         except (Fault, Stopped):
             pass
         finally:
+            self._harvest = None
             self.session.ended_wall_time = time.time()
             if self._log is not None:
                 self._log.write_session(self.session)

@@ -89,8 +89,6 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
     result = summarize(harvest.records)
     result.update(
         {
-            "faults": [r.fault for r in harvest.records if r.fault]
-            or ([harvest.session.fault] if harvest.session.fault else []),
             "final_state": session.state,
             "seed": config.sim.seed,
             "law": config.control.law,

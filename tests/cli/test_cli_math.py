@@ -114,12 +114,19 @@ def test_sim_with_a_link_lost_from_the_start_exits_4_and_names_it() -> None:
     assert done.stdout == ""
 
 
-def test_sim_with_a_camera_timeout_faults_and_exits_4() -> None:
-    done = _run("sim", "--picks", "2", "--fault", "camera-timeout", "--json")
+def test_sim_with_a_camera_timeout_faults_exits_4_and_agrees_with_its_pick_log(
+    tmp_path: Path,
+) -> None:
+    db = tmp_path / "h.db"
+    done = _run("sim", "--picks", "2", "--fault", "camera-timeout", "--json", "--db", str(db))
     assert done.returncode == 4
     summary = json.loads(done.stdout)
     assert summary["final_state"] == "faulted"
     assert any("DeviceTimeout" in f for f in summary["faults"])
+    # The attempt the fault ended counts, as the pick log's report counts it.
+    report = json.loads(_run("report", "--db", str(db), "--json").stdout)
+    assert summary["picks_attempted"] == report["picks_attempted"] == 1
+    assert summary["outcomes"]["fault"] == report["outcomes"]["fault"] == 1
 
 
 def test_sim_unknown_fault_is_a_usage_error() -> None:

@@ -189,4 +189,5 @@ def test_a_fault_between_two_steps_ends_the_harvest_with_its_record(between: str
     assert reason == "estop: between steps"
     assert outcomes[-1] == "fault"
     assert outcomes.count("fault") == 1  # one record for the one fault
-    assert len(harvested) == (0 if between == "planned" else 1)
+    # The harvest's records are every record it wrote: the pick log's, the fault's included.
+    assert harvested == outcomes

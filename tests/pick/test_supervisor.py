@@ -3,54 +3,88 @@
 from __future__ import annotations
 
 import asyncio
+from dataclasses import dataclass
 
 import pytest
 import structlog
 
 from harvestd import clock
+from harvestd.control.kinematics import Point
 from harvestd.errors import HarvestdError
+from harvestd.fsm import Event, Stopped
 from tests.pick.pickrig import config_from, rig
 
 
-def _idle_fault(fault: dict[str, object]) -> tuple[str, str | None, str, bool, float, str]:
+@dataclass
+class Tripped:
+    state: str  # when the supervisor had seen the fault
+    record_fault: str | None
+    reference_lost: str | None
+    vacuum_on: bool
+    pulses_hz: float
+    state_after_reset: str  # once the cause was cleared
+
+
+def _fault_while_still(fault: dict[str, object], *, stopped_first: bool = False) -> Tripped:
+    """Inject ``fault`` with the arm at rest: idle after homing, or ``stopped_first`` (an
+    approach stopped halfway); then refuse a reset while it lasts, clear it, reset."""
     config = config_from()
 
-    async def main() -> tuple[str, str | None, str, bool, float, str]:
-        async with rig(config) as r:
-            await r.session.home()
-            await asyncio.sleep(1.5)  # let the carriage settle at home
-            world = r.robot.world
+    async def main() -> Tripped:
+        approaching = asyncio.Event()
+
+        def on_event(event: Event) -> None:
+            if event.get("event") == "state" and event.get("state") == "approaching":
+                approaching.set()
+
+        async with rig(config, on_event=on_event) as r:
+            session, world = r.session, r.robot.world
+            await session.home()
+            if stopped_first:
+                pick = asyncio.create_task(session.pick_at(Point(0.9, 0.05, 0.05)))
+                await approaching.wait()
+                await asyncio.sleep(0.3)
+                session.request_stop("halfway")
+                with pytest.raises(Stopped):
+                    await pick
+                assert session.state == "stopped"
+            await asyncio.sleep(1.5)  # let the carriage settle
             world.faults.inject(**fault)
             await asyncio.sleep(3.0)
             last = world.trace[-1]
-            record = r.session.records[-1] if r.session.records else None
+            state, reference_lost = session.state, session.reference_lost
+            record = session.records[-1] if session.records else None
             with pytest.raises(HarvestdError, match="cannot reset: the fault persists"):
-                await r.session.reset()
+                await session.reset()
             world.faults.clear(str(fault["name"]))
             await asyncio.sleep(0.2)
-            await r.session.reset()
-            return (
-                r.session.fault_reason or "",
+            await session.reset()
+            return Tripped(
+                state,
                 record.fault if record else None,
-                r.session.state,
+                reference_lost,
                 last.vacuum_on,
                 abs(last.pan_pulse_hz) + abs(last.tilt_pulse_hz),
-                "reset ok",
+                session.state,
             )
 
     return clock.run(main(), realtime=False)
 
 
-def test_link_loss_while_idle_faults_with_a_record_and_recovers_after_reset() -> None:
-    reason, record_fault, state, vacuum_on, pulses, _ = _idle_fault(
-        {"name": "link-loss", "board": "counter"}
+@pytest.mark.parametrize("stopped_first", [False, True], ids=["idle", "stopped"])
+def test_link_loss_at_rest_faults_with_a_record_and_recovers_after_reset(
+    stopped_first: bool,
+) -> None:
+    seen = _fault_while_still(
+        {"name": "link-loss", "board": "counter"}, stopped_first=stopped_first
     )
-    assert state == "idle"  # after the reset
-    assert record_fault is not None
-    assert record_fault.startswith("supervisor: link: counter: LinkLost")
-    assert not vacuum_on
-    assert pulses == 0.0
-    assert reason == ""
+    assert seen.state == "faulted"  # from stopped too: the counts may have been missed
+    assert seen.record_fault is not None
+    assert seen.record_fault.startswith("supervisor: link: counter: LinkLost")
+    assert seen.reference_lost == seen.record_fault
+    assert not seen.vacuum_on
+    assert seen.pulses_hz == 0.0
+    assert seen.state_after_reset == "idle"
 
 
 def test_air_loss_while_holding_is_carriage_drift_and_homing_shows_it_persists() -> None:
