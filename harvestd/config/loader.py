@@ -62,8 +62,13 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
                 raise ConfigError(
                     [f"{source}:{line}: (yaml): aliases (*{event.anchor}) are not allowed"]
                 )
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        # One composition gives both the line numbers (its nodes) and the data.
+        loader = yaml.SafeLoader(text)
+        try:
+            root = loader.get_single_node()
+            data = loader.construct_document(root) if root is not None else None
+        finally:
+            loader.dispose()
     except yaml.reader.ReaderError as exc:  # a character YAML refuses: no mark, an offset
         line = text.count("\n", 0, exc.position) + 1
         char = exc.character if isinstance(exc.character, int) else ord(exc.character)

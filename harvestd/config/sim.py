@@ -6,7 +6,7 @@ positions metres, times seconds, pressures kPa below ambient.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Self
+from typing import Annotated, Literal, Self, get_args
 
 from pydantic import Field, model_validator
 
@@ -245,16 +245,11 @@ FaultConfig = Annotated[
     Field(discriminator="name"),
 ]
 
-FAULT_NAMES: tuple[str, ...] = (
-    "link-loss",
-    "counter-stall",
-    "lost-steps",
-    "valve-stuck",
-    "air-loss",
-    "vacuum-fail",
-    "seal-leak",
-    "camera-timeout",
-    "apple-sway",
+# Every fault's name, in the union's order: read off the union, so a new fault cannot be missed.
+FAULT_NAMES: tuple[str, ...] = tuple(
+    name
+    for model in get_args(get_args(FaultConfig)[0])
+    for name in get_args(model.model_fields["name"].annotation)
 )
 
 

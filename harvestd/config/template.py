@@ -35,9 +35,8 @@ def render(model: BaseModel, indent: int = 0) -> list[str]:
     lines: list[str] = []
     for name, info in type(model).model_fields.items():
         value = getattr(model, name)
-        note = " ".join(
-            p for p in (info.description or "", f"({_bounds(info)})" if _bounds(info) else "") if p
-        )
+        bounds = _bounds(info)
+        note = " ".join(p for p in (info.description or "", f"({bounds})" if bounds else "") if p)
         if isinstance(value, BaseModel):
             doc = (type(value).__doc__ or "").strip().splitlines()
             if doc:
@@ -57,8 +56,7 @@ def render(model: BaseModel, indent: int = 0) -> list[str]:
                 item_lines[first] = f"{pad}  - " + item_lines[first].lstrip()
                 lines.extend(line for i, line in enumerate(item_lines) if i >= first)
             continue
-        dumped = value.model_dump() if isinstance(value, BaseModel) else value
-        lines.append(f"{pad}{name}: {_scalar(dumped)}")
+        lines.append(f"{pad}{name}: {_scalar(value)}")
     return lines
 
 
