@@ -18,8 +18,10 @@ system-deps:
 	  else echo "warning: libusb-1.0 is missing and apt-get is not available:" \
 	    "the RealSense tests will fail; install libusb-1.0 with your package manager"; fi; }
 
+# Tested on pip, not python: a venv made where ensurepip was missing (Debian's python3-venv)
+# has no pip, and is made again once it is there.
 $(STAMP): pyproject.toml | system-deps
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	test -x $(BIN)/pip || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,plot,realsense]'
 	touch $(STAMP)

@@ -13,9 +13,7 @@ Writes bench/results/detect_real.json.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import platform
 import statistics
 import sys
 import time
@@ -23,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import save, table
 from PIL import Image
 
 from harvestd.config import load_config
@@ -100,8 +99,6 @@ def main(argv: list[str] | None = None) -> int:
     config = load_config(args.config)
     result = evaluate(images, make_detector(config.perception).detect)
     result["detector"] = config.perception.detector
-    result["machine"] = f"{platform.machine()} {platform.python_version()}"
-    result["date"] = time.strftime("%Y-%m-%d")
 
     lat = result["latency_ms"]
     rows = [
@@ -116,13 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         ("F1", f"{result['f1']:.3f}"),
         ("latency median / p95 ms", f"{lat['median']:.1f} / {lat['p95']:.1f}"),
     ]
-    width = max(len(name) for name, _ in rows)
-    for name, value in rows:
-        print(f"{name:<{width}}  {value}")
-    out = REPO / "bench" / "results" / "detect_real.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out.relative_to(REPO)}")
+    print(table(["detect_real", "value"], [list(row) for row in rows]))
+    print(f"wrote {save('detect_real', result)}")
     return 0
 
 

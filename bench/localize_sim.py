@@ -45,7 +45,8 @@ CAPTURE_MM = 20.0
 def stats(values: list[float]) -> dict[str, float]:
     a = np.asarray(values)
     if a.size == 0:
-        return {"n": 0, "median": float("nan"), "p90": float("nan"), "max": float("nan")}
+        nan = float("nan")
+        return {"n": 0, "median": nan, "p90": nan, "max": nan, "over_20mm": 0}
     return {
         "n": int(a.size),
         "median": float(np.median(a)),
