@@ -63,6 +63,7 @@ from harvestd.fsm import Event, PickSession
 from harvestd.logs import configure_logging
 from harvestd.vision import PerceptionRunner
 from tests.faults.by_hand import push_home_by_hand
+from tests.faults.detectable import counted_joints
 from tests.faults.matrix import run_case, worst_times
 from tests.faults.specs import cases
 
@@ -204,10 +205,7 @@ async def _rereference_if_needed(soak: Soak, robot: SimRobot, session: PickSessi
     world.advance_to(loop.time())
     config = session.config
     truth = world.joint_truth()
-    pan = math.radians(config.arm.home.pan_deg) + world.pan.counted / config.arm.pan.counts_per_rad
-    tilt = math.radians(config.arm.home.tilt_deg) + (
-        world.tilt.counted / config.arm.tilt.counts_per_rad
-    )
+    pan, tilt = counted_joints(config, (world.pan.counted, world.tilt.counted))
     off_m = config.arm.d3_m * math.hypot(truth.pan_rad - pan, truth.tilt_rad - tilt)
     if off_m <= soak.rereference_m:
         return
