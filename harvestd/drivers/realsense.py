@@ -141,6 +141,30 @@ class RealSenseCamera(Camera):
             return
         rs = self._rs = load_sdk()
         loop = asyncio.get_running_loop()
+        # Every SDK call here blocks (USB enumeration, the streams starting): in the executor.
+        pipeline, self._intrinsics, self.depth_scale_m = await loop.run_in_executor(
+            None, self._start, rs
+        )
+        try:
+            self._loop = loop
+            self._arrived = asyncio.Event()
+            self._stop.clear()
+            self._thread = threading.Thread(
+                target=self._run, args=(rs, pipeline), name="realsense-frames", daemon=True
+            )
+            self._thread.start()
+        except BaseException:
+            self._thread = None
+            with contextlib.suppress(RuntimeError):
+                await loop.run_in_executor(None, pipeline.stop)
+            raise
+        self._pipeline = pipeline
+        log.info("camera.up", intrinsics=str(self._intrinsics), depth_scale_m=self.depth_scale_m)
+
+    def _start(self, rs: Any) -> tuple[Any, Intrinsics, float]:
+        """Find the camera and start its pipeline (blocking); the pipeline, the colour stream's
+        intrinsics and the depth scale (m per unit). A pipeline that started is stopped again
+        if anything after its start fails."""
         context = rs.context()
         if self._device is None and len(context.query_devices()) == 0:
             raise CameraUnavailable("no-camera", "no RealSense camera is connected (USB)")
@@ -153,30 +177,28 @@ class RealSenseCamera(Camera):
         cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
         cfg.enable_stream(rs.stream.color, width, height, rs.format.rgb8, fps)
         try:
-            profile = await loop.run_in_executor(None, pipeline.start, cfg)
+            profile = pipeline.start(cfg)
         except RuntimeError as exc:
             raise CameraUnavailable(
                 "start-failed", f"cannot stream {width}x{height} at {fps} fps: {exc}"
             ) from None
-        colour = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
-        self._intrinsics = Intrinsics(
-            width_px=int(colour.width),
-            height_px=int(colour.height),
-            fx_px=float(colour.fx),
-            fy_px=float(colour.fy),
-            cx_px=float(colour.ppx),
-            cy_px=float(colour.ppy),
-        )
-        self.depth_scale_m = float(profile.get_device().first_depth_sensor().get_depth_scale())
-        self._pipeline = pipeline
-        self._loop = loop
-        self._arrived = asyncio.Event()
-        self._stop.clear()
-        self._thread = threading.Thread(
-            target=self._run, args=(rs, pipeline), name="realsense-frames", daemon=True
-        )
-        self._thread.start()
-        log.info("camera.up", intrinsics=str(self._intrinsics), depth_scale_m=self.depth_scale_m)
+        try:
+            stream = profile.get_stream(rs.stream.color).as_video_stream_profile()
+            colour = stream.get_intrinsics()
+            intrinsics = Intrinsics(
+                width_px=int(colour.width),
+                height_px=int(colour.height),
+                fx_px=float(colour.fx),
+                fy_px=float(colour.fy),
+                cx_px=float(colour.ppx),
+                cy_px=float(colour.ppy),
+            )
+            depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        except BaseException:
+            with contextlib.suppress(RuntimeError):
+                pipeline.stop()
+            raise
+        return pipeline, intrinsics, depth_scale
 
     async def close(self) -> None:
         pipeline, thread = self._pipeline, self._thread

@@ -12,7 +12,7 @@ raises and returns the errors as values.
 from __future__ import annotations
 
 import struct
-from dataclasses import astuple, dataclass, fields
+from dataclasses import astuple, dataclass, field
 from enum import IntEnum, IntFlag
 from typing import ClassVar
 
@@ -482,10 +482,13 @@ def is_unsolicited(type_byte: int) -> bool:
 
 @dataclass(frozen=True, slots=True)
 class Packet:
-    """A decoded frame: the request id (0-255) and the message."""
+    """A decoded frame: the request id (0-255) and the message; ``frame`` is the bytes it was
+    decoded from (between the delimiters, b"" when built by hand), kept for fault logs and not
+    part of equality."""
 
     seq: int
     message: Message
+    frame: bytes = field(default=b"", compare=False, repr=False)
 
 
 def encode(message: Message, seq: int) -> bytes:
@@ -531,11 +534,7 @@ def decode_frame(frame: bytes) -> Packet:
     if len(body) != body_size(cls):
         raise BadBody(f"{cls.NAME}: body of {len(body)} bytes, expected {body_size(cls)}", frame)
     values = struct.unpack(cls.FORMAT, body) if cls.FORMAT else ()
-    return Packet(seq, cls(*values))
-
-
-def field_names(cls: type[Message]) -> tuple[str, ...]:
-    return tuple(f.name for f in fields(cls))
+    return Packet(seq, cls(*values), frame)
 
 
 class FrameReader:

@@ -10,8 +10,8 @@ import math
 import pytest
 
 from harvestd.drivers import wire
+from harvestd.drivers.limits import steps_per_s
 from harvestd.drivers.robot import load_backend
-from harvestd.drivers.serial.boards import steps_per_s
 from harvestd.drivers.sim.emulated import EmulatedRobot, open_emulated_robot
 from harvestd.errors import ConfigError, LinkLost, NotFitted, SensorFault
 from tests.hardware.emulated_rig import (
@@ -38,17 +38,21 @@ async def test_velocity_commands_move_the_joints_as_commanded() -> None:
         await robot.counter.zero()
         start = robot.world.joint_truth()
         pan_rad_s, tilt_rad_s = 0.20, -0.12
+        pan_sps = steps_per_s(pan_rad_s, arm.pan, arm.max_step_rate_hz)
+        tilt_sps = steps_per_s(tilt_rad_s, arm.tilt, arm.max_step_rate_hz)
         await robot.servos.set_velocity(pan_rad_s, tilt_rad_s)
         t0 = asyncio.get_running_loop().time()
         await asyncio.sleep(0.4)
+        # The board received exactly the step rates the conversion gives.
+        assert robot.pulse_board.firmware.rates == (pan_sps, tilt_sps)
+        assert (robot.world.pan.commanded_hz, robot.world.tilt.commanded_hz) == (
+            pan_sps,
+            tilt_sps,
+        )
         await robot.servos.stop()
         t1 = asyncio.get_running_loop().time()
         await asyncio.sleep(0.1)
         truth = robot.world.joint_truth()
-        # The board received exactly the step rates the conversion gives.
-        pan_sps = steps_per_s(pan_rad_s, arm.pan, arm.max_step_rate_hz)
-        tilt_sps = steps_per_s(tilt_rad_s, arm.tilt, arm.max_step_rate_hz)
-        assert robot.pulse_board.firmware.requests["SET_RATES"] >= 3
         moved_pan = truth.pan_rad - start.pan_rad
         moved_tilt = truth.tilt_rad - start.tilt_rad
         span = t1 - t0
@@ -173,6 +177,51 @@ async def test_unplug_mid_motion_raises_link_lost_and_the_board_stops_the_pulses
         await asyncio.sleep(0.05)
         assert robot.world.pan.pulse_hz < 0  # enabled again: the set-up was restored
         await robot.servos.stop()
+
+
+async def test_a_watchdog_trip_mid_motion_leaves_the_servos_still_after_the_rearm() -> None:
+    config = emulated_config()
+    async with open_emulated_robot(config) as robot:
+        world, link = robot.world, robot.links.pulse
+        firmware = robot.pulse_board.firmware
+        await robot.servos.set_velocity(0.2, -0.1)
+        await wait_for(lambda: world.pan.generated > 0, 1.0, "the pulses")
+        for task in link._tasks:  # the host falls silent on the pulse board's port
+            if task.get_name().endswith(":heartbeat"):
+                task.cancel()
+        await wait_for(lambda: firmware.state.value == "tripped", 1.0, "the watchdog")
+        stopped_at = (world.pan.generated, world.tilt.generated)
+        await link.request(wire.Ping(), wire.Ack)  # sees the trip: re-arm on the same port
+        await link.wait_up(2.0)
+        assert robot.pulse_board.host_opens == 1
+        assert firmware.enabled == 0b11  # the servos' set-up is restored
+        for _ in range(5):
+            await link.request(wire.Ping(), wire.Ack)
+            await asyncio.sleep(0.02)
+        assert firmware.state.value == "armed"
+        assert world.pan.pulse_hz == world.tilt.pulse_hz == 0.0
+        assert (world.pan.generated, world.tilt.generated) == stopped_at
+        # Motion needs a new command, and then it moves.
+        await robot.servos.set_velocity(0.2, 0.0)
+        assert world.pan.pulse_hz > 0.0
+        await robot.servos.stop()
+
+
+async def test_each_stream_is_started_once_and_stopped_with_its_devices() -> None:
+    config = emulated_config()
+    async with open_emulated_robot(config) as robot:
+        pulse, counter = robot.pulse_board.firmware, robot.counter_board.firmware
+        assert counter.requests["STREAM"] == 1
+        assert pulse.requests["STREAM"] == 1
+        assert counter.stream_period_us == round(1e6 / config.drivers.counter_board.stream_hz)
+        assert pulse.stream_period_us == round(1e6 / config.drivers.pulse_board.stream_hz)
+        await robot.prismatic.close()
+        assert pulse.stream_period_us > 0  # the vacuum still reads the pressure from it
+        await robot.vacuum.close()
+        assert pulse.stream_period_us == 0
+        await robot.counter.close()
+        assert counter.stream_period_us == 0
+        assert robot.links.pulse.up  # stopped by request, not by a lost link
 
 
 async def test_counter_board_unplug_and_reset_are_recovered() -> None:

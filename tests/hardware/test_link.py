@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from harvestd.drivers import wire
 from harvestd.drivers.serial.backend import make_links, open_links
-from harvestd.drivers.serial.link import BoardRefused
+from harvestd.drivers.serial.link import BoardRefused, SerialLink
 from harvestd.drivers.sim.emulated import open_emulated_boards
 from harvestd.drivers.sim.firmware import CounterBoardFirmware, PulseBoardFirmware
 from harvestd.drivers.sim.world import World
@@ -153,6 +153,82 @@ async def test_a_tripped_board_refuses_motion_and_the_link_rearms_it() -> None:
         assert rig.board.firmware.state.value == "armed"
 
 
+def _stop_heartbeat(link: SerialLink) -> None:
+    """The host stops feeding the board (its supervisor still runs, to re-arm it)."""
+    for task in link._tasks:
+        if task.get_name().endswith(":heartbeat"):
+            task.cancel()
+
+
+async def test_a_watchdog_trip_mid_motion_is_not_resumed_by_the_rearm() -> None:
+    async with pulse_link_rig(emulated_config()) as rig:
+        world, firmware = rig.world, rig.board.firmware
+        rig.link.on_restore(lambda: [wire.Enable(0b11)])  # the enables, and nothing else
+        await arm_and_move(rig.link, 1000, -800)
+        await wait_for(lambda: world.pan.generated > 0, 1.0, "the pulses")
+        _stop_heartbeat(rig.link)
+        await wait_for(lambda: firmware.state.value == "tripped", 1.0, "the watchdog")
+        stopped_at = (world.pan.generated, world.tilt.generated)
+        # The next frame sees the trip; the link re-arms the board on the same port and sends
+        # the enables again, but no motion command.
+        await rig.link.request(wire.Ping(), wire.Ack)
+        await rig.link.wait_up(2.0)
+        assert rig.board.host_opens == 1
+        assert firmware.state.value == "armed"
+        assert firmware.enabled == 0b11
+        for _ in range(5):  # fed by hand now: stay armed, and give pulses time to show
+            await rig.link.request(wire.Ping(), wire.Ack)
+            await asyncio.sleep(0.02)
+        assert firmware.state.value == "armed"
+        assert world.pan.pulse_hz == world.tilt.pulse_hz == 0.0
+        assert (world.pan.generated, world.tilt.generated) == stopped_at
+
+
+def test_a_frame_after_the_watchdog_expired_finds_the_board_tripped() -> None:
+    # No tick between the deadline and the frame: the board still went safe at the deadline
+    # and an ENABLE does not bring back the rates it had.
+    config = emulated_config()
+    world = World(config)
+    firmware = PulseBoardFirmware(world, config)
+    requests = [wire.Hello(), wire.Configure(100, 0, 5000), wire.Enable(0b11)]
+    requests.append(wire.SetRates(1000, 0))
+    for seq, message in enumerate(requests, start=1):
+        firmware.receive(wire.encode(message, seq))
+    world.advance_to(0.05)
+    assert world.pan.pulse_hz == 1000.0
+    world.advance_to(0.25)
+    [reply] = wire.FrameReader().feed(firmware.receive(wire.encode(wire.Enable(0b11), 9)))
+    assert isinstance(reply, wire.Packet)
+    assert isinstance(reply.message, wire.ErrorReply)
+    assert reply.message.code == wire.ErrorCode.WATCHDOG_TRIPPED
+    assert firmware.rates == (0, 0)
+    firmware.receive(wire.encode(wire.Configure(100, 0, 5000), 10))
+    firmware.receive(wire.encode(wire.Enable(0b11), 11))
+    world.advance_to(0.3)
+    assert world.pan.pulse_hz == 0.0
+
+
+async def test_the_ring_keeps_each_frame_as_it_was_on_the_line() -> None:
+    async with pulse_link_rig(emulated_config()) as rig:
+        await rig.link.request(wire.SetRates(1234, -5), wire.Ack)
+        ring = rig.link.ring()
+        assert {"tx", "rx"} <= {entry.direction for entry in ring}
+        for entry in ring:
+            packet = wire.decode_frame(bytes.fromhex(entry.raw))
+            assert (packet.seq, packet.message.NAME) == (entry.seq, entry.what)
+        sent = [e for e in ring if e.direction == "tx" and e.what == "SET_RATES"]
+        assert wire.decode_frame(sent[-1].frame).message == wire.SetRates(1234, -5)
+        rig.board.send_garbage(40)
+        await rig.link.request(wire.Ping(), wire.Ack)
+        with structlog.testing.capture_logs() as logs:
+            rig.link._log_fault("serial.test", "a fault")
+        [logged] = logs
+        assert logged["frames"] == [
+            {"t_s": e.t_s, "direction": e.direction, "seq": e.seq, "what": e.what, "raw": e.raw}
+            for e in rig.link.ring()
+        ]
+
+
 async def test_board_reset_is_noticed_and_the_link_rehandshakes() -> None:
     async with pulse_link_rig(emulated_config()) as rig:
         restored: list[str] = []
@@ -179,6 +255,7 @@ async def test_swapped_cables_are_refused_before_anything_is_driven() -> None:
         assert world.pan.commanded_hz == 0.0
 
 
+_CONFIG = emulated_config()
 _CHUNKS = st.one_of(
     st.binary(max_size=40),
     st.tuples(MESSAGES, SEQS).map(lambda m: wire.encode(*m)),
@@ -189,8 +266,8 @@ _CHUNKS = st.one_of(
 @settings(max_examples=150, deadline=None)
 @given(st.lists(_CHUNKS, max_size=12))
 def test_firmware_survives_any_bytes_and_answers_every_frame(chunks: list[bytes]) -> None:
-    config = emulated_config()
-    world = _WORLD.setdefault("w", World(config))
+    config = _CONFIG
+    world = World(config)
     for firmware in (PulseBoardFirmware(world, config), CounterBoardFirmware(world, config)):
         line = wire.FrameReader()  # splits the bytes as the board does
         packets = requests = replies = 0
@@ -204,6 +281,3 @@ def test_firmware_survives_any_bytes_and_answers_every_frame(chunks: list[bytes]
                 replies += 1
         assert firmware.frames_ok == requests
         assert replies == packets  # one reply per frame that decodes, ERROR included
-
-
-_WORLD: dict[str, World] = {}

@@ -83,7 +83,6 @@ def test_backlash_shows_on_reversal() -> None:
     forward_gap = world.pan.counted / CPR_PAN - world.pan.joint_rad
     assert forward_gap == pytest.approx(HALF_BACKLASH_PAN, abs=1e-9)
     joint_at_reversal = world.pan.joint_rad
-    shaft_at_reversal = world.pan.shaft_rad
     t_rev = world.now_s
     board.set_step_rates(-2000.0, 0.0)
     world.advance_to(1.3)
@@ -95,7 +94,6 @@ def test_backlash_shows_on_reversal() -> None:
     shaft_before = [s for s in after if s.t_s < first_move.t_s]
     travel = sum(-s.pan_shaft_rad_s * CFG.sim.substep_s for s in shaft_before)
     backlash_motor = 2.0 * HALF_BACKLASH_PAN * CFG.arm.pan.gear_ratio
-    assert shaft_at_reversal - travel < shaft_at_reversal
     assert travel == pytest.approx(backlash_motor, rel=0.15)
     reverse_gap = world.pan.counted / CPR_PAN - world.pan.joint_rad
     assert reverse_gap == pytest.approx(-HALF_BACKLASH_PAN, abs=1e-9)

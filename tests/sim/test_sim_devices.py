@@ -10,6 +10,7 @@ from sim_helpers import make_config
 
 from harvestd import clock
 from harvestd.drivers import open_robot
+from harvestd.drivers.limits import joint_counts, steps_per_s
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.devices import SimCounter, SimPrismatic, SimVacuum
 from harvestd.drivers.sim.world import World
@@ -38,16 +39,68 @@ def test_closing_the_robot_leaves_the_plant_safe_and_close_is_idempotent() -> No
         return world, closed_at
 
     world, closed_at = clock.run(main(), realtime=False)
-    # The close sent the safe state: it held well before the board's watchdog would act.
-    soon = closed_at + 2 * config.sim.link.command_latency_s
+    # The close sent the safe state: the pulses stopped one link latency after it (a substep
+    # of resolution), long before the board's watchdog would have acted.
+    latency = config.sim.link.command_latency_s
+    moving = [s.t_s for s in world.trace if s.pan_pulse_hz != 0.0 or s.tilt_pulse_hz != 0.0]
+    assert closed_at + latency - config.sim.substep_s <= moving[-1] <= closed_at + latency
+    soon = closed_at + 2 * latency
     after = [s for s in world.trace if s.t_s >= soon]
-    assert after[0].t_s < closed_at + config.drivers.link.watchdog_ms / 1000.0
-    assert all(s.pan_pulse_hz == s.tilt_pulse_hz == 0.0 for s in after)
     assert all(s.vacuum_on is False for s in after)  # pick.vacuum.safe_state: off
     assert all(math.isnan(s.valve_volts) for s in after)  # the valve holds
     last = world.trace[-1]
     assert last.pan_shaft_rad_s == last.tilt_shaft_rad_s == 0.0
     assert world.carriage.speed_m_s == 0.0
+
+
+def test_commands_are_clamped_to_the_arm_limits_as_on_the_serial_backend() -> None:
+    config = make_config()
+    arm = config.arm
+
+    async def main() -> None:
+        async with open_sim_robot(config) as robot:
+            world = robot.world
+
+            async def settle(seconds: float) -> None:
+                """Wait, then bring the plant to now (commands act after the link latency)."""
+                await asyncio.sleep(seconds)
+                world.advance_to(asyncio.get_running_loop().time())
+
+            # Past the joint limits (from the counter's zero, at home): the move stops at them.
+            await robot.servos.move_to(arm.pan.min_rad - 0.3, arm.tilt.max_rad + 0.3)
+            await settle(0.1)
+            while not (world.pan.is_idle() and world.tilt.is_idle()):
+                await settle(0.05)
+            reading = await robot.counter.read()
+            assert (reading.pan_counts, reading.tilt_counts) == (
+                joint_counts(arm.pan.min_rad, arm.pan),
+                joint_counts(arm.tilt.max_rad, arm.tilt),
+            )
+            # Too fast: capped at the joints' velocity limit, in whole steps/s.
+            await robot.servos.set_velocity(100.0, -100.0)
+            await settle(0.01)
+            pan_cap = round(arm.pan.max_velocity_rad_s * arm.pan.counts_per_rad)
+            assert world.pan.commanded_hz == pan_cap
+            assert world.tilt.commanded_hz == steps_per_s(-100.0, arm.tilt, arm.max_step_rate_hz)
+            await robot.servos.stop()
+            # Beyond the stroke: the set-point sent is the stroke's end, and it ends there.
+            await robot.prismatic.set_target(arm.prismatic.max_m + 5.0)
+            await settle(0.01)
+            assert world.carriage.setpoint_m == arm.prismatic.max_m
+            await settle(3.0)
+            assert world.carriage.position_m == pytest.approx(arm.prismatic.max_m, abs=0.01)
+            await robot.prismatic.set_target(arm.prismatic.min_m - 1.0)
+            await settle(0.01)
+            assert world.carriage.setpoint_m == arm.prismatic.min_m
+            # A raw valve command outside the PI's output range.
+            await robot.prismatic.set_valve(50.0)
+            await settle(0.01)
+            assert world.carriage.volts == arm.prismatic.pi.output_max_v
+            await robot.prismatic.set_valve(-50.0)
+            await settle(0.01)
+            assert world.carriage.volts == arm.prismatic.pi.output_min_v
+
+    clock.run(main(), realtime=False)
 
 
 def test_readings_are_stamped_when_sampled_and_arrive_after_the_read_latency() -> None:

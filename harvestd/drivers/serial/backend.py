@@ -76,8 +76,6 @@ def make_devices(config: HarvestdConfig, links: Links) -> SerialDevices:
     drivers = config.drivers
     counter = SerialCounter(links.counter, drivers.counter_board.stream_hz)
     inputs = PulseBoardInputs(links.pulse, drivers.pulse_board.stream_hz)
-    if drivers.pulse_board.stream_hz > 0:
-        links.pulse.on_restore(lambda: [wire.Stream(round(1e6 / drivers.pulse_board.stream_hz))])
     return SerialDevices(
         servos=SerialServos(links.pulse, config, counter),
         counter=counter,

@@ -2,20 +2,19 @@
 (the Uno), the pulse counter on the counter board (the Teensy).
 
 The devices do the unit conversions (rad/s to steps/s with ``counts_per_rad``, metres and kPa to
-and from the millivolts on the wire) and clamp every command to the configured limits before it
-is sent. They do not open or close the links: the backend does, around them.
+and from the millivolts on the wire) and clamp every command to the configured limits
+(``harvestd.drivers.limits``) before it is sent. They do not open or close the links: the
+backend does, around them.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
 from dataclasses import dataclass
 
 from harvestd.config import HarvestdConfig
-from harvestd.config.arm import RevoluteJointConfig
-from harvestd.drivers import wire
+from harvestd.drivers import limits, wire
 from harvestd.drivers.interfaces import (
     CounterReading,
     PositionReading,
@@ -29,16 +28,6 @@ from harvestd.drivers.serial.link import SerialLink
 from harvestd.errors import DriverError, NotFitted, SensorFault, WrongDevice
 
 _ENABLE_BOTH = 0b11
-
-
-def steps_per_s(rad_s: float, joint: RevoluteJointConfig, max_step_rate_hz: float) -> int:
-    """Signed step rate for a joint velocity, clamped to the joint's velocity limit and to the
-    pulse board's rate."""
-    limit = joint.max_velocity_rad_s
-    clamped = max(-limit, min(limit, rad_s))
-    rate = round(clamped * joint.counts_per_rad)
-    cap = math.floor(max_step_rate_hz)
-    return max(-cap, min(cap, rate))
 
 
 def check_status(board: str, status: int) -> None:
@@ -72,15 +61,35 @@ class _Sample:
     stamp_s: float
 
 
-class _Latest:
-    """The newest streamed sample of one kind, with its receive time (loop clock, s)."""
+class _Stream:
+    """A board's stream of one sample kind (``stream_hz`` > 0; 0 polls): started by the link's
+    restore hook at every bring-up, stopped by ``stop()``; keeps the newest sample with its
+    receive time (loop clock, s)."""
 
     def __init__(self, link: SerialLink, kind: type[wire.Message], stream_hz: float) -> None:
+        self._link = link
         self._kind = kind
+        self._period_us = round(1e6 / stream_hz) if stream_hz > 0 else 0
+        self._stopped = False
         self._sample: _Sample | None = None
         # A sample is served while younger than two stream periods; older, the device polls.
         self.max_age_s = 2.0 / stream_hz if stream_hz > 0 else 0.0
         link.on_sample(self._on_sample)
+        link.on_restore(self._restore)
+
+    def _restore(self) -> list[wire.Message]:
+        if not self._period_us or self._stopped:
+            return []
+        return [wire.Stream(self._period_us)]
+
+    async def stop(self) -> None:
+        """Stop the stream (best effort: a board that is gone has stopped it) and forget the
+        last sample; from now on reads poll."""
+        if self._period_us and not self._stopped:
+            self._stopped = True
+            with contextlib.suppress(DriverError):
+                await self._link.request(wire.Stream(0), wire.Ack)
+        self.clear()
 
     def _on_sample(self, message: wire.Message, stamp_s: float) -> None:
         if isinstance(message, self._kind):
@@ -102,15 +111,25 @@ def _now() -> float:
 
 class PulseBoardInputs:
     """The pulse board's analog inputs (BTL6 and pressure), streamed or polled; shared by the
-    carriage and the vacuum."""
+    carriage and the vacuum, which ``acquire`` it when they open and ``release`` it when they
+    close: the last release stops the stream."""
 
     def __init__(self, link: SerialLink, stream_hz: float) -> None:
         self.link = link
-        self._latest = _Latest(link, wire.AnalogSample, stream_hz)
+        self._stream = _Stream(link, wire.AnalogSample, stream_hz)
+        self._users = 0
+
+    def acquire(self) -> None:
+        self._users += 1
+
+    async def release(self) -> None:
+        self._users -= 1
+        if self._users == 0:
+            await self._stream.stop()
 
     async def read(self) -> tuple[wire.Analog, float]:
         """The newest ANALOG and its stamp (loop clock, s)."""
-        sample = self._latest.get(_now())
+        sample = self._stream.get(_now())
         if sample is not None and isinstance(sample.message, wire.Analog):
             return sample.message, sample.stamp_s
         reply = await self.link.request(wire.ReadAnalog(), wire.Analog)
@@ -128,7 +147,8 @@ class SerialServos(RevoluteServos):
         link.on_restore(self._restore)
 
     def _restore(self) -> list[wire.Message]:
-        return [wire.Enable(_ENABLE_BOTH)] if self._enabled else []
+        # A re-armed board must not resume the rates it had before its watchdog tripped.
+        return [wire.SetRates(0, 0), wire.Enable(_ENABLE_BOTH)] if self._enabled else []
 
     async def _command(self, message: wire.Message) -> None:
         ack = await self._link.request(message, wire.Ack)
@@ -156,33 +176,22 @@ class SerialServos(RevoluteServos):
             await self._link.request(wire.Enable(0), wire.Ack)
 
     async def set_velocity(self, pan_rad_s: float, tilt_rad_s: float) -> None:
-        rate = self._arm.max_step_rate_hz
-        pan = steps_per_s(pan_rad_s, self._arm.pan, rate)
-        tilt = steps_per_s(tilt_rad_s, self._arm.tilt, rate)
+        arm = self._arm
+        pan = limits.steps_per_s(pan_rad_s, arm.pan, arm.max_step_rate_hz)
+        tilt = limits.steps_per_s(tilt_rad_s, arm.tilt, arm.max_step_rate_hz)
         await self._command(wire.SetRates(pan, tilt))
 
     async def stop(self) -> None:
         await self._command(wire.SetRates(0, 0))
 
     async def move_to(self, pan_rad: float, tilt_rad: float) -> None:
-        pan_joint, tilt_joint = self._arm.pan, self._arm.tilt
-        pan = max(pan_joint.min_rad, min(pan_joint.max_rad, pan_rad))
-        tilt = max(tilt_joint.min_rad, min(tilt_joint.max_rad, tilt_rad))
+        arm = self._arm
+        pan = limits.joint_counts(pan_rad, arm.pan)
+        tilt = limits.joint_counts(tilt_rad, arm.tilt)
         # The board steps to its own position register: align it with the counter's first.
         now = await self._counter.read()
         await self._command(wire.SetPosition(now.pan_counts, now.tilt_counts))
-        max_sps = min(
-            self._arm.max_step_rate_hz,
-            pan_joint.max_velocity_rad_s * pan_joint.counts_per_rad,
-            tilt_joint.max_velocity_rad_s * tilt_joint.counts_per_rad,
-        )
-        await self._command(
-            wire.MoveTo(
-                round(pan * pan_joint.counts_per_rad),
-                round(tilt * tilt_joint.counts_per_rad),
-                max(1, math.floor(max_sps)),
-            )
-        )
+        await self._command(wire.MoveTo(pan, tilt, limits.move_rate_sps(arm)))
 
 
 class SerialCounter(PulseCounter):
@@ -190,28 +199,17 @@ class SerialCounter(PulseCounter):
 
     def __init__(self, link: SerialLink, stream_hz: float) -> None:
         self._link = link
-        self._stream_hz = stream_hz
-        self._latest = _Latest(link, wire.CountsSample, stream_hz)
-        link.on_restore(self._restore)
-
-    def _restore(self) -> list[wire.Message]:
-        if self._stream_hz <= 0:
-            return []
-        return [wire.Stream(round(1e6 / self._stream_hz))]
+        self._stream = _Stream(link, wire.CountsSample, stream_hz)
 
     async def open(self) -> None:
+        # The stream was started by the restore hook when the link came up.
         require_features(self._link, wire.Features.COUNTS, "the pulse counter")
-        for message in self._restore():
-            await self._link.request(message, wire.Ack)
 
     async def close(self) -> None:
-        if self._stream_hz > 0:
-            with contextlib.suppress(DriverError):
-                await self._link.request(wire.Stream(0), wire.Ack)
-        self._latest.clear()
+        await self._stream.stop()
 
     async def read(self) -> CounterReading:
-        sample = self._latest.get(_now())
+        sample = self._stream.get(_now())
         if sample is not None and isinstance(sample.message, wire.Counts):
             counts, stamp = sample.message, sample.stamp_s
         else:
@@ -222,7 +220,7 @@ class SerialCounter(PulseCounter):
     async def zero(self) -> None:
         await self._link.request(wire.ZeroCounts(), wire.Ack)
         # Samples received up to the ACK predate the zero (the line keeps order).
-        self._latest.clear()
+        self._stream.clear()
 
 
 class SerialPrismatic(PrismaticAxis):
@@ -249,20 +247,21 @@ class SerialPrismatic(PrismaticAxis):
         require_features(self._link, needed, "the carriage")
         await self._command(wire.ValveHold())
         self._open = True
+        self._inputs.acquire()
 
     async def close(self) -> None:
         if self._open:
             self._open = False
             with contextlib.suppress(DriverError):
                 await self._command(wire.ValveHold())
+            await self._inputs.release()
 
     async def set_target(self, position_m: float) -> None:
-        target = max(self._axis.min_m, min(self._axis.max_m, position_m))
+        target = limits.carriage_target_m(position_m, self._axis)
         await self._command(wire.ValveSetpoint(round(self._scale.millivolts(target))))
 
     async def set_valve(self, volts: float) -> None:
-        pi = self._axis.pi
-        command = max(pi.output_min_v, min(pi.output_max_v, volts))
+        command = limits.valve_volts(volts, self._axis.pi)
         await self._command(wire.ValveVolts(round(command * 1000.0)))
 
     async def hold(self) -> None:
@@ -302,12 +301,14 @@ class SerialVacuum(Vacuum):
         require_features(self._link, needed, "the vacuum")
         await self.set(self._config.safe_state == "on")
         self._open = True
+        self._inputs.acquire()
 
     async def close(self) -> None:
         if self._open:
             self._open = False
             with contextlib.suppress(DriverError):
                 await self.set(self._config.safe_state == "on")
+            await self._inputs.release()
 
     async def set(self, on: bool) -> None:
         await self._link.request(wire.SetVacuum(int(on)), wire.Ack)

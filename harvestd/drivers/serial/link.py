@@ -69,13 +69,27 @@ class LinkStats:
 
 @dataclass(frozen=True, slots=True)
 class RingEntry:
-    """One frame seen on the link, for the fault log."""
+    """One frame seen on the link, for the fault log: ``frame`` is its bytes between the
+    delimiters, ``raw`` the same in hex."""
 
     t_s: float
     direction: Literal["tx", "rx", "bad"]
     seq: int
     what: str
-    raw: str  # hex
+    frame: bytes
+
+    @property
+    def raw(self) -> str:
+        return self.frame.hex()
+
+    def as_log(self) -> dict[str, object]:
+        return {
+            "t_s": self.t_s,
+            "direction": self.direction,
+            "seq": self.seq,
+            "what": self.what,
+            "raw": self.raw,
+        }
 
 
 State = Literal["closed", "connecting", "up", "lost"]
@@ -439,7 +453,7 @@ class SerialLink:
     def _write(self, frame: bytes, message: wire.Message, seq: int) -> None:
         self._write_raw(frame)
         self.stats.frames_tx += 1
-        self._record("tx", seq, message.NAME, frame)
+        self._record("tx", seq, message.NAME, frame[:-1])  # without its delimiter, as received
 
     def _write_raw(self, data: bytes) -> None:
         transport = self._transport
@@ -463,7 +477,7 @@ class SerialLink:
                 log.debug("serial.bad_frame", link=self.name, error=str(item))
                 continue
             self.stats.frames_rx += 1
-            self._record("rx", item.seq, item.message.NAME, wire.encode(item.message, item.seq))
+            self._record("rx", item.seq, item.message.NAME, item.frame)
             self._dispatch(item, now)
         self.stats.garbage_bytes += self._reader.garbage_bytes - before
 
@@ -505,10 +519,10 @@ class SerialLink:
     # ------------------------------------------------------------ fault log
 
     def _record(
-        self, direction: Literal["tx", "rx", "bad"], seq: int, what: str, raw: bytes
+        self, direction: Literal["tx", "rx", "bad"], seq: int, what: str, frame: bytes
     ) -> None:
         now = asyncio.get_running_loop().time()
-        self._ring.append(RingEntry(now, direction, seq, what, raw.hex()))
+        self._ring.append(RingEntry(now, direction, seq, what, frame))
 
     def _log_fault(self, event: str, reason: str) -> None:
         log.warning(
@@ -517,5 +531,5 @@ class SerialLink:
             port=self.port.path,
             reason=reason,
             stats=asdict(self.stats),
-            frames=[asdict(entry) for entry in self._ring],
+            frames=[entry.as_log() for entry in self._ring],
         )

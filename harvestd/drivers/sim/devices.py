@@ -11,7 +11,8 @@ same one to the servos, the carriage and the vacuum).
 Under a ``link-loss`` fault on its board a call waits the serial host's whole reply budget
 (``drivers.link.reply_timeout_ms`` times ``1 + retries``) and raises ``LinkLost``; nothing
 reaches the board (its watchdog then makes it safe). ``close()`` sends the safe state, never
-raises, and is idempotent.
+raises, and is idempotent. Commands are clamped to the arm's limits as the serial devices clamp
+them (``harvestd.drivers.limits``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import math
 from collections.abc import Callable
 
 from harvestd.config import HarvestdConfig
+from harvestd.drivers import limits
 from harvestd.drivers.interfaces import (
     CounterReading,
     Platform,
@@ -107,13 +109,15 @@ class _SimDevice:
         self._world.advance_to(now)
         return now
 
-    async def _link(self) -> float:
-        """Advance the world; wait out the reply budget and raise if the link is cut."""
+    async def _link(self, board: str | None = None) -> float:
+        """Advance the world; wait out the reply budget and raise if the link to ``board``
+        (by default the device's own) is cut."""
+        board = self._board if board is None else board
         now = self._now()
-        if self._world.faults.link_lost(self._board):
+        if self._world.faults.link_lost(board):
             await asyncio.sleep(self._reply_budget_s)
             raise LinkLost(
-                f"{self.name}: no reply from the {self._board} board within "
+                f"{self.name}: no reply from the {board} board within "
                 f"{self._reply_budget_s * 1000.0:.0f} ms"
             )
         return now
@@ -158,11 +162,6 @@ class _SimDevice:
 class SimServos(_SimDevice, RevoluteServos):
     """Pan and tilt: rad/s at the joint -> step pulses/s with ``counts_per_rad``."""
 
-    def __init__(self, world: World, config: HarvestdConfig, link: HostLink | None = None) -> None:
-        super().__init__(world, config, link)
-        self._pan_cpr = config.arm.pan.counts_per_rad
-        self._tilt_cpr = config.arm.tilt.counts_per_rad
-
     async def open(self) -> None:
         await self._open_link(keepalive=True)
 
@@ -170,7 +169,9 @@ class SimServos(_SimDevice, RevoluteServos):
         await self._close_link(self._world.pulse_board.stop_pulses)
 
     async def set_velocity(self, pan_rad_s: float, tilt_rad_s: float) -> None:
-        pan, tilt = pan_rad_s * self._pan_cpr, tilt_rad_s * self._tilt_cpr
+        arm = self._config.arm
+        pan = limits.steps_per_s(pan_rad_s, arm.pan, arm.max_step_rate_hz)
+        tilt = limits.steps_per_s(tilt_rad_s, arm.tilt, arm.max_step_rate_hz)
         board = self._world.pulse_board
         await self._send(lambda: board.set_step_rates(pan, tilt))
 
@@ -182,14 +183,12 @@ class SimServos(_SimDevice, RevoluteServos):
         counter by what it generated since the counter was zeroed, so the host asks both."""
         self._require_open()
         now = await self._link()
-        if self._world.faults.link_lost("counter"):
-            await asyncio.sleep(self._reply_budget_s)
-            raise LinkLost(f"{self.name}: no reply from the counter board")
-        world = self._world
+        await self._link("counter")
+        world, arm = self._world, self._config.arm
         reg_pan, reg_tilt = world.pulse_board.position_counts()
         cnt_pan, cnt_tilt = world.counter_board.read_counts()
-        pan = reg_pan + round(pan_rad * self._pan_cpr) - cnt_pan
-        tilt = reg_tilt + round(tilt_rad * self._tilt_cpr) - cnt_tilt
+        pan = reg_pan + limits.joint_counts(pan_rad, arm.pan) - cnt_pan
+        tilt = reg_tilt + limits.joint_counts(tilt_rad, arm.tilt) - cnt_tilt
         self._host.send(now, lambda: world.pulse_board.move_to_counts(pan, tilt))
 
 
@@ -233,12 +232,14 @@ class SimPrismatic(_SimDevice, PrismaticAxis):
         return self._config.arm.prismatic.transducer_fitted
 
     async def set_target(self, position_m: float) -> None:
+        target = limits.carriage_target_m(position_m, self._config.arm.prismatic)
         board = self._world.pulse_board
-        await self._send(lambda: board.set_valve_setpoint(position_m))
+        await self._send(lambda: board.set_valve_setpoint(target))
 
     async def set_valve(self, volts: float) -> None:
+        command = limits.valve_volts(volts, self._config.arm.prismatic.pi)
         board = self._world.pulse_board
-        await self._send(lambda: board.set_valve_volts(volts))
+        await self._send(lambda: board.set_valve_volts(command))
 
     async def hold(self) -> None:
         await self._send(self._world.pulse_board.valve_hold)

@@ -119,12 +119,7 @@ class BoardFirmware:
     def tick(self) -> bytes:
         """Time has passed (the world is advanced to now): watchdog and streams."""
         now = self.world.now_s
-        if (
-            self.state is BoardState.ARMED
-            and self.last_frame_s is not None
-            and now >= self.last_frame_s + self.watchdog_ms / 1000.0
-        ):
-            self._trip()
+        self._check_watchdog(now)
         out = bytearray()
         if self.stream_period_us:
             period = self.stream_period_us / 1e6
@@ -136,6 +131,14 @@ class BoardFirmware:
                     self._next_sample_s = now + period
         return bytes(out)
 
+    def _check_watchdog(self, now: float) -> None:
+        if (
+            self.state is BoardState.ARMED
+            and self.last_frame_s is not None
+            and now >= self.last_frame_s + self.watchdog_ms / 1000.0
+        ):
+            self._trip()
+
     def _trip(self) -> None:
         self.state = BoardState.TRIPPED
         self.stream_period_us = 0
@@ -143,7 +146,8 @@ class BoardFirmware:
         self.go_safe()
 
     def go_safe(self) -> None:
-        """The watchdog's plant action."""
+        """The watchdog's action: safe outputs, and no motion state kept that a later command
+        (an ENABLE after the re-arm) could resume."""
 
     def _on_packet(self, packet: wire.Packet) -> bytes:
         message = packet.message
@@ -151,6 +155,8 @@ class BoardFirmware:
             return self._error(packet, wire.ErrorCode.UNKNOWN_TYPE)
         self.frames_ok += 1
         self.requests[message.NAME] += 1
+        # The watchdog expired before this frame even if no tick has looked since.
+        self._check_watchdog(self.world.now_s)
         self.last_frame_s = self.world.now_s
         self.feed()
         if isinstance(message, wire.Hello):
@@ -281,6 +287,8 @@ class PulseBoardFirmware(BoardFirmware):
         board.vacuum_safe_on = self.vacuum_safe_on
 
     def go_safe(self) -> None:
+        # Stopped means stopped: the rates are gone, not only the pulses (docs/protocol.md 5).
+        self.rates = (0, 0)
         # The plant's own watchdog normally acted already, at the same substep.
         if self.world.pulse_board.watchdog_deadline_s() is not None:
             self.world.pulse_board.trip_watchdog()

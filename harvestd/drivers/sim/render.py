@@ -362,7 +362,7 @@ class Renderer:
         for segment in _branch_segments(rng, lo, hi, self._cfg):
             self._draw_capsule(layer, *segment)
         for leaf in _leaves(rng, scene, lo, hi, self._cfg):
-            self._draw_leaf(layer, leaf, rng)
+            self._draw_leaf(layer, leaf)
         layer.holes = _edge_band(layer.depth, self._cfg.edge_hole_px)
         return layer
 
@@ -449,7 +449,7 @@ class Renderer:
         zbuf[wins] = z[wins]
         layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
 
-    def _draw_leaf(self, layer: _Layer, leaf: _Leaf, rng: np.random.Generator) -> None:
+    def _draw_leaf(self, layer: _Layer, leaf: _Leaf) -> None:
         k = self.intrinsics
         c = self._to_cam.apply(leaf.centre_m)
         if c[2] < 0.1:
@@ -480,7 +480,6 @@ class Renderer:
         rgb = np.clip(leaf.colour * shade[..., None], 0, 255).astype(np.uint8)
         zbuf[wins] = z[wins]
         layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
-        del rng
 
 
 @dataclass(frozen=True, slots=True)

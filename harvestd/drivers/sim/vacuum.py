@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harvestd.config.sim import VacuumSimConfig
-from harvestd.control.kinematics import Links
+from harvestd.control.kinematics import Joints, Links, forward
 from harvestd.drivers.sim.scene import Apple, AppleState
 
 XYZ = tuple[float, float, float]
@@ -65,6 +65,12 @@ class VacuumEvent:
     t_s: float
     kind: str
     apple_id: int
+
+
+def tube_axis(pan_rad: float, tilt_rad: float) -> XYZ:
+    """Unit vector along the tube, out of the mouth, base frame (d/d3 of eq. 1)."""
+    cp = math.cos(pan_rad)
+    return (math.cos(tilt_rad) * cp, math.sin(pan_rad), -math.sin(tilt_rad) * cp)
 
 
 def approach_error(mouth: XYZ, axis: XYZ, centre: XYZ, radius_m: float) -> float:
@@ -129,7 +135,6 @@ class VacuumPlant:
         slip_rate = cfg.slip_rate_per_s + self.extra_slip_per_s
         p = self.pressure_kpa
         out: list[float] = []
-        cos, sin = math.cos, math.sin
         for i in range(n):
             t = times[i]
             running = self.on and not self.failed
@@ -161,9 +166,9 @@ class VacuumPlant:
                     self._drop(t, seal, "harvested" if home else "dropped", mouth)
                 out.append(p)
                 continue
-            pan, tilt = pans[i], tilts[i]
-            cp = cos(pan)
-            axis = (cos(tilt) * cp, sin(pan), -sin(tilt) * cp)
+            axis = tube_axis(pans[i], tilts[i])
+            # eq. 1 as the pan-tilt centre + d3 x axis: forward() would cost a microsecond
+            # of dataclasses per substep here.
             mouth = (d3 * axis[0] + carriage[i], d3 * axis[1] + d2, d3 * axis[2] + d1)
             if seal is None:
                 self._try_seal(t, mouth, axis, candidates, position_of)
@@ -175,13 +180,8 @@ class VacuumPlant:
 
     def _mouth_at(self, pan: float, tilt: float, carriage_m: float) -> XYZ:
         """The tube mouth for these joints (eq. 1), metres."""
-        links = self.links
-        cp = math.cos(pan)
-        return (
-            links.d3_m * math.cos(tilt) * cp + carriage_m,
-            links.d3_m * math.sin(pan) + links.d2_m,
-            -links.d3_m * math.sin(tilt) * cp + links.d1_m,
-        )
+        mouth = forward(self.links, Joints(pan, tilt, carriage_m))
+        return mouth.x_m, mouth.y_m, mouth.z_m
 
     def _try_seal(
         self,

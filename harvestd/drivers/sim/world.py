@@ -45,7 +45,7 @@ from harvestd.drivers.sim.carriage import SETPOINT, VOLTS, Carriage
 from harvestd.drivers.sim.faults import FaultSet
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
 from harvestd.drivers.sim.servo import VELOCITY, ServoAxis
-from harvestd.drivers.sim.vacuum import XYZ, VacuumPlant
+from harvestd.drivers.sim.vacuum import XYZ, VacuumPlant, tube_axis
 
 _NAN = math.nan
 _EPS = 1e-9
@@ -339,10 +339,6 @@ class World:
         p = self.tube_mouth_m()
         return p.x_m, p.y_m, p.z_m
 
-    def _tube_axis(self) -> XYZ:
-        pan, tilt = self.pan.joint_rad, self.tilt.joint_rad
-        return (math.cos(tilt) * math.cos(pan), math.sin(pan), -math.sin(tilt) * math.cos(pan))
-
     @property
     def scene(self) -> Scene:
         """The tree section, every apple's ``centre_m`` brought to the present."""
@@ -354,7 +350,7 @@ class World:
         seal = self.vacuum.seal
         now = self.now_s
         mouth = self._mouth()
-        axis = self._tube_axis()
+        axis = tube_axis(self.pan.joint_rad, self.tilt.joint_rad)
         for apple in self._scene.apples:
             if seal is not None and seal.apple is apple:
                 r = apple.radius_m  # seated in the mouth, centre one radius ahead of it
