@@ -53,6 +53,7 @@ SOCKET_MODE = 0o660
 _CLIENT_LINE_LIMIT = 16 * 1024 * 1024  # replies may carry records
 _MAX_IN_FLIGHT = 8  # concurrent requests per connection
 _FLUSH_TIMEOUT_S = 1.0
+_SUN_PATH_MAX = 107  # bytes of a socket path: Linux's sockaddr_un.sun_path (108) less its NUL
 
 
 class ErrorCode(StrEnum):
@@ -315,7 +316,8 @@ class Handler(Protocol):
 
 
 class ControlSocketError(HarvestdError):
-    """The control socket cannot be created (path taken, another daemon listening)."""
+    """The control socket cannot be created (path taken or too long, another daemon listening,
+    a directory that cannot be made, ...)."""
 
 
 class _Client:
@@ -361,9 +363,7 @@ class _Client:
                 await asyncio.wait(set(self.requests))
         finally:
             try:
-                for task in self.requests:
-                    task.cancel()
-                await asyncio.gather(*self.requests, return_exceptions=True)
+                await stop_tasks(*self.requests)
                 self.outbox.put_nowait(None)  # flush what is queued, then stop
                 await asyncio.wait({flusher}, timeout=_FLUSH_TIMEOUT_S)
             finally:
@@ -444,22 +444,49 @@ class _Client:
                 return
 
 
-async def clear_stale_socket(path: Path) -> None:
-    """Remove a socket at ``path`` that nobody listens on (left by a dead process). Raise
-    ``ControlSocketError`` if the path is not a socket or another process listens on it. A
-    daemon calls this before it brings up the hardware; ``ControlServer.start`` calls it too."""
+def _cannot_listen(path: Path, exc: OSError) -> ControlSocketError:
+    return ControlSocketError(f"{path}: cannot listen: {exc}")
+
+
+async def prepare_socket_path(path: Path) -> None:
+    """Make ``path`` ready for a control socket, or raise ``ControlSocketError`` saying why it
+    cannot be one: a path too long for ``AF_UNIX``, a directory that cannot be created, a file
+    that is not a socket, another process listening (a socket nobody listens on, left by a dead
+    process, is removed). A daemon calls this before it brings up the hardware;
+    ``ControlServer.start`` calls it too."""
+    size = len(os.fsencode(path))
+    if size > _SUN_PATH_MAX:
+        raise ControlSocketError(
+            f"{path}: cannot listen: path of {size} bytes, AF_UNIX takes at most {_SUN_PATH_MAX}"
+        )
+    await _clear_stale_socket(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _cannot_listen(path, exc) from exc
+
+
+async def _clear_stale_socket(path: Path) -> None:
+    """Remove a socket at ``path`` that nobody listens on; refuse a path that is not a socket
+    or that another process listens on."""
     try:
         mode = os.lstat(path).st_mode
     except FileNotFoundError:
         return
+    except OSError as exc:  # e.g. a parent that is a file
+        raise _cannot_listen(path, exc) from exc
     if not stat.S_ISSOCK(mode):
         raise ControlSocketError(f"{path} exists and is not a socket; not touching it")
     try:
         _, writer = await asyncio.wait_for(asyncio.open_unix_connection(path), 1.0)
     except (ConnectionRefusedError, FileNotFoundError):
         log.info("removing stale control socket", path=str(path))
-        with contextlib.suppress(FileNotFoundError):
+        try:
             os.unlink(path)
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            raise _cannot_listen(path, exc) from exc
         return
     except (OSError, TimeoutError) as exc:
         raise ControlSocketError(f"{path}: cannot tell if it is in use: {exc}") from None
@@ -472,8 +499,9 @@ async def clear_stale_socket(path: Path) -> None:
 class ControlServer:
     """Serves ``handler`` on a Unix socket at ``path`` (mode 0660).
 
-    ``start()`` removes a stale socket left by a dead process, and refuses a path that is not a
-    socket or that another process still listens on. ``publish(event)`` sends an event to every
+    ``start()`` removes a stale socket left by a dead process, and raises
+    ``ControlSocketError`` for a path that is not a socket, that another process still listens
+    on, or that it cannot listen on for any other reason. ``publish(event)`` sends an event to every
     watching connection and to those running a motion request. ``close()`` stops accepting,
     cancels every connection's task and removes the socket.
     """
@@ -503,9 +531,13 @@ class ControlServer:
         return len(self._clients)
 
     async def start(self) -> None:
-        await clear_stale_socket(self.path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        """Listen at ``path``; ``ControlSocketError`` if it cannot (see ``prepare_socket_path``,
+        and any error of the socket calls)."""
+        await prepare_socket_path(self.path)
+        try:
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        except OSError as exc:
+            raise _cannot_listen(self.path, exc) from exc
         try:
             # bind() creates the file with the umask's mode: make it 0660 from the start, so no
             # other user can connect in the moment before the chmod below.
@@ -518,9 +550,11 @@ class ControlServer:
             self._inode = os.stat(self.path).st_ino
             limit = max(65536, 2 * self.max_request_bytes)
             self._server = await asyncio.start_unix_server(self._accept, sock=sock, limit=limit)
-        except BaseException:
+        except BaseException as exc:
             sock.close()
             self._unlink_ours()
+            if isinstance(exc, OSError):
+                raise _cannot_listen(self.path, exc) from exc
             raise
         log.info("control socket listening", path=str(self.path))
 

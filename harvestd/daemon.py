@@ -2,8 +2,10 @@
 
 Lifecycle (``Daemon.run``), always on the wall clock, the simulated robot included:
 
-1. the control socket's path is checked (another daemon listening there is an error; a stale
-   socket is removed), the perception worker is started and warmed up, the pick log is opened;
+1. the control socket's path is checked before anything is opened (a path too long for
+   ``AF_UNIX``, a directory that cannot be made, another daemon listening there: an error; a
+   stale socket is removed), the perception worker is started and warmed up, the pick log is
+   opened;
 2. the drivers come up as one transaction (``open_robot`` closes what it opened if a device
    fails), the session's supervisor starts, the arm is homed, the feedback heartbeat starts, the
    control socket listens, and ``READY=1`` goes to systemd; ``STATUS=`` follows the state;
@@ -56,7 +58,7 @@ from harvestd.api import (
     StatusRequest,
     StopRequest,
     WatchRequest,
-    clear_stale_socket,
+    prepare_socket_path,
 )
 from harvestd.config import HarvestdConfig
 from harvestd.config.daemon import db_path as default_db_path
@@ -64,7 +66,7 @@ from harvestd.config.daemon import socket_path as default_socket_path
 from harvestd.control.kinematics import Joints, Point
 from harvestd.drivers import Frame, Intrinsics, Robot, open_robot
 from harvestd.errors import DriverError, HarvestdError, ResetRefused, UnreachableError
-from harvestd.fsm import ACTIVE_STATES, Event, Fault, Locator, PickSession, Stopped
+from harvestd.fsm import ACTIVE_STATES, Event, Fault, Locator, PickLogWriter, PickSession, Stopped
 from harvestd.logs import get_logger
 from harvestd.motion import Feedback, MotionFault
 from harvestd.notify import Notifier, Watchdog
@@ -144,7 +146,7 @@ class Service:
         config: HarvestdConfig,
         robot: Robot,
         locate: Locator,
-        picklog: ThreadedPickLog,
+        picklog: PickLogWriter,
         *,
         notifier: Notifier,
         config_source: str,
@@ -350,7 +352,11 @@ class Service:
                     await self.session.pick_at(target.point, target=target, shared_s=share)
                 )
             except UnreachableError as exc:
+                # Refused before anything moved: its record is the session's last one.
                 log.info("target unreachable", reason=str(exc))
+                last = self.session.records[-1] if self.session.records else None
+                if last is not None and (last.outcome, last.fault) == ("unreachable", str(exc)):
+                    records.append(last)
         if self._halt is not None:  # halted between two picks, with nothing moving
             kind, reason = self._halt
             code = ErrorCode.FAULT if kind == "estop" else ErrorCode.STOPPED
@@ -392,6 +398,7 @@ class Service:
             self._halt = ("stop", reason)
             self.session.request_stop(reason)
             if not await self._await_motion(self.config.daemon.stop_timeout_s):
+                await self._safe_beside_motion("stop")
                 raise ApiError(ErrorCode.INTERNAL, "the motion did not stop in time")
         return {"state": self.session.state, "was_moving": moving}
 
@@ -399,17 +406,37 @@ class Service:
         moving = self._motion is not None
         self._halt = ("estop", reason)
         self.session.request_estop(reason)
-        stopped = await self._await_motion(self.config.daemon.stop_timeout_s)
-        if not stopped:
-            log.error("e-stop: the motion did not end in time; making safe beside it")
-            await make_safe(self.robot, self.config)
+        if not await self._await_motion(self.config.daemon.stop_timeout_s):
+            await self._safe_beside_motion("estop")
         elif self.session.state != "faulted":
             await self.session.estop(reason)  # nothing was moving: make safe and fault
+        else:
+            # Faulted already (by this e-stop's motion, or before it): command the safe state
+            # again, so that one which did not complete is retried.
+            await self._command_safe()
         return {
             "state": self.session.state,
             "fault": self.session.fault_reason,
             "was_moving": moving,
         }
+
+    async def _command_safe(self) -> bool:
+        """``make_safe``, its failures logged; True if every step of it succeeded."""
+        failures = await make_safe(self.robot, self.config)
+        if failures:
+            log.error("safe state incomplete", failures=failures)
+        return not failures
+
+    async def _safe_beside_motion(self, request: str) -> None:
+        """The running motion did not end within ``daemon.stop_timeout_s`` of a stop or an
+        e-stop: make the robot safe beside it (the motion may still be commanding it)."""
+        log.error(
+            "the motion did not end in time; making safe beside it",
+            request=request,
+            motion=self._motion_name,
+            timeout_s=self.config.daemon.stop_timeout_s,
+        )
+        await self._command_safe()
 
     def status(self) -> dict[str, Any]:
         s = self.session
@@ -442,7 +469,8 @@ class Service:
             "last_record": pick_to_dict(last, include_trace=False) if last is not None else None,
             "joints": joints,
             "feedback": {
-                "ok": hb is not None and hb.error is None,
+                # A heartbeat that crashed or stopped keeps its last joints: not ok.
+                "ok": hb is not None and hb.running and hb.alive(),
                 "error": hb.error if hb is not None else None,
                 "readings": hb.beats if hb is not None else 0,
             },
@@ -493,11 +521,8 @@ class Service:
                 await asyncio.wait({motion}, timeout=_DRAIN_S)
 
     async def _make_safe(self) -> None:
-        failures = await make_safe(self.robot, self.config)
-        self._safe = not failures
-        if failures:
-            log.error("safe state incomplete", failures=failures)
-        else:
+        self._safe = await self._command_safe()
+        if self._safe:
             vacuum = self.config.pick.vacuum.safe_state
             log.info("safe state", servos="stopped", carriage="holding", vacuum=vacuum)
 
@@ -612,11 +637,12 @@ class Daemon:
             db=str(self.db_path),
         )
         async with AsyncExitStack() as stack:
-            await clear_stale_socket(self.socket_path)
+            await prepare_socket_path(self.socket_path)
             locate = await stack.enter_async_context(PerceptionRunner(config))
             await _warm_up(locate)
-            picklog = ThreadedPickLog(self.db_path, synchronous=config.daemon.db_synchronous)
-            stack.push_async_callback(picklog.aclose)
+            picklog = await stack.enter_async_context(
+                ThreadedPickLog(self.db_path, synchronous=config.daemon.db_synchronous)
+            )
             robot = await stack.enter_async_context(open_robot(config))
             service = self.service = Service(
                 config,

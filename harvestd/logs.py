@@ -4,18 +4,14 @@ Not on a TTY (under systemd): one JSON object per line on stderr, prefixed with 
 priority ``<N>`` so journald records each line at its level (``SyslogLevelPrefix=`` is on by
 default). On a TTY: structlog's console renderer. Library records (``transitions``, ``serial``,
 ``asyncio``) go through the same ``ProcessorFormatter`` and come out in the same form.
-
-``pick_context`` binds ``pick_id`` (and ``state``) to every line logged in the current context,
-tasks created inside it included (contextvars are copied into new tasks).
 """
 
 from __future__ import annotations
 
 import logging
 import sys
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
-from typing import IO, Any
+from collections.abc import Mapping
+from typing import IO
 
 import structlog
 from structlog.typing import Processor
@@ -115,26 +111,3 @@ def get_logger(name: str) -> structlog.stdlib.BoundLogger:
     """A structlog logger named ``name`` (``harvestd.<module>``)."""
     logger: structlog.stdlib.BoundLogger = structlog.stdlib.get_logger(name)
     return logger
-
-
-@contextmanager
-def pick_context(pick_id: str, state: str | None = None) -> Iterator[None]:
-    """Bind ``pick_id`` (and ``state`` if given) to every line logged inside the block; on exit
-    both are put back as they were (``bind_state`` inside the block included)."""
-    before = structlog.contextvars.get_contextvars()
-    bound: dict[str, Any] = {"pick_id": pick_id}
-    if state is not None:
-        bound["state"] = state
-    structlog.contextvars.bind_contextvars(**bound)
-    try:
-        yield
-    finally:
-        structlog.contextvars.unbind_contextvars("pick_id", "state")
-        restore = {key: before[key] for key in ("pick_id", "state") if key in before}
-        if restore:
-            structlog.contextvars.bind_contextvars(**restore)
-
-
-def bind_state(state: str) -> None:
-    """Set ``state`` on every later line of the current context (a pick's state change)."""
-    structlog.contextvars.bind_contextvars(state=state)

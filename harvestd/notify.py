@@ -99,23 +99,6 @@ def watchdog_interval_s(
     return usec * 1e-6 * fraction if usec > 0 else None
 
 
-class Heartbeat:
-    """Progress of a loop: the loop calls ``beat()`` each time round; ``advanced()`` says whether
-    it beat since the last ``advanced()`` call (the watchdog's progress predicate)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self._seen = 0
-
-    def beat(self) -> None:
-        self.count += 1
-
-    def advanced(self) -> bool:
-        moved = self.count != self._seen
-        self._seen = self.count
-        return moved
-
-
 class Watchdog(OwnedLoop):
     """Sends ``WATCHDOG=1`` every ``interval_s`` while ``progress()`` is true.
 

@@ -30,7 +30,7 @@ from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal, cast
+from typing import Any, Literal, Self, cast
 
 from harvestd.errors import HarvestdError
 from harvestd.logs import get_logger
@@ -369,11 +369,15 @@ def _snapshot(record: PickRecord) -> PickRecord:
 class ThreadedPickLog:
     """``PickLog``'s writes on one dedicated thread, for the daemon's event loop.
 
-    ``write_pick`` and ``write_session`` copy the record, queue the write and return at once (a
-    few microseconds), so neither SQLite nor an fsync ever holds the loop. Writes run in order;
-    a failed one is logged and counted in ``failures``. ``drain()`` awaits every queued write;
-    ``aclose()`` finishes them and closes the file. A row is committed once its write has run:
-    a ``kill -9`` loses only writes still queued (queued for microseconds), never a committed row.
+    ``ThreadedPickLog(path)`` starts opening the file on that thread and returns at once;
+    ``await open()`` (or ``async with``) waits until it is open, with the loop running meanwhile
+    (SQLite may wait up to its 5 s busy timeout for another process's lock), and raises the
+    open's error (``PickLogError``). ``write_pick`` and ``write_session`` copy the record, queue
+    the write and return at once (a few microseconds), so neither SQLite nor an fsync ever holds
+    the loop. Writes run in order, after the open; a failed one is logged and counted in
+    ``failures``. ``drain()`` awaits every queued write; ``aclose()`` finishes them and closes
+    the file. A row is committed once its write has run: a ``kill -9`` loses only writes still
+    queued (queued for microseconds), never a committed row.
     """
 
     def __init__(self, path: str | Path, *, synchronous: Synchronous = "full") -> None:
@@ -383,17 +387,25 @@ class ThreadedPickLog:
         self._pending: set[Future[None]] = set()
         self._pending_lock = threading.Lock()  # the set is touched on both threads
         self._closed = False
-        try:
-            # Opened on the writer thread: sqlite3 connections belong to the thread that made them.
-            self._log = self._executor.submit(PickLog, self.path, synchronous=synchronous).result()
-        except BaseException:
-            self._executor.shutdown(wait=True)
-            raise
+        # Opened on the writer thread: sqlite3 connections belong to the thread that made them.
+        self._opened = self._executor.submit(PickLog, self.path, synchronous=synchronous)
 
-    def _submit(self, what: str, fn: Callable[[Any], None], arg: Any) -> None:
+    async def open(self) -> Self:
+        """Wait until the file is open; on an error (``PickLogError``), close and raise it."""
+        try:
+            await asyncio.wrap_future(self._opened)
+        except BaseException:
+            await self.aclose()
+            raise
+        return self
+
+    def _run(self, method: Callable[[PickLog, Any], None], arg: Any) -> None:
+        method(self._opened.result(), arg)  # the open's error, if it failed
+
+    def _submit(self, what: str, method: Callable[[PickLog, Any], None], arg: Any) -> None:
         if self._closed:
             raise PickLogError(f"{self.path}: pick log is closed; {what} not written")
-        future = self._executor.submit(fn, arg)
+        future = self._executor.submit(self._run, method, arg)
         with self._pending_lock:
             self._pending.add(future)
         future.add_done_callback(partial(self._done, what))
@@ -407,10 +419,10 @@ class ThreadedPickLog:
             log.error("pick log write failed", what=what, path=str(self.path), error=str(exc))
 
     def write_pick(self, record: PickRecord) -> None:
-        self._submit(f"pick {record.pick_id}", self._log.write_pick, _snapshot(record))
+        self._submit(f"pick {record.pick_id}", PickLog.write_pick, _snapshot(record))
 
     def write_session(self, session: SessionRecord) -> None:
-        self._submit(f"session {session.session_id}", self._log.write_session, replace(session))
+        self._submit(f"session {session.session_id}", PickLog.write_session, replace(session))
 
     async def drain(self) -> None:
         """Wait until every write queued so far has run (committed, or failed and logged)."""
@@ -419,18 +431,23 @@ class ThreadedPickLog:
         if pending:
             await asyncio.wait(pending)
 
+    def _close_log(self) -> None:
+        # On the writer thread, where the open has run before any later job.
+        if not self._opened.cancelled() and self._opened.exception() is None:
+            self._opened.result().close()
+
     async def aclose(self) -> None:
         """Finish the queued writes, close the file, stop the thread. Idempotent."""
         if self._closed:
             return
         self._closed = True
-        await asyncio.wrap_future(self._executor.submit(self._log.close))
+        await asyncio.wrap_future(self._executor.submit(self._close_log))
         self._executor.shutdown(wait=True)  # the thread is idle now: returns at once
 
-    def close(self) -> None:
-        """Blocking ``aclose`` for code outside an event loop."""
-        if self._closed:
-            return
-        self._closed = True
-        self._executor.submit(self._log.close).result()
-        self._executor.shutdown(wait=True)
+    async def __aenter__(self) -> Self:
+        return await self.open()
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.aclose()

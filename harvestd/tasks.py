@@ -2,8 +2,8 @@
 
 Every loop that runs beside the work (the supervisor, the feedback heartbeat, the systemd
 watchdog, a serial link's heartbeat, the simulator's keep-alive) is an ``OwnedLoop`` or runs
-under ``owned``, so none outlives what started it, and a loop that crashed is logged when it
-is stopped rather than lost with its task.
+under ``owned``, so none outlives what started it. A loop started by either that crashes is
+logged the moment it ends; any other task that had failed is logged when it is stopped.
 """
 
 from __future__ import annotations
@@ -19,29 +19,46 @@ from harvestd.logs import get_logger
 log = get_logger("harvestd.tasks")
 
 
-async def stop_tasks(*tasks: asyncio.Task[Any]) -> None:
+def _log_failure(task: asyncio.Task[Any]) -> None:
+    exc = task.exception()
+    error = f"{type(exc).__name__}: {exc}"
+    log.error("background task had failed", task=task.get_name(), error=error, exc_info=exc)
+
+
+def _report_crash(task: asyncio.Task[Any]) -> None:
+    # A done callback: the loop's owner may not look at it until it is stopped, much later.
+    if not task.cancelled() and task.exception() is not None:
+        _log_failure(task)
+
+
+def _start(work: Coroutine[Any, Any, None], name: str) -> asyncio.Task[None]:
+    """``work`` as the task ``name``, whose crash is logged as it happens."""
+    task = asyncio.create_task(work, name=name)
+    task.add_done_callback(_report_crash)
+    return task
+
+
+async def stop_tasks(*tasks: asyncio.Task[Any], report: bool = True) -> None:
     """Cancel ``tasks`` and wait until each has ended. Their own cancellation ends here; a
-    cancellation of the caller still propagates. A task that had failed is logged."""
+    cancellation of the caller still propagates. A task that had failed is logged, unless
+    ``report`` is false (its crash was logged when it happened)."""
     for task in tasks:
         task.cancel()
-    results = await asyncio.gather(*tasks, return_exceptions=True)
-    for task, result in zip(tasks, results, strict=True):
-        if isinstance(result, Exception):
-            log.error(
-                "background task had failed",
-                task=task.get_name(),
-                error=f"{type(result).__name__}: {result}",
-            )
+    await asyncio.gather(*tasks, return_exceptions=True)
+    if report:
+        for task in tasks:
+            if not task.cancelled() and task.exception() is not None:
+                _log_failure(task)
 
 
 @contextlib.asynccontextmanager
 async def owned(work: Coroutine[Any, Any, None], name: str) -> AsyncIterator[asyncio.Task[None]]:
     """Run ``work`` as the task ``name`` for the body of the ``async with``, then stop it."""
-    task = asyncio.create_task(work, name=name)
+    task = _start(work, name)
     try:
         yield task
     finally:
-        await stop_tasks(task)
+        await stop_tasks(task, report=False)
 
 
 class OwnedLoop:
@@ -59,7 +76,7 @@ class OwnedLoop:
         return self._task is not None and not self._task.done()
 
     async def __aenter__(self) -> Self:
-        self._task = asyncio.create_task(self.run(), name=self.task_name)
+        self._task = _start(self.run(), self.task_name)
         return self
 
     async def __aexit__(
@@ -67,4 +84,4 @@ class OwnedLoop:
     ) -> None:
         task, self._task = self._task, None
         if task is not None:
-            await stop_tasks(task)
+            await stop_tasks(task, report=False)

@@ -52,6 +52,10 @@ def _fail(message: str) -> int:
     return EXIT_USAGE
 
 
+def _unwritable(path: str, exc: OSError) -> int:
+    return _fail(f"{path}: cannot write the figure: {exc.strerror or exc}")
+
+
 def _report(args: argparse.Namespace) -> int:
     if not args.bin_mm > 0.0:
         return _fail(f"--bin-mm must be positive, got {args.bin_mm}")
@@ -71,7 +75,10 @@ def _report(args: argparse.Namespace) -> int:
         plots = _plots()
         if plots is None:
             return _fail("--plot needs matplotlib: pip install 'harvestd[plot]'")
-        plots.plot_report(records, report, args.plot)
+        try:
+            plots.plot_report(records, report, args.plot)
+        except OSError as exc:
+            return _unwritable(args.plot, exc)
     if args.json:
         print_json({"db": str(path), **to_json(report)})
     else:
@@ -90,7 +97,10 @@ def _trace(log: PickLog, args: argparse.Namespace) -> int:
     if plots is None:
         return _fail("--trace needs matplotlib: pip install 'harvestd[plot]'")
     out = args.plot or f"{args.trace}.png"
-    plots.plot_trace(record, out)
+    try:
+        plots.plot_trace(record, out)
+    except OSError as exc:
+        return _unwritable(out, exc)
     if args.json:
         print_json({"figure": out, "record": pick_to_dict(record, include_trace=False)})
     else:

@@ -404,6 +404,26 @@ async def test_a_live_socket_or_a_plain_file_is_not_taken_over(
     assert plain.read_text() == "keep me"
 
 
+@pytest.mark.parametrize(
+    ("where", "why"),
+    [
+        ("x" * 120 + ".sock", "AF_UNIX takes at most 107"),
+        ("notes.txt/control.sock", "Not a directory"),  # a parent that is a file
+        ("notes.txt/run/control.sock", "Not a directory"),  # a directory it cannot create
+    ],
+)
+async def test_a_path_it_cannot_listen_on_is_a_control_socket_error(
+    tmp_path: Path, where: str, why: str
+) -> None:
+    (tmp_path / "notes.txt").write_text("keep me")
+    path = tmp_path / where
+    with pytest.raises(ControlSocketError, match=f"cannot listen: .*{why}") as refused:
+        await ControlServer(path, ArmDesk()).start()
+    assert str(refused.value).startswith(f"{path}: ")
+    assert os.listdir(tmp_path) == ["notes.txt"]
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
 async def test_close_cancels_every_connection_and_removes_the_socket(tmp_path: Path) -> None:
     desk = ArmDesk()
     server = ControlServer(tmp_path / "control.sock", desk)

@@ -9,13 +9,12 @@ import json
 import os
 import signal
 import socket
-import sqlite3
 import stat
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
-from contextlib import closing, contextmanager
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
@@ -63,6 +62,17 @@ def logged(db: Path, pick_id: str, timeout_s: float = 30.0) -> PickRecord:
         time.sleep(0.01)
 
 
+def wait_committed(db: Path, attempts: int, timeout_s: float = 30.0) -> None:
+    """Until the session row of ``db`` counts ``attempts`` (read by another connection)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with PickLog(db, readonly=True) as picklog:
+            if [s.picks_attempted for s in picklog.sessions()] == [attempts]:
+                return
+        time.sleep(0.01)
+    pytest.fail(f"{db}: {attempts} attempt(s) not committed within {timeout_s} s")
+
+
 def log_records(path: Path) -> list[dict[str, Any]]:
     """The daemon's JSON log lines (each after its ``<N>`` journald priority prefix)."""
     out = []
@@ -78,9 +88,15 @@ def log_records(path: Path) -> list[dict[str, Any]]:
 class DaemonProcess:
     """One ``harvestd run`` child, with its config, socket, pick log and stderr log in ``home``."""
 
-    def __init__(self, home: Path, config: str, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        home: Path,
+        config: str,
+        env: dict[str, str] | None = None,
+        socket: Path | None = None,
+    ) -> None:
         self.home = home
-        self.socket = home / "h.sock"
+        self.socket = socket or home / "h.sock"
         self.db = home / "h.db"
         self.log_path = home / "daemon.log"
         self.config = home / "harvestd.yaml"
@@ -541,6 +557,5 @@ def test_the_log_is_one_json_object_per_line(daemon: DaemonProcess) -> None:
 
 def test_the_session_row_follows_the_attempts(daemon: DaemonProcess) -> None:
     attempts = status(daemon)["counts"]["attempts"]
-    with closing(sqlite3.connect(f"{daemon.db.resolve().as_uri()}?mode=ro", uri=True)) as db:
-        rows = db.execute("SELECT picks_attempted FROM sessions").fetchall()
-    assert rows == [(attempts,)]
+    assert attempts > 0  # the tests before picked
+    wait_committed(daemon.db, attempts)  # the log writes on a thread of its own

@@ -25,6 +25,7 @@ from .test_daemon import (
     cli,
     cli_json,
     state_is,
+    wait_committed,
 )
 
 # Fixed 2 s trajectories: an approach long enough to be interrupted in its middle.
@@ -190,17 +191,6 @@ def test_watchdog_pings_only_while_the_feedback_flows(
         assert event in events
 
 
-def wait_committed(db: Path, attempts: int, timeout_s: float = 30.0) -> None:
-    """Until the session row of ``db`` counts ``attempts`` (read by another connection)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with PickLog(db, readonly=True) as picklog:
-            if [s.picks_attempted for s in picklog.sessions()] == [attempts]:
-                return
-        time.sleep(0.01)
-    pytest.fail(f"{db}: {attempts} attempt(s) not committed within {timeout_s} s")
-
-
 def _stat(pid: int) -> tuple[str, int] | None:
     """(state, parent pid) of a process, or None once it is gone."""
     try:
@@ -294,6 +284,21 @@ def test_start_up_failures_exit_2_for_the_socket_path_and_4_for_the_robot(tmp_pa
         d.close()
     assert (taken / "h.sock").read_text() == "not a socket"
     assert any(r["event"] == "cannot start" and "not a socket" in r["error"] for r in d.log())
+
+    # A socket path too long for AF_UNIX: refused before anything is opened, in one line.
+    long = tmp_path / "long"
+    long.mkdir()
+    d = DaemonProcess(long, CONFIG, socket=long / ("x" * 120 + ".sock"))
+    try:
+        assert d.wait_exit() == 2
+    finally:
+        d.close()
+    assert "Traceback" not in d.log_path.read_text()
+    (refused,) = [r for r in d.log() if r["level"] == "error"]
+    assert refused["event"] == "cannot start"
+    assert refused["error"].startswith(f"{d.socket}: cannot listen: path of ")
+    assert [r["event"] for r in d.log()] == ["starting", "cannot start"]
+    assert sorted(p.name for p in long.iterdir()) == ["daemon.log", "harvestd.yaml"]  # no db
 
     # The counter board never answers: the bring-up fails, nothing listens, exit 4.
     dead = tmp_path / "dead"

@@ -1,9 +1,8 @@
 """Logging: JSON lines with a journald priority prefix off a TTY, the console on one, library
-records routed through the same formatter, and the pick context on every line."""
+records routed through the same formatter."""
 
 from __future__ import annotations
 
-import asyncio
 import io
 import json
 import logging
@@ -11,7 +10,7 @@ import logging
 import pytest
 import structlog
 
-from harvestd.logs import bind_state, configure_logging, get_logger, pick_context, priority
+from harvestd.logs import configure_logging, get_logger, priority
 
 pytestmark = pytest.mark.usefixtures("clean_logging")
 
@@ -77,33 +76,6 @@ def test_exceptions_are_rendered_into_the_json_line() -> None:
     ((prio, event),) = lines(stream)
     assert prio == 3
     assert "ZeroDivisionError: tilt gain" in str(event["exception"])
-
-
-def test_pick_id_and_state_are_bound_to_every_line_of_a_pick() -> None:
-    stream = io.StringIO()
-    configure_logging(stream=stream, cache_logger_on_first_use=False)
-    log = get_logger("harvestd.fsm")
-
-    async def pick() -> None:
-        with pick_context("p42", state="approaching"):
-            log.info("tracking")
-            bind_state("detaching")
-            # tasks started inside the pick inherit its context
-            await asyncio.create_task(_in_task(), name="test-detach")
-            logging.getLogger("serial").warning("slow reply")
-        log.info("idle again")
-
-    async def _in_task() -> None:
-        log.info("vacuum on")
-
-    asyncio.run(pick())
-    got = [(e["event"], e.get("pick_id"), e.get("state")) for _, e in lines(stream)]
-    assert got == [
-        ("tracking", "p42", "approaching"),
-        ("vacuum on", "p42", "detaching"),
-        ("slow reply", "p42", "detaching"),
-        ("idle again", None, None),
-    ]
 
 
 def test_console_renderer_on_a_tty() -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import structlog
 
-from harvestd.notify import Heartbeat, Notifier, Watchdog, watchdog_interval_s
+from harvestd.notify import Notifier, Watchdog, watchdog_interval_s
 
 
 @pytest.fixture
@@ -104,37 +104,19 @@ def test_watchdog_from_env_only_when_systemd_asks(systemd: socket.socket) -> Non
     notifier.close()
 
 
-def test_heartbeat_advances_only_after_a_beat() -> None:
-    beat = Heartbeat()
-    assert not beat.advanced()
-    beat.beat()
-    beat.beat()
-    assert beat.advanced()
-    assert not beat.advanced()
-
-
 async def test_watchdog_pings_only_while_the_loop_progresses(systemd: socket.socket) -> None:
     interval = 0.02
     notifier = Notifier({"NOTIFY_SOCKET": systemd.getsockname()})
-    heartbeat = Heartbeat()
-    running = True
-
-    async def control_loop() -> None:  # a stand-in loop that beats every 5 ms while running
-        while True:
-            if running:
-                heartbeat.beat()
-            await asyncio.sleep(0.005)
-
-    loop_task = asyncio.create_task(control_loop(), name="test-control-loop")
+    running = True  # whether the watched loop progresses
     try:
-        async with Watchdog(notifier, interval, heartbeat.advanced) as watchdog:
+        async with Watchdog(notifier, interval, lambda: running) as watchdog:
             await asyncio.sleep(10 * interval)
             progressing = received(systemd)
             assert len(progressing) >= 5
             assert set(progressing) == {"WATCHDOG=1"}
 
             running = False  # the loop stalls
-            await asyncio.sleep(2 * interval)  # one ping may still be due for the last beats
+            await asyncio.sleep(2 * interval)  # one ping may be on its way
             received(systemd)
             await asyncio.sleep(8 * interval)
             assert received(systemd) == []
@@ -148,8 +130,6 @@ async def test_watchdog_pings_only_while_the_loop_progresses(systemd: socket.soc
         assert watchdog.pings == pings  # the watchdog's task ended with the block
         assert received(systemd) == []
     finally:
-        loop_task.cancel()
-        await asyncio.gather(loop_task, return_exceptions=True)
         notifier.close()
 
 

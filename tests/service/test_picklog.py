@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
 import signal
 import sqlite3
 import subprocess
 import sys
 import textwrap
+import threading
+from contextlib import closing
 from pathlib import Path
 
 import pytest
@@ -140,7 +143,7 @@ def test_readonly_log_cannot_write(tmp_path: Path) -> None:
 
 
 async def test_threaded_log_writes_in_order_and_snapshots_records(tmp_path: Path) -> None:
-    log = ThreadedPickLog(tmp_path / "picks.db")
+    log = await ThreadedPickLog(tmp_path / "picks.db").open()
     log.write_session(SessionRecord("s1", 1.0, "(built-in)", "lyapunov"))
     records = [make_record(f"p{i}", wall_time=float(i), trace=True) for i in range(20)]
     for record in records:
@@ -161,7 +164,7 @@ async def test_threaded_log_writes_in_order_and_snapshots_records(tmp_path: Path
 
 
 async def test_threaded_log_counts_and_logs_a_failed_write_and_goes_on(tmp_path: Path) -> None:
-    log = ThreadedPickLog(tmp_path / "picks.db")
+    log = await ThreadedPickLog(tmp_path / "picks.db").open()
     with structlog.testing.capture_logs() as logs:
         log.write_pick(make_record("p1"))
         log.write_pick(make_record("p1"))  # same pick and attempt: refused by the schema
@@ -172,6 +175,38 @@ async def test_threaded_log_counts_and_logs_a_failed_write_and_goes_on(tmp_path:
     assert [e["event"] for e in logs if e["log_level"] == "error"] == ["pick log write failed"]
     with PickLog(tmp_path / "picks.db", readonly=True) as reader:
         assert [r.pick_id for r in reader.picks()] == ["p1", "p2"]
+
+
+async def test_threaded_log_opens_while_the_loop_runs(tmp_path: Path) -> None:
+    """Another process holds the file locked: the open waits for it on the writer thread (up to
+    SQLite's busy timeout), not on the event loop, and succeeds once the lock is released."""
+    path = tmp_path / "picks.db"
+    with closing(sqlite3.connect(path, isolation_level=None)) as holder:
+        holder.execute("BEGIN EXCLUSIVE")
+        log = ThreadedPickLog(path)
+        opening = asyncio.create_task(log.open(), name="test-open")
+        log.write_session(SessionRecord("s1", 1.0, "(built-in)", "lyapunov"))  # runs after it
+        await asyncio.sleep(0.2)  # the loop runs meanwhile
+        assert not opening.done()
+        holder.execute("ROLLBACK")
+    assert await opening is log
+    await log.aclose()
+    with PickLog(path, readonly=True) as reader:
+        assert [s.session_id for s in reader.sessions()] == ["s1"]
+
+
+async def test_a_threaded_log_that_cannot_open_raises_and_stops_its_thread(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "picks.db"
+    path.write_text("not a database, " * 100)
+    log = ThreadedPickLog(path)
+    with pytest.raises(PickLogError, match="not a pick log"):
+        async with log:
+            pytest.fail("opened a file that is not a pick log")
+    assert not [t for t in threading.enumerate() if t.name.startswith("picklog")]
+    with pytest.raises(PickLogError, match="closed"):
+        log.write_pick(make_record("late"))
 
 
 _WRITER = textwrap.dedent(

@@ -194,6 +194,21 @@ def test_plot_writes_a_png(
         assert image.size == (1100, 800)
 
 
+@pytest.mark.parametrize("trace", [False, True])
+def test_a_figure_to_an_unwritable_path_is_exit_2_naming_it(
+    known_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], trace: bool
+) -> None:
+    out_png = tmp_path / "no such directory" / "report.png"
+    args = ["report", "--db", str(known_db), "--plot", str(out_png)]
+    code, out, err = run_cli([*args, "--trace", "p0"] if trace else args, capsys)
+    assert code == 2
+    assert err.splitlines() == [
+        f"report: {out_png}: cannot write the figure: No such file or directory"
+    ]
+    assert out == ""
+    assert not out_png.parent.exists()
+
+
 def test_trace_draws_the_pick_tracking(
     known_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
