@@ -8,33 +8,36 @@ trace whether the apple came with the tube.
 from __future__ import annotations
 
 import asyncio
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Robot
-from harvestd.motion import MotionFault
+from harvestd.motion import Feedback, MotionFault
 
-DetachOutcome = Literal["detached", "no_seal", "slipped", "timeout"]
+DetachOutcome = Literal["detached", "no_seal", "slipped"]
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class DetachResult:
-    """How the detach ended, and the pressure samples it saw (loop seconds, kPa)."""
+    """How the detach ended, after how long (s), and where it left the carriage (metres: as
+    measured when a transducer is fitted, else its last set-point)."""
 
     outcome: DetachOutcome
     duration_s: float
-    peak_kpa: float | None = None
-    pressure: list[tuple[float, float]] = field(default_factory=list)
+    carriage_m: float
 
 
 async def _pressure(robot: Robot) -> float:
     return (await robot.vacuum.read_pressure()).vacuum_kpa
 
 
-async def detach(config: HarvestdConfig, robot: Robot, carriage_at_m: float) -> DetachResult:
-    """Run the configured detach with the tube mouth at the apple; the vacuum is left ON on
-    ``detached`` (it holds the apple for the return) and OFF otherwise."""
+async def detach(
+    config: HarvestdConfig, robot: Robot, feedback: Feedback, carriage_at_m: float
+) -> DetachResult:
+    """Run the configured detach with the tube mouth at the apple and the carriage at
+    ``carriage_at_m``; the vacuum is left ON on ``detached`` (it holds the apple for the return)
+    and OFF otherwise. A pull-back's set-point is recorded in ``feedback``."""
     rules = config.pick.detach
     loop = asyncio.get_running_loop()
     t0 = loop.time()
@@ -43,36 +46,29 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage_at_m: float) -> 
     if rules.mode == "open_loop":
         await asyncio.sleep(rules.hold_s)
         await _check_running(config, robot)
-        return DetachResult("detached", loop.time() - t0)
+        return DetachResult("detached", loop.time() - t0, carriage_at_m)
 
-    samples: list[tuple[float, float]] = []
-
-    async def sample() -> float:
-        kpa = await _pressure(robot)
-        samples.append((loop.time() - t0, kpa))
-        return kpa
-
-    def result(outcome: DetachOutcome) -> DetachResult:
-        peak = max((k for _, k in samples), default=None)
-        return DetachResult(outcome, loop.time() - t0, peak, samples)
+    async def result(outcome: DetachOutcome) -> DetachResult:
+        return DetachResult(outcome, loop.time() - t0, await feedback.carriage())
 
     # 1. The seal: vacuum builds only once the mouth is closed by the apple.
-    while await sample() < rules.seal_kpa:
+    while await _pressure(robot) < rules.seal_kpa:
         if loop.time() - t0 > rules.seal_timeout_s:
             await _check_running(config, robot)
             await robot.vacuum.set(False)
-            return result("no_seal")
+            return await result("no_seal")
         await asyncio.sleep(period)
     # 2. Pull back along the carriage; an apple that stays on the mouth keeps the vacuum up.
     pull_to = max(config.arm.prismatic.min_m, carriage_at_m - rules.pull_back_m)
     await robot.prismatic.set_target(pull_to)
+    feedback.carriage_setpoint_m = pull_to
     pull_until = loop.time() + max(rules.hold_s, 0.2 + rules.pull_back_m / 0.3)
     while loop.time() < pull_until:
         await asyncio.sleep(period)
-        if await sample() < rules.held_kpa:
+        if await _pressure(robot) < rules.held_kpa:
             await robot.vacuum.set(False)
-            return result("slipped")
-    return result("detached")
+            return await result("slipped")
+    return await result("detached")
 
 
 async def _check_running(config: HarvestdConfig, robot: Robot) -> None:

@@ -659,12 +659,10 @@ class PickSession:
             await self._fire("arrived")
             if self.config.pick.detach.mode == "pressure":
                 self._hold_at = None  # it pulls the carriage back
-            result = await self._timed(
-                record, "detach", detach(self.config, self.robot, motion.joints_final.prismatic_m)
-            )
+            work = detach(self.config, self.robot, self.feedback, motion.joints_final.prismatic_m)
+            result = await self._timed(record, "detach", work)
             await self._fire("detach_done")
-            carriage = motion.joints_final.prismatic_m
-            await self._move(record, "return", self._release_point(carriage))
+            await self._move(record, "return", self._release_point(result.carriage_m))
             await self._fire("returned")
             outcome = result.outcome
             if outcome == "detached":
@@ -675,9 +673,7 @@ class PickSession:
             if outcome == "detached":
                 record.outcome = "picked"
                 return
-            record.outcome = outcome  # no_seal, slipped or timeout
-            if outcome == "timeout":
-                return
+            record.outcome = outcome  # no_seal or slipped
             log.info("pick_retry", outcome=outcome, attempt=attempt)
 
     async def _release(self) -> None:

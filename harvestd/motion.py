@@ -9,23 +9,32 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
-from harvestd.control.laws import JointVelocity, lyapunov, open_loop, saturate, tracking_error
+from harvestd.control.laws import JointVelocity, lyapunov, open_loop, saturate
 from harvestd.control.loop import Ticker
-from harvestd.control.prismatic import PrismaticPI
+from harvestd.control.prismatic import PrismaticPI, s2_setpoint
 from harvestd.control.trajectory import QuinticYZ, fastest_duration
 from harvestd.drivers import CounterReading, Robot
 from harvestd.errors import HarvestdError
 from harvestd.records import Trace
 
-# A carriage whose reading moved less than this over the window has stopped (S2 steady error).
-_CARRIAGE_STILL_M = 0.001
-_CARRIAGE_STILL_WINDOW_S = 0.1
-# Set-point corrections for the S2's steady error, when the transducer shows it.
+# A carriage whose readings spread less than this over the window has stopped: above the BTL6
+# reading's noise and step, below what a carriage still on its way covers in the window.
+CARRIAGE_STILL_M = 0.002
+CARRIAGE_STILL_WINDOW_S = 0.1
+# S2 legs after the first, when the transducer shows the carriage stopped off its target.
 _SETPOINT_TRIMS = 2
+# The S2 makes no move for a set-point change within its dead band (a few millimetres).
+_S2_MIN_LEG_M = 0.005
+# The S2's overrun before one is measured: the paper's S2 stopped at 0.111 / 0.208 / 0.311 m
+# for 0.1 / 0.2 / 0.3 m set-points.
+_S2_OVERRUN_PRIOR_M = 0.010
+# A learnt S2 overrun beyond this is a disturbance, not the valve's steady error.
+_S2_MAX_OVERRUN_M = 0.05
 
 
 class MotionFault(HarvestdError):
@@ -64,6 +73,9 @@ class Feedback:
         self._stale_s = config.control.feedback_timeout_periods * config.control.period_s
         self.has_transducer = arm.prismatic.transducer_fitted and robot.prismatic.has_transducer
         self.carriage_setpoint_m = arm.home.prismatic_m
+        # How far past its set-point the S2 stopped on its last measured leg, in the direction
+        # of travel (metres); the next set-points allow for it.
+        self.s2_overrun_m = _S2_OVERRUN_PRIOR_M
 
     async def zero_at_home(self) -> None:
         """Declare the present pose the home pose (the counter has no absolute reference)."""
@@ -106,57 +118,101 @@ class Feedback:
 
 
 class _Carriage:
-    """Drives the carriage to D_d in the configured mode and says when it has arrived."""
+    """Drives the carriage to D_d in the configured mode and says whether it is there."""
 
     def __init__(self, config: HarvestdConfig, robot: Robot, feedback: Feedback) -> None:
         self._robot = robot
         self._feedback = feedback
         self._mode = config.arm.prismatic.mode
+        self._lower_m = config.arm.prismatic.min_m
+        self._upper_m = config.arm.prismatic.max_m
         self._tolerance = config.control.prismatic_tolerance_m
         self._pi = PrismaticPI.from_config(config.arm.prismatic.pi)
         self._target = feedback.carriage_setpoint_m
-        self._history: list[tuple[float, float]] = []
+        self._history: deque[tuple[float, float]] = deque()
         self._blind_done_s = 0.0
-        self._command_m = self._target
+        self._leg: tuple[float, float] | None = None  # (start, set-point) of the S2's leg
         self._trims_left = 0
         self.position_m = feedback.carriage_setpoint_m
 
     async def start(self, target_m: float, now_s: float) -> None:
         travel = abs(target_m - self._feedback.carriage_setpoint_m)
-        self._target = self._command_m = target_m
-        self._trims_left = _SETPOINT_TRIMS
+        self._target = target_m
         self._feedback.carriage_setpoint_m = target_m
         self._history.clear()
         self._pi.reset()
         # Without a transducer, all we know is that the S2 settles a full stroke within ~1 s.
         self._blind_done_s = now_s + 0.2 + 1.3 * travel
-        if self._mode == "s2_setpoint":
+        if self._mode != "s2_setpoint":
+            return
+        if not self._feedback.has_transducer:
             await self._robot.prismatic.set_target(target_m)
+            return
+        self._trims_left = _SETPOINT_TRIMS
+        self.position_m = await self._feedback.carriage()
+        await self._next_leg()
+
+    async def _next_leg(self) -> None:
+        """Send the S2 the set-point of its next leg from ``position_m``; none if it is there
+        (a leg that short would not move)."""
+        self._leg = None
+        if abs(self.position_m - self._target) <= self._tolerance:
+            return
+        command = s2_setpoint(
+            self._target,
+            self.position_m,
+            self._feedback.s2_overrun_m,
+            _S2_MIN_LEG_M,
+            self._lower_m,
+            self._upper_m,
+        )
+        self._leg = (self.position_m, command)
+        await self._robot.prismatic.set_target(command)
+
+    def _learn_overrun(self) -> None:
+        """Take the S2's overrun from the leg that has just come to rest at ``position_m``."""
+        if self._leg is None:
+            return
+        start, command = self._leg
+        self._leg = None
+        travel = command - start
+        at_an_end = not (
+            self._lower_m + self._tolerance < self.position_m < self._upper_m - self._tolerance
+        )
+        if abs(travel) < _S2_MIN_LEG_M or at_an_end:
+            return  # no move, or one the stroke's end stopped
+        overrun = math.copysign(1.0, travel) * (self.position_m - command)
+        self._feedback.s2_overrun_m = min(max(overrun, -_S2_MAX_OVERRUN_M), _S2_MAX_OVERRUN_M)
 
     async def tick(self, now_s: float, dt_s: float) -> bool:
-        """One control period; True once the carriage is at its target (or has stopped there)."""
+        """One control period; whether the carriage is now settled at its target: within
+        tolerance and still (or, the S2's legs spent, still within three tolerances)."""
         if not self._feedback.has_transducer:
             return now_s >= self._blind_done_s
         self.position_m = position = await self._feedback.carriage()
         if self._mode == "host_pi":
             await self._robot.prismatic.set_valve(self._pi.step(self._target, position, dt_s))
-        self._history.append((now_s, position))
-        while self._history and self._history[0][0] < now_s - _CARRIAGE_STILL_WINDOW_S:
-            self._history.pop(0)
-        if abs(position - self._target) <= self._tolerance:
-            return True
-        span = self._history[-1][0] - self._history[0][0]
-        moved = max(p for _, p in self._history) - min(p for _, p in self._history)
-        still = span >= 0.9 * _CARRIAGE_STILL_WINDOW_S and moved < _CARRIAGE_STILL_M
-        if still and self._mode == "s2_setpoint" and self._trims_left > 0:
-            # The S2 stops short of (or past) its set-point by a steady error: shift the
-            # set-point by what is left and let it settle again.
-            self._trims_left -= 1
-            self._command_m += self._target - position
-            await self._robot.prismatic.set_target(self._command_m)
-            self._history.clear()
+        history = self._history
+        history.append((now_s, position))
+        while history[0][0] < now_s - CARRIAGE_STILL_WINDOW_S:
+            history.popleft()
+        span = now_s - history[0][0]
+        moved = max(p for _, p in history) - min(p for _, p in history)
+        if span < 0.9 * CARRIAGE_STILL_WINDOW_S or moved >= CARRIAGE_STILL_M:
             return False
-        return still and abs(position - self._target) <= 3 * self._tolerance
+        if self._mode == "s2_setpoint":
+            self._learn_overrun()
+        off = abs(position - self._target)
+        if off <= self._tolerance:
+            return True
+        if self._mode != "s2_setpoint":
+            return False  # the PI's integral is still working the error off
+        if self._trims_left > 0:
+            self._trims_left -= 1
+            await self._next_leg()
+            history.clear()
+            return False
+        return off <= 3 * self._tolerance
 
     async def finish(self) -> None:
         if self._mode == "host_pi":
@@ -208,11 +264,12 @@ async def move_to(
                 t = tick.now_s - t0
                 pan, tilt = await feedback.revolute(tick.now_s)
                 ref = reference.sample(t)
-                e_y, e_z = tracking_error(model.links, pan, tilt, ref)
-                if law != "position" and math.hypot(e_y, e_z) > control.tracking_error_limit_m:
+                y, z = forward_yz(model.links, pan, tilt)
+                off_reference = math.hypot(y - ref.y_m, z - ref.z_m)
+                if law != "position" and off_reference > control.tracking_error_limit_m:
                     raise MotionFault(
                         "tracking_error",
-                        f"(y, z) is {math.hypot(e_y, e_z) * 1e3:.1f} mm off the reference "
+                        f"(y, z) is {off_reference * 1e3:.1f} mm off the reference "
                         f"(limit {control.tracking_error_limit_m * 1e3:.0f} mm)",
                     )
                 if law == "lyapunov":
@@ -228,8 +285,7 @@ async def move_to(
                         model.pan, model.tilt, pan, tilt, wanted, command, control.period_s
                     )
                     await robot.servos.set_velocity(command.pan_rad_s, command.tilt_rad_s)
-                carriage_done = carriage_done or await carriage.tick(tick.now_s, control.period_s)
-                y, z = forward_yz(model.links, pan, tilt)
+                carriage_done = await carriage.tick(tick.now_s, control.period_s)
                 yz_error = math.hypot(y - target.y_m, z - target.z_m)
                 if trace is not None:
                     trace.append(t, y, z, ref.y_m, ref.z_m, command.pan_rad_s, command.tilt_rad_s)
@@ -263,14 +319,4 @@ async def move_to(
         duration_s=loop.time() - t0,
         settled=settled,
         trace=trace,
-    )
-
-
-def home_point(config: HarvestdConfig) -> Point:
-    """The tube mouth at the home pose, base frame."""
-    home = config.arm.home
-    model = ArmModel.from_config(config.arm)
-    return forward(
-        model.links,
-        Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m),
     )

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, Joints, Point, solve
+from harvestd.control.kinematics import ArmModel, Joints, Point, inverse, solve
 from harvestd.control.trajectory import QUINTIC_PEAK_ACCELERATION, QUINTIC_PEAK_VELOCITY
 from harvestd.errors import UnreachableError
 
@@ -57,21 +57,37 @@ def tube_axis(joints: Joints) -> XYZ:
     return (ct * cp, sp, -st * cp)
 
 
-def mouth_target(model: ArmModel, centre: XYZ, radius_m: float, standoff_m: float) -> Target | str:
+@dataclass(frozen=True, slots=True)
+class Mouth:
+    """Where the tube mouth goes (base frame) and the joints, within their limits, that put it
+    there."""
+
+    point: Point
+    joints: Joints
+
+
+def _short_of(centre: XYZ, back_m: float, joints: Joints) -> Point:
+    """The point ``back_m`` short of ``centre`` along the tube axis at ``joints``."""
+    axis = tube_axis(joints)
+    return Point(*(c - back_m * a for c, a in zip(centre, axis, strict=True)))
+
+
+def mouth_target(model: ArmModel, centre: XYZ, radius_m: float, standoff_m: float) -> Mouth | str:
     """The tube-mouth point ``radius + standoff`` short of ``centre`` along the tube axis at that
-    pose, with its joints; or the reason no such pose is within the limits."""
+    pose, with its joints; or the reason that point needs a joint beyond its limits.
+
+    The iteration runs on the unchecked inverse kinematics: only the mouth's own joints are held
+    to the limits, not those of the centre or of an intermediate guess (which lie further out).
+    """
     back = radius_m + standoff_m
-    point = Point(*centre)
-    joints: Joints | None = None
     try:
-        for _ in range(_STANDOFF_ITERATIONS):
-            axis = tube_axis(solve(model, point) if joints is None else joints)
-            point = Point(*(c - back * a for c, a in zip(centre, axis, strict=True)))
-            joints = solve(model, point)
+        joints = inverse(model.links, Point(*centre))
+        for _ in range(_STANDOFF_ITERATIONS - 1):
+            joints = inverse(model.links, _short_of(centre, back, joints))
+        point = _short_of(centre, back, joints)
+        return Mouth(point, solve(model, point))
     except UnreachableError as exc:
         return str(exc)
-    assert joints is not None
-    return Target(Sighting(centre, centre, 0.0, radius_m), point, joints)
 
 
 def merge_duplicates(sightings: list[Sighting], distance_m: float) -> list[Sighting]:

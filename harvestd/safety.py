@@ -19,19 +19,17 @@ log = structlog.get_logger(__name__)
 _STEP_TIMEOUT_S = 0.5
 
 
-async def make_safe(robot: Robot, config: HarvestdConfig, *, vacuum: bool = True) -> list[str]:
-    """Stop the servos, hold the carriage and (if ``vacuum``) put the vacuum in its safe state.
+async def make_safe(robot: Robot, config: HarvestdConfig) -> list[str]:
+    """Stop the servos, hold the carriage and put the vacuum in its configured safe state.
 
-    Returns the steps that failed, as messages. ``vacuum=False`` keeps the vacuum as it is
-    (a stop during a return keeps holding the apple).
+    Returns the steps that failed, as messages.
     """
+    on = config.pick.vacuum.safe_state == "on"
     steps: list[tuple[str, Callable[[], Awaitable[None]]]] = [
         ("servos.stop", robot.servos.stop),
         ("prismatic.hold", robot.prismatic.hold),
+        ("vacuum.set", lambda: robot.vacuum.set(on)),
     ]
-    if vacuum:
-        on = config.pick.vacuum.safe_state == "on"
-        steps.append(("vacuum.set", lambda: robot.vacuum.set(on)))
     failures: list[str] = []
     for name, step in steps:
         try:

@@ -104,7 +104,7 @@ class Supervisor(OwnedLoop):
 
     async def _watch(self) -> None:
         period = 1.0 / self._rules.rate_hz
-        async with Ticker(period, max_overruns_in_row=10**6) as ticker:
+        async with Ticker(period, max_overruns_in_row=10**6, timing_samples=0) as ticker:
             while True:
                 await self._armed.wait()
                 await ticker.next()

@@ -49,9 +49,6 @@ class JointLimits:
     max_velocity: float
     max_acceleration: float
 
-    def contains(self, value: float) -> bool:
-        return self.lower <= value <= self.upper
-
 
 @dataclass(frozen=True, slots=True)
 class ArmModel:
@@ -125,7 +122,9 @@ def inverse(links: Links, p: Point) -> Joints:
     return Joints(pan, tilt, p.x_m - links.d3_m * math.cos(tilt) * math.cos(pan))
 
 
-def jacobian_yz(links: Links, pan_rad: float, tilt_rad: float) -> tuple[tuple[float, float], ...]:
+def jacobian_yz(
+    links: Links, pan_rad: float, tilt_rad: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """d(y, z)/d(pan, tilt) as rows ((dy/dpan, dy/dtilt), (dz/dpan, dz/dtilt)) (eq. 6)."""
     d3 = links.d3_m
     return (

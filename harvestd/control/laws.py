@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from harvestd.control.kinematics import JointLimits, Links, forward_yz
+from harvestd.control.kinematics import JointLimits, Links, forward_yz, jacobian_yz
 from harvestd.control.trajectory import ReferenceSample
 
 LAWS = ("lyapunov", "open_loop", "position")
@@ -35,15 +35,14 @@ def tracking_error(
 
 
 def _decouple(links: Links, pan_rad: float, tilt_rad: float, vy: float, vz: float) -> JointVelocity:
-    """Joint velocities that produce tube-mouth velocity (vy, vz): eq. 6 solved for omega."""
-    c_pan = math.cos(pan_rad)
-    c_tilt = math.cos(tilt_rad)
-    if c_pan < _MIN_COS or c_tilt < _MIN_COS:
+    """Joint velocities that produce tube-mouth velocity (vy, vz): eq. 6, J omega = v, solved by
+    substitution (J is lower triangular)."""
+    (dy_dpan, _), (dz_dpan, dz_dtilt) = jacobian_yz(links, pan_rad, tilt_rad)
+    # dy/dpan = d3 cos(pan) and dz/dtilt = -d3 cos(tilt) cos(pan).
+    if dy_dpan < _MIN_COS * links.d3_m or -dz_dtilt < _MIN_COS * dy_dpan:
         raise ValueError(f"pan {pan_rad:.3f} rad / tilt {tilt_rad:.3f} rad is near a singularity")
-    d3 = links.d3_m
-    w_pan = vy / (d3 * c_pan)
-    w_tilt = (d3 * math.sin(tilt_rad) * math.sin(pan_rad) * w_pan - vz) / (d3 * c_tilt * c_pan)
-    return JointVelocity(w_pan, w_tilt)
+    w_pan = vy / dy_dpan
+    return JointVelocity(w_pan, (vz - dz_dpan * w_pan) / dz_dtilt)
 
 
 def lyapunov(

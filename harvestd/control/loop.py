@@ -20,7 +20,7 @@ from typing import Self
 from harvestd import clock
 from harvestd.errors import HarvestdError
 
-_STATS_CAPACITY = 200_000  # ticks kept for percentiles (1000 s at 200 Hz)
+STATS_CAPACITY = 200_000  # ticks kept for percentiles by default (1000 s at 200 Hz)
 
 
 class LoopOverrun(HarvestdError):
@@ -29,8 +29,11 @@ class LoopOverrun(HarvestdError):
 
 @dataclass(slots=True)
 class LoopStats:
-    """Per-tick timing: lateness of each wake-up after its deadline, and compute time, seconds."""
+    """Per-tick timing: lateness of each wake-up after its deadline, and compute time, seconds.
 
+    Counts cover every tick; the samples only the first ``capacity`` (0: none kept)."""
+
+    capacity: int = STATS_CAPACITY
     ticks: int = 0
     overruns: int = 0
     worst_overrun_run: int = 0
@@ -38,7 +41,7 @@ class LoopStats:
     compute_s: list[float] = field(default_factory=list)
 
     def _keep(self, bucket: list[float], value: float) -> None:
-        if len(bucket) < _STATS_CAPACITY:
+        if len(bucket) < self.capacity:
             bucket.append(value)
 
     def summary(self) -> dict[str, float]:
@@ -125,15 +128,25 @@ class Ticker:
 
     A deadline already past when ``next()`` is called is an overrun: it is counted, the missed
     deadlines are skipped so the grid keeps its phase, and more than ``max_overruns_in_row`` in a
-    row raise ``LoopOverrun``. Use as ``async with Ticker(...) as ticker``.
+    row raise ``LoopOverrun``. Use as ``async with Ticker(...) as ticker``. ``stats`` keeps the
+    timing of up to ``timing_samples`` ticks (0: counts only, for a loop nobody profiles).
     """
 
-    def __init__(self, period_s: float, max_overruns_in_row: int, *, timerfd: bool | None = None):
+    def __init__(
+        self,
+        period_s: float,
+        max_overruns_in_row: int,
+        *,
+        timerfd: bool | None = None,
+        timing_samples: int = STATS_CAPACITY,
+    ):
         if period_s <= 0.0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
+        if timing_samples < 0:
+            raise ValueError(f"timing_samples must be >= 0, got {timing_samples}")
         self.period_s = period_s
         self.max_overruns_in_row = max_overruns_in_row
-        self.stats = LoopStats()
+        self.stats = LoopStats(capacity=timing_samples)
         self._want_timerfd = timerfd
         self._timer: _Timerfd | None = None
         self._loop: asyncio.AbstractEventLoop | None = None

@@ -1,4 +1,5 @@
-"""The prismatic PI: carriage position error (metres) to S2 valve command (volts)."""
+"""The carriage: the host PI (position error in metres to S2 valve volts) and the set-points
+that land the S2's own positioning loop on a target despite its steady overrun."""
 
 from __future__ import annotations
 
@@ -39,3 +40,34 @@ class PrismaticPI:
             raw = self.null_v + self.kp_v_per_m * error + self.ki_v_per_m_s * trial
         self.integral_m_s = trial
         return min(max(raw, self.output_min_v), self.output_max_v)
+
+
+def s2_setpoint(
+    target_m: float,
+    position_m: float,
+    overrun_m: float,
+    min_leg_m: float,
+    lower_m: float,
+    upper_m: float,
+) -> float:
+    """The S2 set-point (metres) for the next leg of a carriage at rest at ``position_m`` toward
+    ``target_m``, within the stroke [``lower_m``, ``upper_m``].
+
+    The S2 stops ``overrun_m`` past its set-point in the direction of travel (negative: short of
+    it) and makes no move shorter than ``min_leg_m``, so the set-point is moved back by the
+    overrun. Where that leaves too short a leg (the carriage overshot by about the overrun), the
+    set-point is a staging point instead, from which the next leg is long enough to land on the
+    target: beyond the target if the stroke allows, else further back on this side.
+    """
+    ahead = 1.0 if target_m >= position_m else -1.0
+    command = target_m - ahead * overrun_m
+    if (command - position_m) * ahead < min_leg_m:
+        reach = abs(overrun_m) + 2.0 * min_leg_m
+        for stage in (
+            target_m + ahead * reach,
+            target_m - ahead * (abs(target_m - position_m) + reach),
+        ):
+            if lower_m <= stage <= upper_m:
+                command = stage - (1.0 if stage >= position_m else -1.0) * overrun_m
+                break
+    return min(max(command, lower_m), upper_m)

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, JointLimits, forward_yz
+from harvestd.control.kinematics import ArmModel, JointLimits, forward_yz, jacobian_yz
 from harvestd.control.laws import (
     JointVelocity,
     lyapunov,
@@ -19,7 +19,7 @@ from harvestd.control.laws import (
     saturate_joint,
     tracking_error,
 )
-from harvestd.control.trajectory import QuinticYZ
+from harvestd.control.trajectory import QuinticYZ, ReferenceSample
 
 MODEL = ArmModel.from_config(HarvestdConfig().arm)
 LINKS = MODEL.links
@@ -125,3 +125,31 @@ def test_saturate_applies_to_both_joints() -> None:
         min(LIMITS.max_velocity, 1.0 + LIMITS.max_acceleration * 0.005)
     )
     assert out.tilt_rad_s == pytest.approx(-out.pan_rad_s)
+
+
+_LIMIT = math.radians(25.0)
+
+
+@given(
+    st.floats(-_LIMIT, _LIMIT),
+    st.floats(-_LIMIT, _LIMIT),
+    st.floats(-0.5, 0.5),
+    st.floats(-0.5, 0.5),
+)
+def test_the_laws_joint_velocities_give_the_wanted_mouth_velocity(
+    pan: float, tilt: float, vy: float, vz: float
+) -> None:
+    # J (checked against finite differences in test_kinematics) maps the command back to v.
+    y, z = forward_yz(LINKS, pan, tilt)
+    w = open_loop(LINKS, pan, tilt, ReferenceSample(y, z, vy, vz, 0.0, 0.0))
+    (a, b), (c, d) = jacobian_yz(LINKS, pan, tilt)
+    assert a * w.pan_rad_s + b * w.tilt_rad_s == pytest.approx(vy, abs=1e-9)
+    assert c * w.pan_rad_s + d * w.tilt_rad_s == pytest.approx(vz, abs=1e-9)
+
+
+@pytest.mark.parametrize(("pan_deg", "tilt_deg"), [(88.0, 0.0), (0.0, -88.0), (120.0, 0.0)])
+def test_the_laws_refuse_a_pose_near_a_singularity(pan_deg: float, tilt_deg: float) -> None:
+    pan, tilt = math.radians(pan_deg), math.radians(tilt_deg)
+    y, z = forward_yz(LINKS, pan, tilt)
+    with pytest.raises(ValueError, match="singularity"):
+        open_loop(LINKS, pan, tilt, ReferenceSample(y, z, 0.1, 0.1, 0.0, 0.0))

@@ -87,3 +87,25 @@ def test_real_time_uses_timerfd_and_never_wakes_early() -> None:
 def test_period_must_be_positive() -> None:
     with pytest.raises(ValueError, match="period_s"):
         Ticker(0.0, 1)
+
+
+@pytest.mark.parametrize("samples", [0, 7])
+def test_timing_samples_are_bounded_and_the_counts_still_cover_every_tick(samples: int) -> None:
+    async def main() -> Ticker:
+        async with Ticker(0.005, 3, timing_samples=samples) as ticker:
+            for i in range(20):
+                await ticker.next()
+                if i == 10:
+                    await asyncio.sleep(0.012)  # one overrun
+        return ticker
+
+    ticker = clock.run(main(), realtime=False)
+    assert (ticker.stats.ticks, ticker.stats.overruns) == (20, 1)
+    assert len(ticker.stats.lateness_s) == samples
+    assert len(ticker.stats.compute_s) == samples
+    assert ticker.stats.summary()["ticks"] == 20.0
+
+
+def test_timing_samples_must_not_be_negative() -> None:
+    with pytest.raises(ValueError, match="timing_samples"):
+        Ticker(0.005, 3, timing_samples=-1)

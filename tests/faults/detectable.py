@@ -9,12 +9,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
 from harvestd.control.laws import tracking_error
 from harvestd.control.trajectory import QuinticYZ, fastest_duration
 from harvestd.drivers.sim.world import World
 from harvestd.fsm import Event
+from harvestd.motion import CARRIAGE_STILL_M, CARRIAGE_STILL_WINDOW_S
 from tests.faults.specs import FaultSpec
 
 _MOTION_PHASES = ("home", "approach", "return")
@@ -221,9 +224,9 @@ def _carriage_fault_seen_s(
     motions: list[Motion],
     world: World,
 ) -> float | None:
-    """A carriage that does not obey. In a motion from the fault on whose carriage never came
-    within the most lenient arrival the motion accepts (3 x ``prismatic_tolerance_m``, plus the
-    transducer's error): one tick after t_f + ``settle_timeout_s``. While holding: one
+    """A carriage that does not obey. In a motion from the fault on whose carriage never came to
+    rest within the most lenient arrival the motion accepts (3 x ``prismatic_tolerance_m``,
+    plus the transducer's error): one tick after t_f + ``settle_timeout_s``. While holding: one
     supervisor period after the true carriage has moved more than ``carriage_drift_m`` plus
     the transducer's error (two readings) from where it stopped. The earliest of these."""
     control = config.control
@@ -235,12 +238,12 @@ def _carriage_fault_seen_s(
             continue
         give_up = motion.start_s + _reference(config, motion).duration_s + control.settle_timeout_s
         near = 3.0 * control.prismatic_tolerance_m + sensor_error
-        arrived = any(
-            abs(s.carriage_m - motion.carriage_target_m) <= near
+        window = [
+            (s.t_s, s.carriage_m)
             for s in world.trace
-            if max(motion.start_s, inject_s) <= s.t_s <= give_up
-        )
-        if not arrived:
+            if max(motion.start_s, inject_s) - CARRIAGE_STILL_WINDOW_S <= s.t_s <= give_up
+        ]
+        if not _came_to_rest_near(window, motion.carriage_target_m, near, sensor_error):
             candidates.append(give_up + control.period_s)
             break
     bound = config.supervisor.carriage_drift_m + 2.0 * sensor_error
@@ -256,6 +259,28 @@ def _carriage_fault_seen_s(
                 candidates.append(sample.t_s + supervisor_period)
                 break
     return min(candidates, default=None)
+
+
+def _came_to_rest_near(
+    samples: list[tuple[float, float]], target_m: float, near_m: float, sensor_error_m: float
+) -> bool:
+    """Whether the true carriage (``(t, position)`` samples) came to rest within ``near_m`` of
+    the target, as leniently as the motion could have judged it from its readings (spread under
+    ``CARRIAGE_STILL_M``, plus the sensor's error, over ``CARRIAGE_STILL_WINDOW_S``): the most
+    lenient arrival a motion accepts. Passing through at speed is not arriving."""
+    if not samples:
+        return False
+    times = np.array([t for t, _ in samples])
+    positions = np.array([p for _, p in samples])
+    still_m = CARRIAGE_STILL_M + sensor_error_m
+    first = np.searchsorted(times, times - CARRIAGE_STILL_WINDOW_S)
+    for i in np.flatnonzero(np.abs(positions - target_m) <= near_m):
+        if times[i] - times[0] < CARRIAGE_STILL_WINDOW_S:
+            continue  # not a whole window of samples yet
+        span = positions[first[i] : i + 1]
+        if span.max() - span.min() < still_m:
+            return True
+    return False
 
 
 def _hold_intervals(marks: list[Mark]) -> list[tuple[float, float | None]]:

@@ -119,3 +119,51 @@ def test_the_ordered_harvest_is_faster_on_the_simulated_robot() -> None:
     assert picked_a >= 7
     assert picked_b >= 7
     assert shortest < detection
+
+
+def _apple_for_mouth(q: Joints, radius_m: float = 0.04) -> Sighting:
+    """An apple whose tube-mouth target (no stand-off) is at joints ``q``."""
+    mouth = forward(MODEL.links, q)
+    axis = tube_axis(q)
+    centre = (
+        mouth.x_m + radius_m * axis[0],
+        mouth.y_m + radius_m * axis[1],
+        mouth.z_m + radius_m * axis[2],
+    )
+    return Sighting(centre, centre, 0.9, radius_m)
+
+
+@pytest.mark.parametrize(
+    "q",
+    [
+        Joints(math.radians(24.0), 0.0, 0.3),
+        Joints(math.radians(-24.0), math.radians(10.0), 0.3),
+        Joints(0.0, math.radians(-24.5), 0.3),
+        Joints(math.radians(5.0), 0.0, 0.60),
+    ],
+)
+def test_an_apple_whose_mouth_is_within_the_limits_is_accepted_near_a_limit(q: Joints) -> None:
+    # Its centre lies a radius beyond the mouth: further out than the limit allows.
+    result = plan(CONFIG, [_apple_for_mouth(q)], HOME, _home_after)
+    assert result.rejected == []
+    (target,) = result.queue
+    assert target.joints.pan_rad == pytest.approx(q.pan_rad, abs=1e-4)
+    assert target.joints.tilt_rad == pytest.approx(q.tilt_rad, abs=1e-4)
+    assert target.joints.prismatic_m == pytest.approx(q.prismatic_m, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("q", "reason"),
+    [
+        (Joints(math.radians(25.3), 0.0, 0.3), "pan needs 25.30"),
+        (Joints(0.0, math.radians(-25.2), 0.3), "tilt needs -25.20"),
+        (Joints(0.0, 0.0, 0.615), "prismatic needs 0.615"),
+    ],
+)
+def test_an_apple_whose_mouth_is_beyond_a_limit_is_rejected_with_the_mouths_value(
+    q: Joints, reason: str
+) -> None:
+    result = plan(CONFIG, [_apple_for_mouth(q)], HOME, _home_after)
+    assert result.queue == []
+    (rejected,) = result.rejected
+    assert rejected.reason.startswith(reason), rejected.reason
