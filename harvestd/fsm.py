@@ -304,7 +304,11 @@ class PickSession:
             raise Fault(str(exc)) from exc
         if isinstance(exc, DriverError):
             raise Fault(f"{type(exc).__name__}: {exc}") from exc
-        if exc is not None and not isinstance(exc, UnreachableError):
+        if isinstance(exc, UnreachableError):
+            # Targets are checked before the work begins: one refused inside it leaves the
+            # machine in an active state with nothing running, so it is a fault like any other.
+            raise Fault(f"unreachable: {exc}") from exc
+        if exc is not None:
             raise Fault(f"internal: {type(exc).__name__}: {exc}") from exc
         self._emit({"event": "phase", "phase": phase, "status": "end"})
         return task.result()

@@ -191,3 +191,33 @@ def test_a_fault_between_two_steps_ends_the_harvest_with_its_record(between: str
     assert outcomes.count("fault") == 1  # one record for the one fault
     # The harvest's records are every record it wrote: the pick log's, the fault's included.
     assert harvested == outcomes
+
+
+def test_a_target_refused_inside_a_motion_faults_with_a_record() -> None:
+    """Targets are checked before anything moves; should a motion still refuse one (here a
+    homing motion that raises ``UnreachableError``, standing in for a target the check missed),
+    the machine must not stay in an active state: it faults, safe, with its record."""
+    config = config_from()
+
+    async def main() -> tuple[str, str | None, list[str]]:
+        async with rig(config) as r:
+            session = r.session
+            await session.home()
+
+            async def refused() -> None:
+                raise UnreachableError("pan", 30.0, "[-25, 25] deg", unit="deg")
+
+            async def homing_that_refuses() -> None:
+                async with session._ends_work():
+                    await session._fire("go_home")
+                    await session._run("home", refused())
+
+            with pytest.raises(Fault):
+                await homing_that_refuses()
+            return session.state, session.fault_reason, [x.outcome for x in session.records]
+
+    state, reason, outcomes = clock.run(main(), realtime=False)
+    assert state == "faulted"
+    assert reason is not None
+    assert reason.startswith("unreachable: pan needs 30.000 deg")
+    assert outcomes[-1] == "fault"
