@@ -164,3 +164,15 @@ def test_unknown_faults_and_bad_parameters_are_refused() -> None:
         world.faults.inject("lost-steps", fraction=2.0)
     with pytest.raises(ValidationError):
         world.faults.inject("link-loss", board="camera")
+
+
+def test_a_fault_ends_even_when_its_end_and_the_substep_clock_differ_in_the_last_bits() -> None:
+    """start + duration and k * dt are computed differently: at the substep of the end the
+    two may differ by 1e-13 s, and the fault must end there, not stay on for good."""
+    world = quiet_world()
+    world.advance_to(901.931)
+    world.faults.inject("valve-stuck", duration_s=2.95)  # ends at 904.8810000000001
+    assert world.carriage.stuck
+    world.advance_to(905.5)
+    assert world.faults.active_names() == []
+    assert not world.carriage.stuck

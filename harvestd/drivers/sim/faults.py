@@ -18,6 +18,10 @@ from pydantic import TypeAdapter
 from harvestd.config.sim import FAULT_NAMES, FaultConfig
 
 _ADAPTER: TypeAdapter[FaultConfig] = TypeAdapter(FaultConfig)
+# An edge this close to now is now, for ``get`` and ``next_change_after`` alike: the substep
+# clock (k * dt) and a start + duration sum differ in the last bits, and a fault whose end is
+# "not yet" to one and "past" to the other would never end.
+_EPS_S = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +59,7 @@ class FaultSet:
         params.setdefault("start_s", now)
         fault = _ADAPTER.validate_python({"name": name, **params})
         # Ended faults never act again: drop them, so a long run's set stays its live faults.
-        self._entries = [e for e in self._entries if e.end_s > now]
+        self._entries = [e for e in self._entries if e.end_s - _EPS_S > now]
         self._entries.append(self._entry(fault))
         self._on_change()
         return fault
@@ -70,7 +74,7 @@ class FaultSet:
         now = self._clock()
         found: FaultConfig | None = None
         for entry in self._entries:
-            if entry.fault.name == name and entry.start_s <= now < entry.end_s:
+            if entry.fault.name == name and entry.start_s - _EPS_S <= now < entry.end_s - _EPS_S:
                 found = entry.fault
         return found
 
@@ -89,5 +93,5 @@ class FaultSet:
 
     def next_change_after(self, t_s: float) -> float:
         """The first start or end later than ``t_s`` (inf if none)."""
-        later = [edge for e in self._entries for edge in (e.start_s, e.end_s) if edge > t_s + 1e-12]
-        return min(later, default=math.inf)
+        edges = (edge for e in self._entries for edge in (e.start_s, e.end_s))
+        return min((edge for edge in edges if edge > t_s + _EPS_S), default=math.inf)
