@@ -21,11 +21,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import save, table
 
 from harvestd import clock
+from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.config.overrides import with_overrides
 from harvestd.control.kinematics import ArmModel, Joints, forward
 from harvestd.drivers.sim.backend import open_sim_robot
-from harvestd.motion import Feedback, move_to
+from harvestd.feedback import Feedback
+from harvestd.motion import move_to
 
 # Paper, Section IV.A: listed joint values (deg, deg, m) and Table II (mm).
 CASES = {1: (-11.5, 8.6, 0.0), 2: (-19.8, -23.1, 0.0), 3: (8.6, 8.6, 0.0)}
@@ -43,8 +45,9 @@ async def one_move(config: HarvestdConfig, joints_deg: tuple[float, float, float
     target = forward(model.links, Joints(math.radians(pan), math.radians(tilt), d))
     async with open_sim_robot(config) as robot:
         feedback = Feedback(config, robot)
+        carriage = Carriage(config, robot, feedback)
         await feedback.zero_at_home()
-        await move_to(config, robot, feedback, target)
+        await move_to(config, robot, feedback, carriage, target)
         true = robot.world.tube_mouth_m()
     return 1e3 * math.dist((true.x_m, true.y_m, true.z_m), (target.x_m, target.y_m, target.z_m))
 

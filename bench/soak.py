@@ -282,7 +282,7 @@ async def run_soak(soak: Soak, config: HarvestdConfig) -> dict[str, Any]:
                 soak.outcomes[str(event["outcome"])] += 1
 
         session = PickSession(config, robot, locate, on_event=on_event)
-        async with session.supervised():
+        async with session:
             chaos = asyncio.create_task(_chaos(soak, robot, session, rng), name="soak-chaos")
             try:
                 await _harvest_all(soak, robot, session, wall0)

@@ -58,6 +58,12 @@ arm:
       output_max_v: 10.0
       # valve command that holds still (>= -10.0, <= 10.0)
       null_v: 5.0
+    # how far past its set-point the S2 stops, in the direction of travel, before a leg has measured it (the paper's S2 stopped at 0.111 / 0.208 / 0.311 m for 0.1 / 0.2 / 0.3 m set-points); learnt from each leg after, and forgotten on reset (>= -0.05, <= 0.05)
+    s2_overrun_prior_m: 0.01
+    # a learnt overrun beyond this is a disturbance, not the valve's steady error (> 0.0, <= 0.2)
+    s2_overrun_max_m: 0.05
+    # the S2 makes no move for a set-point change within its dead band: the shortest leg sent (> 0.0, <= 0.1)
+    s2_min_leg_m: 0.005
   # Where the arm waits between picks and releases the apple.
   home:
     # home pan (>= -90.0, <= 90.0)
@@ -157,12 +163,10 @@ planner:
   order: shortest
   # mean carriage speed for the ordering's time estimate (> 0.0, <= 5.0)
   carriage_speed_m_s: 0.7
-# Checks that run beside the state machine, in every state, at ``rate_hz``.
+# Checks that run beside the state machine, in every state, at ``rate_hz``; the feedback's
 supervisor:
   # how often the robot is checked (>= 1.0, <= 1000.0)
   rate_hz: 50.0
-  # a counter or transducer reading older than this (> 0.0, <= 10.0)
-  feedback_timeout_s: 0.1
   # a joint this far past its limit is a fault (>= 0.0, <= 10.0)
   joint_margin_deg: 1.0
   # the carriage this far outside its stroke is a fault (>= 0.0, <= 0.5)

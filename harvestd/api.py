@@ -12,10 +12,12 @@ and gets one reply per request, carrying the request's ``id`` if it had one::
 
     {"ok": true, "id": 1, ...payload}
     {"ok": false, "id": 1, "error": {"code": "busy", "message": "..."}}
+    {"ok": false, "id": 1, "error": {"code": "fault", "message": "...", "fault_kind": "..."}}
 
-Events are objects with an ``event`` key (``state``, ``phase``, ``record``, as the pick session
-emits them). A connection receives them while one of its motion requests (pick, home, reset) is
-running, before that request's reply; after ``watch`` it receives every event until it hangs up.
+Events are objects with an ``event`` key (``state``, ``phase``, ``record``: the types of
+``harvestd.events``, which encode and decode them). A connection receives them while one of
+its motion requests (pick, home, reset) is running, before that request's reply; after
+``watch`` it receives every event until it hangs up.
 
 Requests on one connection run concurrently (a ``stop`` is not queued behind a ``pick``); a
 client's requests run to their end even if it hangs up, and are cancelled only when the server
@@ -35,14 +37,22 @@ import stat
 from collections import Counter
 from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from types import TracebackType
 from typing import Annotated, Any, ClassVar, Literal, Protocol, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from harvestd.errors import HarvestdError, UnreachableError
+from harvestd import events
+from harvestd.errors import (
+    ApiError,
+    ControlSocketError,
+    DaemonUnreachable,
+    FaultKind,
+    ReplyCode,
+    UnreachableError,
+)
+from harvestd.events import Event
 from harvestd.logs import get_logger
 from harvestd.tasks import stop_tasks
 
@@ -54,34 +64,6 @@ _CLIENT_LINE_LIMIT = 16 * 1024 * 1024  # replies may carry records
 _MAX_IN_FLIGHT = 8  # concurrent requests per connection
 _FLUSH_TIMEOUT_S = 1.0
 _SUN_PATH_MAX = 107  # bytes of a socket path: Linux's sockaddr_un.sun_path (108) less its NUL
-
-
-class ErrorCode(StrEnum):
-    BAD_REQUEST = "bad_request"  # not JSON, not an object, or fields of the wrong kind
-    TOO_LARGE = "too_large"  # the line is longer than the request size limit
-    UNKNOWN_REQUEST = "unknown_request"  # "request" names no known request
-    BUSY = "busy"  # a motion is running (one at a time), or too many clients/requests
-    UNREACHABLE = "unreachable"  # the target is outside the workspace; nothing moved
-    FAULT = "fault"  # a fault ended the work (the state is faulted; reset to go on)
-    STOPPED = "stopped"  # an operator stop or SIGTERM ended the work (the state is stopped)
-    NOT_READY = "not_ready"  # the robot cannot do this now (not homed, faulted, stopping)
-    INTERNAL = "internal"  # a bug: logged with its traceback
-
-
-class ApiError(HarvestdError):
-    """A typed failure of a request; becomes ``{"ok": false, "error": {...}}``."""
-
-    def __init__(self, code: ErrorCode, message: str) -> None:
-        self.code = ErrorCode(code)
-        self.message = message
-        super().__init__(f"{self.code}: {message}")
-
-    def reply(self, request_id: RequestId | None = None) -> dict[str, Any]:
-        return error_reply(self.code, self.message, request_id)
-
-
-class DaemonUnreachable(HarvestdError):
-    """No daemon answers on the control socket (absent, not running, or no permission)."""
 
 
 # --- requests ---------------------------------------------------------------------------------
@@ -191,13 +173,13 @@ def parse_request(
     """One line (without its newline) as a request, or as a typed error and the request's id
     if one could be read. Never raises, whatever the bytes."""
     if len(line) > max_bytes:
-        return ApiError(ErrorCode.TOO_LARGE, f"request of {len(line)} bytes > {max_bytes}"), None
+        return ApiError(ReplyCode.TOO_LARGE, f"request of {len(line)} bytes > {max_bytes}"), None
     try:
         return _REQUEST.validate_json(line)
     except ValidationError as exc:
         errors = exc.errors(include_url=False, include_input=False)
     except Exception as exc:  # pydantic-core raises only ValidationError; stay total anyway
-        return ApiError(ErrorCode.BAD_REQUEST, f"unreadable request ({type(exc).__name__})"), None
+        return ApiError(ReplyCode.BAD_REQUEST, f"unreadable request ({type(exc).__name__})"), None
     first = errors[0]
     request_id = _loose_id(line)
     if first["type"] == "union_tag_invalid":
@@ -205,18 +187,18 @@ def parse_request(
         if isinstance(tag, str):
             known = ", ".join(REQUEST_NAMES)
             message = f"unknown request {tag[:40]!r} (known: {known})"
-            return ApiError(ErrorCode.UNKNOWN_REQUEST, message), request_id
-        return ApiError(ErrorCode.BAD_REQUEST, "'request' must be a string"), request_id
+            return ApiError(ReplyCode.UNKNOWN_REQUEST, message), request_id
+        return ApiError(ReplyCode.BAD_REQUEST, "'request' must be a string"), request_id
     if first["type"] == "union_tag_not_found":
-        return ApiError(ErrorCode.BAD_REQUEST, "missing 'request' (the request's name)"), request_id
+        return ApiError(ReplyCode.BAD_REQUEST, "missing 'request' (the request's name)"), request_id
     if first["type"] == "json_invalid":
-        return ApiError(ErrorCode.BAD_REQUEST, str(first["msg"])), None
+        return ApiError(ReplyCode.BAD_REQUEST, str(first["msg"])), None
     # The first loc element is the request's name (the union member): drop it.
     details = []
     for error in errors[:3]:
         loc = ".".join(str(part) for part in error["loc"][1:]) or "(request)"
         details.append(f"{loc}: {error['msg']}")
-    return ApiError(ErrorCode.BAD_REQUEST, "; ".join(details)), request_id
+    return ApiError(ReplyCode.BAD_REQUEST, "; ".join(details)), request_id
 
 
 # --- replies, events, framing -----------------------------------------------------------------
@@ -229,13 +211,14 @@ def ok_reply(payload: Mapping[str, Any], request_id: RequestId | None = None) ->
     return {**head, **payload}
 
 
-def error_reply(
-    code: ErrorCode, message: str, request_id: RequestId | None = None
-) -> dict[str, Any]:
+def error_reply(error: ApiError, request_id: RequestId | None = None) -> dict[str, Any]:
+    """The reply for a failed request; a fault's kind goes beside its message."""
     reply: dict[str, Any] = {"ok": False}
     if request_id is not None:
         reply["id"] = request_id
-    reply["error"] = {"code": str(code), "message": message}
+    reply["error"] = {"code": str(error.code), "message": error.message}
+    if error.fault_kind is not None:
+        reply["error"]["fault_kind"] = str(error.fault_kind)
     return reply
 
 
@@ -315,11 +298,6 @@ class Handler(Protocol):
     async def handle(self, request: Request) -> Mapping[str, Any]: ...
 
 
-class ControlSocketError(HarvestdError):
-    """The control socket cannot be created (path taken or too long, another daemon listening,
-    a directory that cannot be made, ...)."""
-
-
 class _Client:
     """One connection: its reader, its writer task, its requests. Owned by the server."""
 
@@ -387,7 +365,7 @@ class _Client:
     def _dispatch(self, item: bytes | Oversized) -> None:
         if isinstance(item, Oversized):
             limit = self.server.max_request_bytes
-            self._refuse(ApiError(ErrorCode.TOO_LARGE, f"request longer than {limit} bytes"))
+            self._refuse(ApiError(ReplyCode.TOO_LARGE, f"request longer than {limit} bytes"))
             return
         if not item.strip():
             return  # blank lines are allowed between requests
@@ -396,7 +374,7 @@ class _Client:
             self._refuse(*parsed)
             return
         if len(self.requests) >= _MAX_IN_FLIGHT:
-            busy = ApiError(ErrorCode.BUSY, f"{_MAX_IN_FLIGHT} requests already in flight")
+            busy = ApiError(ReplyCode.BUSY, f"{_MAX_IN_FLIGHT} requests already in flight")
             self._refuse(busy, parsed.id)
             return
         name = f"control-{self.number}-{parsed.request}"
@@ -409,7 +387,7 @@ class _Client:
         log.warning(
             "control request refused", client=self.number, code=str(error.code), error=error.message
         )
-        self.send(encode(error.reply(request_id)))
+        self.send(encode(error_reply(error, request_id)))
 
     async def _run(self, request: Request) -> None:
         if request.streams_events:
@@ -420,15 +398,17 @@ class _Client:
                 self.watching = True
             reply = ok_reply(payload, request.id)
         except ApiError as exc:
-            reply = exc.reply(request.id)
+            reply = error_reply(exc, request.id)
             self.server.error_counts[exc.code] += 1
         except UnreachableError as exc:
-            reply = error_reply(ErrorCode.UNREACHABLE, str(exc), request.id)
-            self.server.error_counts[ErrorCode.UNREACHABLE] += 1
+            reply = error_reply(ApiError(ReplyCode.UNREACHABLE, str(exc)), request.id)
+            self.server.error_counts[ReplyCode.UNREACHABLE] += 1
         except Exception as exc:
             log.exception("control request failed", client=self.number, request=request.request)
-            reply = error_reply(ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}", request.id)
-            self.server.error_counts[ErrorCode.INTERNAL] += 1
+            reply = error_reply(
+                ApiError(ReplyCode.INTERNAL, f"{type(exc).__name__}: {exc}"), request.id
+            )
+            self.server.error_counts[ReplyCode.INTERNAL] += 1
         finally:
             if request.streams_events:
                 self.streaming -= 1
@@ -520,7 +500,7 @@ class ControlServer:
         self.max_request_bytes = max_request_bytes
         self.max_clients = max_clients
         self.client_queue_max = client_queue_max
-        self.error_counts: Counter[ErrorCode] = Counter()
+        self.error_counts: Counter[ReplyCode] = Counter()
         self._server: asyncio.AbstractServer | None = None
         self._clients: dict[_Client, asyncio.Task[None]] = {}
         self._numbers = itertools.count(1)
@@ -561,9 +541,11 @@ class ControlServer:
     def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         number = next(self._numbers)
         if len(self._clients) >= self.max_clients:
-            self.error_counts[ErrorCode.BUSY] += 1
+            self.error_counts[ReplyCode.BUSY] += 1
             log.warning("control client refused: too many clients", client=number)
-            error = error_reply(ErrorCode.BUSY, f"{self.max_clients} clients already connected")
+            error = error_reply(
+                ApiError(ReplyCode.BUSY, f"{self.max_clients} clients already connected")
+            )
             writer.write(encode(error))
             writer.close()
             return
@@ -572,9 +554,9 @@ class ControlServer:
         self._clients[client] = task
         task.add_done_callback(lambda _: self._clients.pop(client, None))
 
-    def publish(self, event: Mapping[str, Any]) -> None:
-        """Send ``event`` (an object with an ``event`` key) to the clients that want events."""
-        line = encode(event)
+    def publish(self, event: Event) -> None:
+        """Send ``event`` to the clients that want events."""
+        line = encode(events.to_dict(event))
         for client in list(self._clients):
             if client.wants_events:
                 client.send(line)
@@ -611,7 +593,7 @@ class ControlServer:
 # --- the client -------------------------------------------------------------------------------
 
 Reply = dict[str, Any]
-EventCallback = Callable[[dict[str, Any]], None]
+EventCallback = Callable[[Event], None]
 
 
 class ControlClient:
@@ -653,9 +635,9 @@ class ControlClient:
         try:
             message = json.loads(line)
         except ValueError:
-            raise ApiError(ErrorCode.INTERNAL, f"unreadable reply: {line[:80]!r}") from None
+            raise ApiError(ReplyCode.INTERNAL, f"unreadable reply: {line[:80]!r}") from None
         if not isinstance(message, dict):
-            raise ApiError(ErrorCode.INTERNAL, f"reply is not an object: {line[:80]!r}")
+            raise ApiError(ReplyCode.INTERNAL, f"reply is not an object: {line[:80]!r}")
         return message
 
     async def request(self, request: Request, *, on_event: EventCallback | None = None) -> Reply:
@@ -671,7 +653,7 @@ class ControlClient:
             message = await self._read_message()
             if "event" in message:
                 if on_event is not None:
-                    on_event(message)
+                    on_event(self._event(message))
                 continue
             if message.get("id") not in (request_id, None):
                 continue  # a late reply to an earlier request this client gave up on
@@ -679,14 +661,25 @@ class ControlClient:
                 return {k: v for k, v in message.items() if k not in ("ok", "id")}
             error = message.get("error")
             if not isinstance(error, dict):
-                raise ApiError(ErrorCode.INTERNAL, f"malformed reply: {message!r:.120}")
+                raise ApiError(ReplyCode.INTERNAL, f"malformed reply: {message!r:.120}")
             try:
-                code = ErrorCode(str(error.get("code")))
+                code = ReplyCode(str(error.get("code")))
             except ValueError:
-                code = ErrorCode.INTERNAL
-            raise ApiError(code, str(error.get("message", "")))
+                code = ReplyCode.INTERNAL
+            kind = error.get("fault_kind")
+            fault_kind = (
+                FaultKind(kind) if isinstance(kind, str) and kind in set(FaultKind) else None
+            )
+            raise ApiError(code, str(error.get("message", "")), fault_kind)
 
-    async def watch(self) -> AsyncIterator[dict[str, Any]]:
+    @staticmethod
+    def _event(message: dict[str, Any]) -> Event:
+        try:
+            return events.from_dict(message)
+        except ValueError as exc:
+            raise ApiError(ReplyCode.INTERNAL, f"malformed event: {exc}") from None
+
+    async def watch(self) -> AsyncIterator[Event]:
         """Subscribe, then yield every event until the daemon closes the connection."""
         await self.request(WatchRequest())
         while True:
@@ -695,7 +688,7 @@ class ControlClient:
             except DaemonUnreachable:
                 return
             if "event" in message:
-                yield message
+                yield self._event(message)
 
     async def pick(
         self, at: tuple[float, float, float] | None = None, on_event: EventCallback | None = None

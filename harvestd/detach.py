@@ -11,9 +11,10 @@ import asyncio
 from dataclasses import dataclass
 from typing import Literal
 
+from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Robot
-from harvestd.motion import Feedback, MotionFault
+from harvestd.errors import Fault, FaultKind
 
 DetachOutcome = Literal["detached", "no_seal", "slipped"]
 
@@ -32,16 +33,15 @@ async def _pressure(robot: Robot) -> float:
     return (await robot.vacuum.read_pressure()).vacuum_kpa
 
 
-async def detach(
-    config: HarvestdConfig, robot: Robot, feedback: Feedback, carriage_at_m: float
-) -> DetachResult:
-    """Run the configured detach with the tube mouth at the apple and the carriage at
-    ``carriage_at_m``; the vacuum is left ON on ``detached`` (it holds the apple for the return)
-    and OFF otherwise. A pull-back's set-point is recorded in ``feedback``."""
+async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> DetachResult:
+    """Run the configured detach with the tube mouth at the apple; the vacuum is left ON on
+    ``detached`` (it holds the apple for the return) and OFF otherwise. A pressure detach pulls
+    the carriage back (``carriage`` owns that move)."""
     rules = config.pick.detach
     loop = asyncio.get_running_loop()
     t0 = loop.time()
     period = config.control.period_s
+    carriage_at_m = carriage.position_m if carriage.measured else carriage.setpoint_m
     await robot.vacuum.set(True)
     if rules.mode == "open_loop":
         await asyncio.sleep(rules.hold_s)
@@ -49,7 +49,9 @@ async def detach(
         return DetachResult("detached", loop.time() - t0, carriage_at_m)
 
     async def result(outcome: DetachOutcome) -> DetachResult:
-        return DetachResult(outcome, loop.time() - t0, await feedback.carriage())
+        await carriage.finish()
+        at = carriage.position_m if carriage.measured else carriage.setpoint_m
+        return DetachResult(outcome, loop.time() - t0, at)
 
     # 1. The seal: vacuum builds only once the mouth is closed by the apple.
     while await _pressure(robot) < rules.seal_kpa:
@@ -60,11 +62,11 @@ async def detach(
         await asyncio.sleep(period)
     # 2. Pull back along the carriage; an apple that stays on the mouth keeps the vacuum up.
     pull_to = max(config.arm.prismatic.min_m, carriage_at_m - rules.pull_back_m)
-    await robot.prismatic.set_target(pull_to)
-    feedback.carriage_setpoint_m = pull_to
+    await carriage.go(pull_to, loop.time())
     pull_until = loop.time() + max(rules.hold_s, 0.2 + rules.pull_back_m / 0.3)
     while loop.time() < pull_until:
         await asyncio.sleep(period)
+        await carriage.tick(loop.time(), period)
         if await _pressure(robot) < rules.held_kpa:
             await robot.vacuum.set(False)
             return await result("slipped")
@@ -72,14 +74,15 @@ async def detach(
 
 
 async def _check_running(config: HarvestdConfig, robot: Robot) -> None:
-    """Raise ``MotionFault('vacuum_fail')`` if the sensor shows the vacuum is not running."""
+    """Raise the fault ``vacuum_fail`` if the sensor shows the vacuum is not running."""
     if not (config.pick.vacuum.pressure_sensor_fitted and robot.vacuum.has_pressure_sensor):
         return
     kpa = await _pressure(robot)
     floor = config.pick.vacuum.min_running_kpa
     if kpa < floor:
-        raise MotionFault(
-            "vacuum_fail", f"{kpa:.2f} kPa with the vacuum on (running reads at least {floor})"
+        raise Fault(
+            FaultKind.VACUUM_FAIL,
+            f"{kpa:.2f} kPa with the vacuum on (running reads at least {floor})",
         )
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, Self, cast
 
-from harvestd.errors import HarvestdError
+from harvestd.errors import PickLogError
 from harvestd.logs import get_logger
 from harvestd.records import (
     OUTCOMES,
@@ -48,7 +48,12 @@ from harvestd.records import (
 
 log = get_logger("harvestd.picklog")
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# Each step from one version to the next; a log is migrated when it is opened for writing, and
+# read as it is when opened read-only.
+_MIGRATIONS: dict[int, tuple[str, ...]] = {
+    1: ("ALTER TABLE picks ADD COLUMN fault_kind TEXT",),  # 2: faults carry their kind
+}
 Synchronous = Literal["normal", "full"]
 
 _OUTCOME_CHECK = ", ".join(f"'{o}'" for o in OUTCOMES)
@@ -86,6 +91,7 @@ _SCHEMA = (
     cycle_s REAL NOT NULL,  -- sum of the phases (derived, for queries)
     fault TEXT,
     trace BLOB,  -- see encode_trace, or NULL
+    fault_kind TEXT,  -- a FaultKind value, or NULL (version 2)
     UNIQUE (pick_id, attempt)
 )""",
     "CREATE INDEX picks_by_session ON picks (session_id, wall_time)",
@@ -117,6 +123,7 @@ _PICK_COLUMNS = (
     "cycle_s",
     "fault",
     "trace",
+    "fault_kind",
 )
 _SESSION_COLUMNS = (
     "session_id",
@@ -129,10 +136,6 @@ _SESSION_COLUMNS = (
     "picked",
     "fault",
 )
-
-
-class PickLogError(HarvestdError):
-    """The pick log is missing, is not a pick log, or lacks what was asked for."""
 
 
 # --- rows <-> records (pure) ------------------------------------------------------------------
@@ -188,6 +191,7 @@ def pick_row(record: PickRecord) -> tuple[Any, ...]:
         record.cycle_s,
         record.fault,
         encode_trace(record.trace) if record.trace is not None else None,
+        record.fault_kind,
     )
 
 
@@ -219,6 +223,7 @@ def record_from_row(row: sqlite3.Row, *, with_trace: bool) -> PickRecord:
         approach_error_m=row["approach_error_m"],
         phases_s=phases,
         fault=row["fault"],
+        fault_kind=row["fault_kind"] if "fault_kind" in row.keys() else None,  # noqa: SIM118
         trace=trace,
     )
 
@@ -293,10 +298,28 @@ class PickLog:
         if "schema_version" not in cls._tables(conn):
             raise PickLogError(f"{path}: not a pick log (no schema_version table)")
         version = conn.execute("SELECT max(version) FROM schema_version").fetchone()[0]
-        if version != SCHEMA_VERSION:
+        if create and version in _MIGRATIONS:
+            version = cls._migrate(conn, version)
+        if version not in (SCHEMA_VERSION, *(() if create else _MIGRATIONS)):
             raise PickLogError(
                 f"{path}: pick log schema version {version}, this harvestd reads {SCHEMA_VERSION}"
             )
+
+    @staticmethod
+    def _migrate(conn: sqlite3.Connection, version: int) -> int:
+        """Bring a log of an older ``version`` to this one, in one transaction."""
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            while version in _MIGRATIONS:
+                for statement in _MIGRATIONS[version]:
+                    conn.execute(statement)
+                version += 1
+                conn.execute("INSERT INTO schema_version VALUES (?)", (version,))
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        return version
 
     # writes
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Literal, get_args
 
+from harvestd.errors import Fault
+
 Outcome = Literal[
     "picked",  # detached, carried home and released
     "no_seal",  # the vacuum never sealed on the apple
@@ -65,12 +67,17 @@ class PickRecord:
     joints_final: XYZ | None = None
     approach_error_m: float | None = None  # tube mouth to target at the end of the approach
     phases_s: dict[str, float] = field(default_factory=dict)
-    fault: str | None = None
+    fault: str | None = None  # what ended it, for people
+    fault_kind: str | None = None  # a ``FaultKind`` value: what ended it, for programs
     trace: Trace | None = None
 
     @property
     def cycle_s(self) -> float:
         return sum(self.phases_s.values())
+
+    def set_fault(self, fault: Fault) -> None:
+        self.fault = fault.reason
+        self.fault_kind = str(fault.kind)
 
 
 @dataclass(slots=True)
@@ -133,6 +140,7 @@ def pick_to_dict(record: PickRecord, *, include_trace: bool = True) -> dict[str,
         "phases_s": dict(record.phases_s),
         "cycle_s": record.cycle_s,
         "fault": record.fault,
+        "fault_kind": record.fault_kind,
     }
     if include_trace:
         out["trace"] = trace_to_dict(record.trace) if record.trace is not None else None

@@ -14,83 +14,93 @@ from collections.abc import Awaitable, Callable
 
 import structlog
 
+from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.control.loop import Ticker
-from harvestd.drivers import Robot
-from harvestd.errors import DriverError
-from harvestd.motion import Feedback
+from harvestd.errors import Fault, FaultKind
+from harvestd.feedback import Feedback
 from harvestd.tasks import OwnedLoop
 
 log = structlog.get_logger(__name__)
 
+BY = "supervisor"
+
 
 class Supervisor(OwnedLoop):
-    """Runs while ``async with supervisor`` lasts; ``trip(reason)`` is awaited once per fault,
-    then checking pauses until ``rearm()``."""
+    """Runs while ``async with supervisor`` lasts; ``trip(fault)`` is awaited once per fault,
+    then checking pauses until ``rearm()``. Paused, it goes on reading the feedback, so that
+    ``feedback.fresh`` says whether the daemon can see its robot, faulted or not."""
 
     task_name = "harvestd-supervisor"
 
     def __init__(
         self,
         config: HarvestdConfig,
-        robot: Robot,
         feedback: Feedback,
-        hold_reference: Callable[[], float | None],
-        trip: Callable[[str], Awaitable[None]],
+        carriage: Carriage,
+        trip: Callable[[Fault], Awaitable[None]],
     ) -> None:
         self._config = config
         self._rules = config.supervisor
-        self._robot = robot
         self._feedback = feedback
-        self._hold_reference = hold_reference
+        self._carriage = carriage
         self._trip = trip
-        self._armed = asyncio.Event()
-        self._armed.set()
-        self.tripped: str | None = None
+        self.armed = True
+        self.tripped: Fault | None = None
         self.checks = 0
+        self.last_seen_s = -math.inf  # when a round last read fresh feedback (loop clock)
+        self._period_s = 1.0 / config.supervisor.rate_hz
+
+    def seeing(self) -> bool:
+        """Whether it runs and read fresh feedback within its last two rounds: the daemon can
+        see its robot (faulted or not). The systemd watchdog pings only while this holds."""
+        now = asyncio.get_running_loop().time()
+        return self.running and now - self.last_seen_s <= 2 * self._period_s
 
     def rearm(self) -> None:
         self.tripped = None
-        self._armed.set()
+        self.armed = True
 
-    async def check(self) -> str | None:
-        """One round of checks; the reason for a fault, or None."""
+    async def check(self) -> Fault | None:
+        """One round of checks; the fault it finds, or None."""
+        try:
+            return await self._check()
+        except Fault as fault:  # the feedback's own: stale, or a link that failed
+            return Fault(fault.kind, fault.detail, by=BY)
+
+    async def _check(self) -> Fault | None:
         rules = self._rules
         arm = self._config.arm
         now = asyncio.get_running_loop().time()
-        try:
-            async with asyncio.timeout(rules.feedback_timeout_s):
-                reading = await self._robot.counter.read()
-        except TimeoutError:
-            return f"stale_feedback: no counter reading within {rules.feedback_timeout_s:.3f} s"
-        except DriverError as exc:
-            return f"link: counter: {type(exc).__name__}: {exc}"
-        if now - reading.stamp_s > rules.feedback_timeout_s:
-            return f"stale_feedback: counter reading is {(now - reading.stamp_s) * 1e3:.0f} ms old"
-        pan, tilt = self._feedback.joints_from(reading)
+        joints = await self._feedback.read(now)
+        self.last_seen_s = now
+        pan, tilt, position = joints.pan_rad, joints.tilt_rad, joints.prismatic_m
         margin = math.radians(rules.joint_margin_deg)
         for name, value, joint in (("pan", pan, arm.pan), ("tilt", tilt, arm.tilt)):
             if not joint.min_rad - margin <= value <= joint.max_rad + margin:
-                return (
-                    f"joint_limit: {name} at {math.degrees(value):.2f} deg, limit "
-                    f"[{joint.min_deg:.2f}, {joint.max_deg:.2f}] deg"
+                return Fault(
+                    FaultKind.JOINT_LIMIT,
+                    f"{name} at {math.degrees(value):.2f} deg, limit "
+                    f"[{joint.min_deg:.2f}, {joint.max_deg:.2f}] deg",
+                    by=BY,
                 )
-        if self._feedback.has_transducer:
-            try:
-                position = (await self._robot.prismatic.read_position()).position_m
-            except DriverError as exc:
-                return f"link: carriage: {type(exc).__name__}: {exc}"
-            lo, hi = arm.prismatic.min_m, arm.prismatic.max_m
-            if not lo - rules.carriage_margin_m <= position <= hi + rules.carriage_margin_m:
-                return (
-                    f"carriage_range: carriage at {position:.3f} m, stroke [{lo:.3f}, {hi:.3f}] m"
-                )
-            hold = self._hold_reference()
-            if hold is not None and abs(position - hold) > rules.carriage_drift_m:
-                return (
-                    f"carriage_drift: carriage at {position:.3f} m moved "
-                    f"{abs(position - hold) * 1e3:.0f} mm while holding at {hold:.3f} m"
-                )
+        if not self._carriage.measured:
+            return None
+        lo, hi = arm.prismatic.min_m, arm.prismatic.max_m
+        if not lo - rules.carriage_margin_m <= position <= hi + rules.carriage_margin_m:
+            return Fault(
+                FaultKind.CARRIAGE_RANGE,
+                f"carriage at {position:.3f} m, stroke [{lo:.3f}, {hi:.3f}] m",
+                by=BY,
+            )
+        hold = self._carriage.hold_m
+        if hold is not None and abs(position - hold) > rules.carriage_drift_m:
+            return Fault(
+                FaultKind.CARRIAGE_DRIFT,
+                f"carriage at {position:.3f} m moved {abs(position - hold) * 1e3:.0f} mm "
+                f"while holding at {hold:.3f} m",
+                by=BY,
+            )
         return None
 
     async def run(self) -> None:
@@ -99,19 +109,19 @@ class Supervisor(OwnedLoop):
         except Exception as exc:
             # Unwatched is not safe: a supervisor that broke faults the session on its way out.
             log.exception("supervisor failed")
-            await self._trip(f"internal: supervisor: {type(exc).__name__}: {exc}")
+            await self._trip(
+                Fault(FaultKind.SUPERVISOR_FAILED, f"{type(exc).__name__}: {exc}", by=BY)
+            )
             raise
 
     async def _watch(self) -> None:
-        period = 1.0 / self._rules.rate_hz
-        async with Ticker(period, max_overruns_in_row=10**6, timing_samples=0) as ticker:
+        async with Ticker(self._period_s, max_overruns_in_row=10**6, timing_samples=0) as ticker:
             while True:
-                await self._armed.wait()
                 await ticker.next()
-                reason = await self.check()
+                fault = await self.check()
                 self.checks += 1
-                if reason is not None and self._armed.is_set():
-                    self._armed.clear()
-                    self.tripped = reason
-                    log.error("supervisor_trip", reason=reason)
-                    await self._trip(reason)
+                if fault is not None and self.armed:
+                    self.armed = False
+                    self.tripped = fault
+                    log.error("supervisor_trip", reason=fault.reason, fault_kind=str(fault.kind))
+                    await self._trip(fault)

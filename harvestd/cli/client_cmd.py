@@ -14,14 +14,11 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, TextIO, assert_never
 
 from harvestd import clock
 from harvestd.api import (
-    ApiError,
     ControlClient,
-    DaemonUnreachable,
-    ErrorCode,
     EstopRequest,
     HomeRequest,
     PickRequest,
@@ -42,17 +39,19 @@ from harvestd.cli.common import (
     print_json,
 )
 from harvestd.config.daemon import socket_path
+from harvestd.errors import ApiError, DaemonUnreachable, ReplyCode
+from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 
-EXIT_BY_CODE: Mapping[ErrorCode, int] = {
-    ErrorCode.BAD_REQUEST: EXIT_USAGE,
-    ErrorCode.TOO_LARGE: EXIT_USAGE,
-    ErrorCode.UNKNOWN_REQUEST: EXIT_USAGE,
-    ErrorCode.BUSY: EXIT_USAGE,
-    ErrorCode.UNREACHABLE: EXIT_UNREACHABLE,
-    ErrorCode.FAULT: EXIT_FAULT,
-    ErrorCode.STOPPED: EXIT_FAULT,
-    ErrorCode.NOT_READY: EXIT_FAULT,
-    ErrorCode.INTERNAL: EXIT_FAULT,
+EXIT_BY_CODE: Mapping[ReplyCode, int] = {
+    ReplyCode.BAD_REQUEST: EXIT_USAGE,
+    ReplyCode.TOO_LARGE: EXIT_USAGE,
+    ReplyCode.UNKNOWN_REQUEST: EXIT_USAGE,
+    ReplyCode.BUSY: EXIT_USAGE,
+    ReplyCode.UNREACHABLE: EXIT_UNREACHABLE,
+    ReplyCode.FAULT: EXIT_FAULT,
+    ReplyCode.STOPPED: EXIT_FAULT,
+    ReplyCode.NOT_READY: EXIT_FAULT,
+    ReplyCode.INTERNAL: EXIT_FAULT,
 }
 
 Printer = Callable[[dict[str, Any]], str]
@@ -158,7 +157,9 @@ async def _talk(path: Path, request: Request, as_json: bool) -> int:
         message = str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}"
         return _fail(request, "no_daemon", message, EXIT_NO_DAEMON, as_json)
     except ApiError as exc:
-        return _fail(request, str(exc.code), exc.message, EXIT_BY_CODE[exc.code], as_json)
+        # A fault's exit code is its kind's; other errors go by their reply code.
+        code = exc.fault_kind.exit_code if exc.fault_kind else EXIT_BY_CODE[exc.code]
+        return _fail(request, str(exc.code), exc.message, code, as_json, exc.fault_kind)
     if as_json:
         print_json({"ok": True, **reply})
     else:
@@ -170,9 +171,19 @@ async def _talk(path: Path, request: Request, as_json: bool) -> int:
     return EXIT_OK
 
 
-def _fail(request: Request, code: str, message: str, exit_code: int, as_json: bool) -> int:
+def _fail(
+    request: Request,
+    code: str,
+    message: str,
+    exit_code: int,
+    as_json: bool,
+    fault_kind: str | None = None,
+) -> int:
     if as_json:
-        print_json({"ok": False, "error": {"code": code, "message": message}})
+        error = {"code": code, "message": message}
+        print_json(
+            {"ok": False, "error": error | ({"fault_kind": fault_kind} if fault_kind else {})}
+        )
     print(f"harvestd {request.request}: {code}: {message}", file=sys.stderr)
     return exit_code
 
@@ -185,24 +196,22 @@ class Progress:
         self._t0 = time.monotonic()
         self._started: dict[str, float] = {}
 
-    def __call__(self, event: dict[str, Any]) -> None:
+    def __call__(self, event: Event) -> None:
         now = time.monotonic() - self._t0
-        kind = event.get("event")
-        if kind == "state":
-            line = f"state {event.get('state')}"
-            if event.get("state") == "faulted" and event.get("fault"):
-                line += f": {event['fault']}"
-        elif kind == "phase":
-            phase = str(event.get("phase"))
-            if event.get("status") == "start":
-                self._started[phase] = now
-                line = f"{phase} ..."
+        if isinstance(event, StateEvent):
+            line = f"state {event.state}"
+            if event.fault:
+                line += f": {event.fault}"
+        elif isinstance(event, PhaseEvent):
+            if event.status == "start":
+                self._started[event.phase] = now
+                line = f"{event.phase} ..."
             else:
-                line = f"{phase} done in {now - self._started.get(phase, now):.2f} s"
-        elif kind == "record":
-            line = f"record {event.get('pick_id')}: {event.get('outcome')}"
+                line = f"{event.phase} done in {now - self._started.get(event.phase, now):.2f} s"
+        elif isinstance(event, RecordEvent):
+            line = f"record {event.pick_id}: {event.outcome}"
         else:
-            return
+            assert_never(event)
         print(f"{now:6.2f} s  {line}", file=self._out, flush=True)
 
 

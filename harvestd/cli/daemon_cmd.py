@@ -41,11 +41,8 @@ def register(sub: Any) -> None:
 def _run(args: argparse.Namespace) -> int:
     config = config_from(args)
     # Imported here: the daemon's modules (perception, drivers) are not needed by --help.
-    from harvestd.api import ControlSocketError
     from harvestd.daemon import run_daemon
-    from harvestd.errors import DriverError
-    from harvestd.fsm import Fault
-    from harvestd.picklog import PickLogError
+    from harvestd.errors import ControlSocketError, DriverError, Fault, PickLogError
 
     try:
         run_daemon(

@@ -10,7 +10,8 @@ from typing import Any
 from harvestd.cli.common import EXIT_OK, EXIT_USAGE, add_config_option, add_json_option, print_json
 from harvestd.config import load_config
 from harvestd.config.daemon import db_path
-from harvestd.picklog import PickLog, PickLogError
+from harvestd.errors import PickLogError
+from harvestd.picklog import PickLog
 from harvestd.records import pick_to_dict
 from harvestd.report import format_text, summarize, to_json
 

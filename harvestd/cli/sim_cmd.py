@@ -20,8 +20,8 @@ from harvestd.config import HarvestdConfig
 from harvestd.config.overrides import with_overrides
 from harvestd.control.laws import LAWS
 from harvestd.drivers import open_robot
-from harvestd.fsm import PickSession
 from harvestd.records import PHASES
+from harvestd.session import PickSession
 from harvestd.summary import summarize
 from harvestd.vision import PerceptionRunner
 
@@ -81,7 +81,7 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
     try:
         async with open_robot(config) as robot, PerceptionRunner(config) as locate:
             session = PickSession(config, robot, locate, log_writer=log_writer)
-            async with session.supervised():
+            async with session:
                 harvest = await session.harvest(picks)
     finally:
         if log_writer is not None:

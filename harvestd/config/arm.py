@@ -96,6 +96,27 @@ class PrismaticConfig(Section):
     )
     transducer_fitted: bool = Field(True, description="a BTL6 reads the carriage position")
     pi: PrismaticPIConfig = PrismaticPIConfig()
+    s2_overrun_prior_m: float = Field(
+        0.010,
+        ge=-0.05,
+        le=0.05,
+        description="how far past its set-point the S2 stops, in the direction of travel, "
+        "before a leg has measured it (the paper's S2 stopped at 0.111 / 0.208 / 0.311 m for "
+        "0.1 / 0.2 / 0.3 m set-points); learnt from each leg after, and forgotten on reset",
+    )
+    s2_overrun_max_m: float = Field(
+        0.05,
+        gt=0.0,
+        le=0.2,
+        description="a learnt overrun beyond this is a disturbance, not the valve's steady error",
+    )
+    s2_min_leg_m: float = Field(
+        0.005,
+        gt=0.0,
+        le=0.1,
+        description="the S2 makes no move for a set-point change within its dead band: "
+        "the shortest leg sent",
+    )
 
     @model_validator(mode="after")
     def _min_below_max(self) -> Self:

@@ -8,12 +8,10 @@ from harvestd.config.base import Section
 
 
 class SupervisorConfig(Section):
-    """Checks that run beside the state machine, in every state, at ``rate_hz``."""
+    """Checks that run beside the state machine, in every state, at ``rate_hz``; the feedback's
+    staleness bound is the control loop's (``control.feedback_timeout_periods``)."""
 
     rate_hz: float = Field(50.0, ge=1.0, le=1000.0, description="how often the robot is checked")
-    feedback_timeout_s: float = Field(
-        0.1, gt=0.0, le=10.0, description="a counter or transducer reading older than this"
-    )
     joint_margin_deg: float = Field(
         1.0, ge=0.0, le=10.0, description="a joint this far past its limit is a fault"
     )

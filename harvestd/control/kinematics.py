@@ -59,6 +59,7 @@ class ArmModel:
     tilt: JointLimits
     prismatic_lower_m: float
     prismatic_upper_m: float
+    home: Joints  # where the arm waits between picks; pan/tilt counts are zero there
 
     @classmethod
     def from_config(cls, arm: ArmConfig) -> ArmModel:
@@ -73,6 +74,11 @@ class ArmModel:
             tilt=revolute(arm.tilt),
             prismatic_lower_m=arm.prismatic.min_m,
             prismatic_upper_m=arm.prismatic.max_m,
+            home=Joints(
+                math.radians(arm.home.pan_deg),
+                math.radians(arm.home.tilt_deg),
+                arm.home.prismatic_m,
+            ),
         )
 
 

@@ -18,13 +18,9 @@ from types import TracebackType
 from typing import Self
 
 from harvestd import clock
-from harvestd.errors import HarvestdError
+from harvestd.errors import Fault, FaultKind
 
 STATS_CAPACITY = 200_000  # ticks kept for percentiles by default (1000 s at 200 Hz)
-
-
-class LoopOverrun(HarvestdError):
-    """The loop missed its deadline more times in a row than allowed."""
 
 
 @dataclass(slots=True)
@@ -128,8 +124,9 @@ class Ticker:
 
     A deadline already past when ``next()`` is called is an overrun: it is counted, the missed
     deadlines are skipped so the grid keeps its phase, and more than ``max_overruns_in_row`` in a
-    row raise ``LoopOverrun``. Use as ``async with Ticker(...) as ticker``. ``stats`` keeps the
-    timing of up to ``timing_samples`` ticks (0: counts only, for a loop nobody profiles).
+    row raise the fault ``overrun``. Use as ``async with Ticker(...) as ticker``. ``stats``
+    keeps the timing of up to ``timing_samples`` ticks (0: counts only, for a loop nobody
+    profiles).
     """
 
     def __init__(
@@ -192,9 +189,10 @@ class Ticker:
             self._overruns_in_row += 1
             self.stats.worst_overrun_run = max(self.stats.worst_overrun_run, self._overruns_in_row)
             if self._overruns_in_row > self.max_overruns_in_row:
-                raise LoopOverrun(
+                raise Fault(
+                    FaultKind.OVERRUN,
                     f"control loop missed {self._overruns_in_row} deadlines in a row "
-                    f"(period {self.period_s * 1e3:.2f} ms)"
+                    f"(period {self.period_s * 1e3:.2f} ms)",
                 )
             self._due += missed * self.period_s
         else:

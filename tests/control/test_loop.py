@@ -8,7 +8,8 @@ import sys
 import pytest
 
 from harvestd import clock
-from harvestd.control.loop import LoopOverrun, Ticker
+from harvestd.control.loop import Ticker
+from harvestd.errors import Fault, FaultKind
 
 
 def test_ticks_land_on_the_deadline_grid_on_virtual_time() -> None:
@@ -53,8 +54,9 @@ def test_too_many_overruns_in_a_row_fault() -> None:
                 await asyncio.sleep(0.006)  # every tick too slow
         return ticker.stats.overruns
 
-    with pytest.raises(LoopOverrun, match="missed 4 deadlines in a row"):
+    with pytest.raises(Fault, match="missed 4 deadlines in a row") as overrun:
         clock.run(main(), realtime=False)
+    assert overrun.value.kind is FaultKind.OVERRUN  # a timing fault, not a bug
 
 
 def test_one_good_tick_resets_the_run() -> None:

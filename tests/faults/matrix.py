@@ -205,7 +205,7 @@ async def _run_case(spec: FaultSpec, point: InjectionPoint) -> CaseResult:
         session = PickSession(config, robot, locate, on_event=lambda e: holder[0].on_event(e))
         case = _Case(spec, point, world, session)
         holder.append(case)
-        async with session.supervised():
+        async with session:
             await session.home()
             await session.harvest(len(APPLES_M) + 1)
             await asyncio.sleep(_SETTLE_S)

@@ -82,7 +82,7 @@ async def _lose_link_mid_approach(config: HarvestdConfig, board: str) -> LinkCas
         world = robot.world
         events: list[Event] = []
         session = PickSession(config, robot, _no_detection, on_event=events.append)
-        async with session.supervised():
+        async with session:
             await session.home()
             before = len(session.records)
             pick = asyncio.create_task(session.pick_at(_approach_point()), name="test-pick")

@@ -180,7 +180,7 @@ def test_an_estop_while_idle_faults_with_a_record_and_a_reset_recovers() -> None
 
         async with open_sim_robot(CONFIG) as robot:
             session = PickSession(CONFIG, robot, no_detection)  # type: ignore[arg-type]
-            async with session.supervised():
+            async with session:
                 await session.home()
                 await robot.vacuum.set(True)  # as if an apple were held at home
                 await session.estop("hand in the tree")

@@ -41,7 +41,7 @@ async def _homed_session() -> AsyncIterator[tuple[SimRobot, PickSession, asyncio
         robot = dataclasses.replace(sim, platform=None)
         robot.world.replace_apples([])
         session = PickSession(CONFIG, robot, locate, on_event=on_event)
-        async with session.supervised():
+        async with session:
             await session.home()
             yield robot, session, faulted
 

@@ -21,10 +21,8 @@ from hypothesis import strategies as st
 
 from harvestd.api import (
     REQUEST_NAMES,
-    ApiError,
     ControlClient,
     ControlServer,
-    ErrorCode,
     EstopRequest,
     HomeRequest,
     PickRequest,
@@ -36,7 +34,8 @@ from harvestd.api import (
 from harvestd.config import parse_config
 from harvestd.control.kinematics import Point
 from harvestd.drivers.sim.backend import open_sim_robot
-from harvestd.fsm import PickSession
+from harvestd.errors import ApiError, ReplyCode
+from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
 from tests.fuzz.mutations import EDITS, apply_edits, random_edits
 
@@ -60,7 +59,7 @@ def test_a_mutated_request_is_a_request_or_a_typed_error(line: bytes, edits: lis
     if isinstance(parsed, tuple):
         error, request_id = parsed
         assert isinstance(error, ApiError)
-        assert error.code in (ErrorCode.BAD_REQUEST, ErrorCode.UNKNOWN_REQUEST)
+        assert error.code in (ReplyCode.BAD_REQUEST, ReplyCode.UNKNOWN_REQUEST)
         assert request_id is None or isinstance(request_id, int | str)
         return
     # The edits left a valid request: it is one of the known kinds, and says what it parsed.
@@ -123,7 +122,7 @@ async def test_malformed_requests_through_the_server_move_nothing(tmp_path: Path
                     if i % 50 == 0:  # the server still serves the session between them
                         writer.write(b'{"request": "status", "id": "probe"}\n')
                         probe = json.loads(await asyncio.wait_for(reader.readline(), 2.0))
-                        assert probe == {"ok": True, "id": "probe", "state": "idle", "fault": None}
+                        assert probe == {"ok": True, "id": "probe", "state": "unhomed", "fault": None}
             finally:
                 writer.close()
                 with contextlib.suppress(OSError):
@@ -132,11 +131,11 @@ async def test_malformed_requests_through_the_server_move_nothing(tmp_path: Path
                 status = await client.status()
         robot.world.advance_to(asyncio.get_running_loop().time())
         trace = list(robot.world.trace)
-    assert status["state"] == "idle"
-    assert set(codes) <= {str(ErrorCode.BAD_REQUEST), str(ErrorCode.UNKNOWN_REQUEST)}
+    assert status["state"] == "unhomed"  # nothing homed it: nothing moved
+    assert set(codes) <= {str(ReplyCode.BAD_REQUEST), str(ReplyCode.UNKNOWN_REQUEST)}
     assert sum(codes.values()) == len(lines)
-    assert server.error_counts[ErrorCode.BAD_REQUEST] + server.error_counts[
-        ErrorCode.UNKNOWN_REQUEST
+    assert server.error_counts[ReplyCode.BAD_REQUEST] + server.error_counts[
+        ReplyCode.UNKNOWN_REQUEST
     ] == len(lines)
     # Only the status probes reached the session; the plant never moved.
     assert set(desk.asked) == {"status"}

@@ -9,7 +9,8 @@ from typing import Any
 
 from harvestd.config import HarvestdConfig, parse_config
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
-from harvestd.fsm import Event, PickSession
+from harvestd.events import Event, StateEvent
+from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
 
 
@@ -20,7 +21,7 @@ class Rig:
     events: list[Event] = field(default_factory=list)
 
     def states(self) -> list[str]:
-        return [e["state"] for e in self.events if e["event"] == "state"]
+        return [e.state for e in self.events if isinstance(e, StateEvent)]
 
 
 def config_from(yaml_text: str = "") -> HarvestdConfig:
@@ -42,5 +43,5 @@ async def rig(
                 on_event(event)
 
         session = PickSession(config, robot, locate, on_event=keep, **session_kwargs)
-        async with session.supervised():
+        async with session:
             yield Rig(robot, session, events)

@@ -6,10 +6,12 @@ from __future__ import annotations
 import pytest
 
 from harvestd import clock
+from harvestd.carriage import Carriage
 from harvestd.control.kinematics import ArmModel
 from harvestd.detach import DetachResult, detach
 from harvestd.drivers.sim.backend import open_sim_robot
-from harvestd.motion import Feedback, move_to
+from harvestd.feedback import Feedback
+from harvestd.motion import move_to
 from harvestd.planner import mouth_target
 from tests.pick.pickrig import config_from
 
@@ -27,6 +29,7 @@ def _detach_at_an_apple(mode: str, fitted: bool) -> tuple[DetachResult, float, f
     async def main() -> tuple[DetachResult, float, float, float]:
         async with open_sim_robot(config) as robot:
             feedback = Feedback(config, robot)
+            carriage = Carriage(config, robot, feedback)
             await feedback.zero_at_home()
             for apple in robot.world.scene.apples:
                 found = mouth_target(model, tuple(apple.rest_m), apple.radius_m, 0.0)
@@ -34,9 +37,9 @@ def _detach_at_an_apple(mode: str, fitted: bool) -> tuple[DetachResult, float, f
                     break
             else:
                 raise AssertionError("the seeded scene has no reachable apple")
-            motion = await move_to(config, robot, feedback, found.point)
+            motion = await move_to(config, robot, feedback, carriage, found.point)
             arrived = motion.joints_final.prismatic_m
-            result = await detach(config, robot, feedback, arrived)
+            result = await detach(config, robot, carriage)
             truth = robot.world.joint_truth().prismatic_m
             return result, arrived, feedback.carriage_setpoint_m, truth
 

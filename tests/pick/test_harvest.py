@@ -9,8 +9,10 @@ import pytest
 
 from harvestd import clock
 from harvestd.control.kinematics import Point
-from harvestd.errors import UnreachableError
-from harvestd.fsm import STATES, TRANSITIONS, Event, Fault, PickSession, check_table, mermaid
+from harvestd.errors import Fault, FaultKind, UnreachableError
+from harvestd.events import Event, RecordEvent, StateEvent
+from harvestd.fsm import INITIAL, STATES, TRANSITIONS, Transition, check_table, mermaid
+from harvestd.session import PickSession
 from tests.pick.pickrig import config_from, rig
 
 
@@ -93,10 +95,10 @@ def test_counter_link_loss_during_approach_stops_the_servos_within_two_periods()
             moving_after = [s.t_s for s in trace if abs(s.pan_pulse_hz) + abs(s.tilt_pulse_hz) > 0]
             last_pulse = max(moving_after, default=injected)
             record = r.session.records[-1]
-            return info.value.reason, last_pulse, detectable, f"{r.session.state}/{record.outcome}"
+            return info.value.kind, last_pulse, detectable, f"{r.session.state}/{record.outcome}"
 
     reason, last_pulse, detectable, state = clock.run(main(), realtime=False)
-    assert reason.startswith("stale_feedback: no counter reading within 15.0 ms")
+    assert reason is FaultKind.STALE_FEEDBACK
     assert state == "faulted/fault"
     assert last_pulse <= detectable + 2 * period
 
@@ -111,10 +113,10 @@ def test_state_timeout_faults_and_the_robot_is_made_safe() -> None:
                 await r.session.pick_at(_approach_point())
             await asyncio.sleep(0.05)
             last = r.robot.world.trace[-1]
-            return info.value.reason, r.session.state, last.vacuum_on, abs(last.pan_pulse_hz)
+            return info.value.kind, r.session.state, last.vacuum_on, abs(last.pan_pulse_hz)
 
     reason, state, vacuum_on, pulses = clock.run(main(), realtime=False)
-    assert reason == "timeout in approaching"
+    assert reason is FaultKind.TIMEOUT
     assert state == "faulted"
     assert not vacuum_on
     assert pulses == 0.0
@@ -133,25 +135,27 @@ def test_reset_after_a_fault_rehomes_and_picks_again() -> None:
             await r.session.home()
             return after_reset, r.session.state
 
-    assert clock.run(main(), realtime=False) == ("idle", "idle")
+    assert clock.run(main(), realtime=False) == ("unhomed", "idle")
 
 
 def test_the_transition_table_is_checked() -> None:
-    check_table(STATES, TRANSITIONS, "idle", ("homing",))
-    with pytest.raises(ValueError, match="unreachable from idle: orphan"):
-        check_table((*STATES, "orphan"), TRANSITIONS, "idle", ())
-    others = tuple(t for t in TRANSITIONS if t[0] != "fault")
-    homing_cannot_fault = (*others, ("fault", ("idle", "approaching"), "faulted"))
+    check_table(STATES, TRANSITIONS, INITIAL, ("homing",))
+    with pytest.raises(ValueError, match=f"unreachable from {INITIAL}: orphan"):
+        check_table((*STATES, "orphan"), TRANSITIONS, INITIAL, ())
+    others = tuple(t for t in TRANSITIONS if t.trigger != "fault")
+    homing_cannot_fault = (*others, Transition("fault", ("idle", "approaching"), "faulted"))
     with pytest.raises(ValueError, match="no path to faulted from: homing"):
-        check_table(STATES, homing_cannot_fault, "idle", ("homing", "approaching"))
+        check_table(STATES, homing_cannot_fault, INITIAL, ("homing", "approaching"))
 
 
-def test_mermaid_names_every_transition() -> None:
+def test_mermaid_names_every_transition_and_its_guard() -> None:
     text = mermaid()
     assert text.startswith("stateDiagram-v2")
-    for trigger, sources, dest in TRANSITIONS:
-        for src in (sources,) if isinstance(sources, str) else sources:
-            assert f"{src} --> {dest}: {trigger}" in text
+    for t in TRANSITIONS:
+        label = f"{t.trigger} [{t.guard}]" if t.guard else t.trigger
+        for src in t.sources:
+            assert f"{src} --> {t.dest}: {label}" in text
+    assert "idle --> homing: go_home [reference_kept]" in text
 
 
 @pytest.mark.parametrize("between", ["planned", "picked"])
@@ -164,14 +168,14 @@ def test_a_fault_between_two_steps_ends_the_harvest_with_its_record(between: str
     states: list[str] = []
 
     def strike_once(event: Event, session: PickSession) -> None:
-        if event.get("event") == "state":
-            states.append(str(event["state"]))
+        if isinstance(event, StateEvent):
+            states.append(event.state)
         survey_done = states[-2:] == ["planning", "idle"]
-        pick_done = event.get("event") == "record"
+        pick_done = isinstance(event, RecordEvent)
         if not struck and (survey_done if between == "planned" else pick_done):
             struck.append(asyncio.create_task(session.estop("between steps")))
 
-    async def main() -> tuple[str, list[str], str | None, list[str]]:
+    async def main() -> tuple[str, list[str], str | None, list[str], FaultKind | None]:
         async with rig(config, on_event=lambda e: strike_once(e, r.session)) as r:
             await r.session.home()
             summary = await r.session.harvest(4)
@@ -181,12 +185,14 @@ def test_a_fault_between_two_steps_ends_the_harvest_with_its_record(between: str
                 [rec.outcome for rec in r.session.records],
                 r.session.fault_reason,
                 [rec.outcome for rec in summary.records],
+                r.session.fault.kind if r.session.fault else None,
             )
 
-    state, outcomes, reason, harvested = clock.run(main(), realtime=False)
+    state, outcomes, reason, harvested, state_kind = clock.run(main(), realtime=False)
     assert struck, "the e-stop never came"
     assert state == "faulted"
     assert reason == "estop: between steps"
+    assert state_kind is FaultKind.ESTOP
     assert outcomes[-1] == "fault"
     assert outcomes.count("fault") == 1  # one record for the one fault
     # The harvest's records are every record it wrote: the pick log's, the fault's included.
@@ -208,9 +214,9 @@ def test_a_target_refused_inside_a_motion_faults_with_a_record() -> None:
                 raise UnreachableError("pan", 30.0, "[-25, 25] deg", unit="deg")
 
             async def homing_that_refuses() -> None:
-                async with session._ends_work():
-                    await session._fire("go_home")
-                    await session._run("home", refused())
+                async with session.ends_work():
+                    await session.fire("go_home")
+                    await session.run_motion("home", refused())
 
             with pytest.raises(Fault):
                 await homing_that_refuses()

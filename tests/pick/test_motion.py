@@ -9,9 +9,11 @@ import math
 import pytest
 
 from harvestd import clock
+from harvestd.carriage import Carriage
 from harvestd.control.kinematics import ArmModel, Joints, forward
 from harvestd.drivers.sim.backend import open_sim_robot
-from harvestd.motion import Feedback, move_to
+from harvestd.feedback import Feedback
+from harvestd.motion import move_to
 from tests.pick.pickrig import config_from
 
 # What a BTL6 reading may be off the true carriage: noise (0.2 mm, 1 sigma) and its 0.6 mm step.
@@ -30,11 +32,12 @@ def test_a_move_ends_with_the_carriage_at_rest_where_the_motion_says(mode: str) 
         async with open_sim_robot(config) as robot:
             world = robot.world
             feedback = Feedback(config, robot)
+            carriage = Carriage(config, robot, feedback)
             await feedback.zero_at_home()
             for i, d in enumerate(CARRIAGE_TARGETS_M):
                 pan, tilt = math.radians(10.0 - 4.0 * i), math.radians(-6.0 + 3.0 * i)
                 motion = await move_to(
-                    config, robot, feedback, forward(model.links, Joints(pan, tilt, d))
+                    config, robot, feedback, carriage, forward(model.links, Joints(pan, tilt, d))
                 )
                 at_end = world.joint_truth().prismatic_m
                 await asyncio.sleep(0.3)

@@ -9,7 +9,7 @@ import pytest
 from harvestd import clock
 from harvestd.control.kinematics import ArmModel, Point
 from harvestd.drivers.sim.scene import AppleState
-from harvestd.fsm import Fault
+from harvestd.errors import Fault
 from harvestd.planner import mouth_target
 from tests.pick.pickrig import config_from, rig
 

@@ -10,8 +10,8 @@ import structlog
 
 from harvestd import clock
 from harvestd.control.kinematics import Point
-from harvestd.errors import HarvestdError
-from harvestd.fsm import Event, Stopped
+from harvestd.errors import Fault, FaultKind, HarvestdError, NotReady
+from harvestd.events import Event, StateEvent
 from tests.pick.pickrig import config_from, rig
 
 
@@ -19,6 +19,7 @@ from tests.pick.pickrig import config_from, rig
 class Tripped:
     state: str  # when the supervisor had seen the fault
     record_fault: str | None
+    record_kind: str | None
     reference_lost: str | None
     vacuum_on: bool
     pulses_hz: float
@@ -34,7 +35,7 @@ def _fault_while_still(fault: dict[str, object], *, stopped_first: bool = False)
         approaching = asyncio.Event()
 
         def on_event(event: Event) -> None:
-            if event.get("event") == "state" and event.get("state") == "approaching":
+            if isinstance(event, StateEvent) and event.state == "approaching":
                 approaching.set()
 
         async with rig(config, on_event=on_event) as r:
@@ -45,14 +46,16 @@ def _fault_while_still(fault: dict[str, object], *, stopped_first: bool = False)
                 await approaching.wait()
                 await asyncio.sleep(0.3)
                 session.request_stop("halfway")
-                with pytest.raises(Stopped):
+                with pytest.raises(Fault) as stopped:
                     await pick
+                assert stopped.value.kind is FaultKind.STOP
                 assert session.state == "stopped"
             await asyncio.sleep(1.5)  # let the carriage settle
             world.faults.inject(**fault)
             await asyncio.sleep(3.0)
             last = world.trace[-1]
-            state, reference_lost = session.state, session.reference_lost
+            state = session.state
+            reference_lost = session.reference_lost.reason if session.reference_lost else None
             record = session.records[-1] if session.records else None
             with pytest.raises(HarvestdError, match="cannot reset: the fault persists"):
                 await session.reset()
@@ -62,6 +65,7 @@ def _fault_while_still(fault: dict[str, object], *, stopped_first: bool = False)
             return Tripped(
                 state,
                 record.fault if record else None,
+                record.fault_kind if record else None,
                 reference_lost,
                 last.vacuum_on,
                 abs(last.pan_pulse_hz) + abs(last.tilt_pulse_hz),
@@ -80,20 +84,19 @@ def test_link_loss_at_rest_faults_with_a_record_and_recovers_after_reset(
     )
     assert seen.state == "faulted"  # from stopped too: the counts may have been missed
     assert seen.record_fault is not None
-    assert seen.record_fault.startswith("supervisor: link: counter: LinkLost")
+    assert seen.record_kind in (FaultKind.COUNTER_LOST, FaultKind.STALE_FEEDBACK)
+    assert seen.record_fault.startswith("supervisor: ")
     assert seen.reference_lost == seen.record_fault
     assert not seen.vacuum_on
     assert seen.pulses_hz == 0.0
-    assert seen.state_after_reset == "idle"
+    assert seen.state_after_reset == "unhomed"
 
 
 def test_air_loss_while_holding_is_carriage_drift_and_homing_shows_it_persists() -> None:
     # Home with the carriage out on its stroke, where losing air lets it drift.
     config = config_from("arm:\n  home:\n    prismatic_m: 0.3\n")
 
-    async def main() -> tuple[str | None, bool, str, str]:
-        from harvestd.fsm import Fault
-
+    async def main() -> tuple[str | None, bool, FaultKind, str]:
         async with rig(config) as r:
             await r.session.home()
             world = r.robot.world
@@ -107,13 +110,12 @@ def test_air_loss_while_holding_is_carriage_drift_and_homing_shows_it_persists()
             world.faults.clear("air-loss")
             await r.session.reset()
             await r.session.home()
-            return record.fault, vacuum_on, info.value.reason, r.session.state
+            return record.fault_kind, vacuum_on, info.value.kind, r.session.state
 
     record_fault, vacuum_on, homing_fault, state = clock.run(main(), realtime=False)
-    assert record_fault is not None
-    assert record_fault.startswith("supervisor: carriage_drift:")
+    assert record_fault == FaultKind.CARRIAGE_DRIFT
     assert not vacuum_on
-    assert homing_fault.startswith("carriage_stalled")
+    assert homing_fault is FaultKind.CARRIAGE_STALLED
     assert state == "idle"
 
 
@@ -121,7 +123,6 @@ def test_supervisor_trip_during_a_motion_names_the_fault_in_the_pick_record() ->
     config = config_from()
 
     async def main() -> tuple[str, str | None, str]:
-        from harvestd.fsm import Fault
         from tests.pick.test_harvest import _approach_point
 
         async with rig(config) as r:
@@ -132,12 +133,11 @@ def test_supervisor_trip_during_a_motion_names_the_fault_in_the_pick_record() ->
             with pytest.raises(Fault):
                 await task
             record = r.session.records[-1]
-            return record.outcome, record.fault, r.session.state
+            return record.outcome, record.fault_kind, r.session.state
 
     outcome, fault, state = clock.run(main(), realtime=False)
     assert (outcome, state) == ("fault", "faulted")
-    assert fault is not None
-    assert fault.startswith("stale_feedback")  # the motion's own bound beats the supervisor's
+    assert fault == FaultKind.STALE_FEEDBACK  # a control tick sees it before the supervisor
 
 
 def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
@@ -148,7 +148,7 @@ def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
     async def broken_check() -> str | None:
         raise RuntimeError("a check broke")
 
-    async def main() -> tuple[str, str, bool, float]:
+    async def main() -> tuple[str, FaultKind | None, bool, float]:
         async with rig(config) as r:
             await r.session.home()
             await r.robot.vacuum.set(True)
@@ -157,11 +157,11 @@ def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
             supervisor.check = broken_check  # type: ignore[method-assign]
             await asyncio.sleep(0.5)
             last = r.robot.world.trace[-1]
-            with pytest.raises(HarvestdError, match="the supervisor is not running"):
+            with pytest.raises(NotReady, match="the supervisor is not running"):
                 await r.session.reset()  # unwatched, it stays faulted
             return (
                 r.session.state,
-                r.session.fault_reason or "",
+                r.session.fault.kind if r.session.fault else None,
                 last.vacuum_on,
                 abs(last.pan_pulse_hz) + abs(last.tilt_pulse_hz),
             )
@@ -169,7 +169,7 @@ def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
     with structlog.testing.capture_logs() as logs:
         state, reason, vacuum_on, pulses = clock.run(main(), realtime=False)
     assert state == "faulted"
-    assert reason == "supervisor: internal: supervisor: RuntimeError: a check broke"
+    assert reason is FaultKind.SUPERVISOR_FAILED
     assert not vacuum_on
     assert pulses == 0.0
     stopped = [e for e in logs if e["event"] == "background task had failed"]

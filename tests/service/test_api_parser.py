@@ -10,8 +10,6 @@ from hypothesis import strategies as st
 
 from harvestd.api import (
     REQUEST_NAMES,
-    ApiError,
-    ErrorCode,
     EstopRequest,
     LineFramer,
     Oversized,
@@ -20,9 +18,10 @@ from harvestd.api import (
     encode,
     parse_request,
 )
+from harvestd.errors import ApiError, ReplyCode
 
 
-def error_of(line: bytes, max_bytes: int = 4096) -> tuple[ErrorCode, object]:
+def error_of(line: bytes, max_bytes: int = 4096) -> tuple[ReplyCode, object]:
     parsed = parse_request(line, max_bytes)
     assert isinstance(parsed, tuple), f"{line!r} parsed as {parsed!r}"
     error, request_id = parsed
@@ -46,37 +45,37 @@ def test_valid_requests_of_every_kind() -> None:
 @pytest.mark.parametrize(
     ("line", "code"),
     [
-        (b"pick the red one", ErrorCode.BAD_REQUEST),  # not JSON
-        (b"\xff\xfe{}", ErrorCode.BAD_REQUEST),  # not UTF-8
-        (b"[1, 2, 3]", ErrorCode.BAD_REQUEST),  # not an object
-        (b'"status"', ErrorCode.BAD_REQUEST),
-        (b"{}", ErrorCode.BAD_REQUEST),  # no request name
-        (b'{"request": 5}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "status", "extra": 1}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "pick", "at": [1, 2]}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "pick", "at": ["0.9", 0, 0]}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "pick", "at": [NaN, 0, 0]}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "pick", "at": [1e999, 0, 0]}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "pick", "at": [11.0, 0, 0]}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "status", "id": true}', ErrorCode.BAD_REQUEST),
-        (b'{"request": "status", "id": [1]}', ErrorCode.BAD_REQUEST),
-        (b"[" * 5000 + b"]" * 5000, ErrorCode.TOO_LARGE),
-        (b'{"request": "dance"}', ErrorCode.UNKNOWN_REQUEST),
+        (b"pick the red one", ReplyCode.BAD_REQUEST),  # not JSON
+        (b"\xff\xfe{}", ReplyCode.BAD_REQUEST),  # not UTF-8
+        (b"[1, 2, 3]", ReplyCode.BAD_REQUEST),  # not an object
+        (b'"status"', ReplyCode.BAD_REQUEST),
+        (b"{}", ReplyCode.BAD_REQUEST),  # no request name
+        (b'{"request": 5}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "status", "extra": 1}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "pick", "at": [1, 2]}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "pick", "at": ["0.9", 0, 0]}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "pick", "at": [NaN, 0, 0]}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "pick", "at": [1e999, 0, 0]}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "pick", "at": [11.0, 0, 0]}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "status", "id": true}', ReplyCode.BAD_REQUEST),
+        (b'{"request": "status", "id": [1]}', ReplyCode.BAD_REQUEST),
+        (b"[" * 5000 + b"]" * 5000, ReplyCode.TOO_LARGE),
+        (b'{"request": "dance"}', ReplyCode.UNKNOWN_REQUEST),
     ],
 )
-def test_malformed_requests_get_typed_errors(line: bytes, code: ErrorCode) -> None:
+def test_malformed_requests_get_typed_errors(line: bytes, code: ReplyCode) -> None:
     assert error_of(line)[0] == code
 
 
 def test_deep_nesting_within_the_size_limit_is_a_bad_request() -> None:
-    assert error_of(b"[" * 4000 + b"]" * 4000, max_bytes=10_000)[0] == ErrorCode.BAD_REQUEST
+    assert error_of(b"[" * 4000 + b"]" * 4000, max_bytes=10_000)[0] == ReplyCode.BAD_REQUEST
 
 
 def test_errors_carry_the_request_id_when_it_can_be_read() -> None:
-    assert error_of(b'{"request": "dance", "id": 7}') == (ErrorCode.UNKNOWN_REQUEST, 7)
-    assert error_of(b'{"request": "pick", "at": 3, "id": "a"}') == (ErrorCode.BAD_REQUEST, "a")
-    assert error_of(b'{"request": "pick", "id": true}') == (ErrorCode.BAD_REQUEST, None)
-    assert error_of(b"{broken", 4096) == (ErrorCode.BAD_REQUEST, None)
+    assert error_of(b'{"request": "dance", "id": 7}') == (ReplyCode.UNKNOWN_REQUEST, 7)
+    assert error_of(b'{"request": "pick", "at": 3, "id": "a"}') == (ReplyCode.BAD_REQUEST, "a")
+    assert error_of(b'{"request": "pick", "id": true}') == (ReplyCode.BAD_REQUEST, None)
+    assert error_of(b"{broken", 4096) == (ReplyCode.BAD_REQUEST, None)
 
 
 def test_messages_name_the_field() -> None:
@@ -91,7 +90,7 @@ def test_messages_name_the_field() -> None:
 def test_size_limit() -> None:
     ok = b'{"request": "status", "id": "' + b"x" * 30 + b'"}'
     assert not isinstance(parse_request(ok, max_bytes=len(ok)), tuple)
-    assert error_of(ok, max_bytes=len(ok) - 1)[0] == ErrorCode.TOO_LARGE
+    assert error_of(ok, max_bytes=len(ok) - 1)[0] == ReplyCode.TOO_LARGE
 
 
 @settings(max_examples=400, deadline=None)
@@ -101,9 +100,9 @@ def test_any_bytes_give_a_request_or_a_typed_error(data: bytes) -> None:
     if isinstance(parsed, tuple):
         error, _ = parsed
         assert isinstance(error, ApiError)
-        assert error.code in set(ErrorCode)
+        assert error.code in set(ReplyCode)
         if len(data) > 200:
-            assert error.code == ErrorCode.TOO_LARGE
+            assert error.code == ReplyCode.TOO_LARGE
     else:
         assert parsed.request in REQUEST_NAMES
 
@@ -124,9 +123,9 @@ def test_any_json_object_gives_a_request_or_a_typed_error(name: object, fields: 
     line = json.dumps({"request": name, **fields}).encode()
     parsed = parse_request(line)
     if isinstance(parsed, tuple):
-        assert parsed[0].code in {ErrorCode.BAD_REQUEST, ErrorCode.UNKNOWN_REQUEST}
+        assert parsed[0].code in {ReplyCode.BAD_REQUEST, ReplyCode.UNKNOWN_REQUEST}
         if isinstance(name, str) and name not in REQUEST_NAMES:
-            assert parsed[0].code == ErrorCode.UNKNOWN_REQUEST
+            assert parsed[0].code == ReplyCode.UNKNOWN_REQUEST
     else:
         assert parsed.request == name
 

@@ -17,12 +17,8 @@ from typing import Any
 import pytest
 
 from harvestd.api import (
-    ApiError,
     ControlClient,
     ControlServer,
-    ControlSocketError,
-    DaemonUnreachable,
-    ErrorCode,
     EstopRequest,
     HomeRequest,
     PickRequest,
@@ -30,7 +26,14 @@ from harvestd.api import (
     StatusRequest,
     WatchRequest,
 )
-from harvestd.errors import UnreachableError
+from harvestd.errors import (
+    ApiError,
+    ControlSocketError,
+    DaemonUnreachable,
+    ReplyCode,
+    UnreachableError,
+)
+from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 
 MOTION_S = 0.2
 
@@ -56,7 +59,7 @@ class ArmDesk:
     def _set(self, state: str) -> None:
         self.state = state
         assert self.server is not None
-        self.server.publish({"event": "state", "state": state})
+        self.server.publish(StateEvent(state))
 
     async def handle(self, request: Request) -> Mapping[str, Any]:
         if isinstance(request, WatchRequest):
@@ -72,9 +75,9 @@ class ArmDesk:
             return {"state": self.state}
         if isinstance(request, PickRequest | HomeRequest):
             if self.motion is not None:
-                raise ApiError(ErrorCode.BUSY, f"a motion is running ({self.state})")
+                raise ApiError(ReplyCode.BUSY, f"a motion is running ({self.state})")
             if self.state == "faulted":
-                raise ApiError(ErrorCode.NOT_READY, "faulted: reset first")
+                raise ApiError(ReplyCode.NOT_READY, "faulted: reset first")
             at = request.at if isinstance(request, PickRequest) else None
             if at is not None and at[0] > 1.2:
                 raise UnreachableError("prismatic", at[0] - 0.7, "[0, 0.61] m", unit="m")
@@ -84,7 +87,7 @@ class ArmDesk:
                 return await asyncio.shield(self.motion)
             except asyncio.CancelledError:
                 if self.motion.cancelled():
-                    raise ApiError(ErrorCode.FAULT, "e-stop during the motion") from None
+                    raise ApiError(ReplyCode.FAULT, "e-stop during the motion") from None
                 raise
             finally:
                 self.motion = None
@@ -92,19 +95,19 @@ class ArmDesk:
         if request.request == "reset":
             self._set("idle")
             return {"state": self.state}
-        raise ApiError(ErrorCode.NOT_READY, f"{request.request} not supported here")
+        raise ApiError(ReplyCode.NOT_READY, f"{request.request} not supported here")
 
     async def _move(self, at: tuple[float, float, float] | None) -> dict[str, Any]:
         assert self.server is not None
         for phase in ("approach", "detach"):
             self._set(phase + "ing")
-            self.server.publish({"event": "phase", "phase": phase, "status": "start"})
+            self.server.publish(PhaseEvent(phase, "start"))
             await asyncio.sleep(MOTION_S / 2)
-            self.server.publish({"event": "phase", "phase": phase, "status": "end"})
+            self.server.publish(PhaseEvent(phase, "end"))
         self.moves += 1
         self._set("idle")
         record = {"pick_id": f"p{self.moves}", "outcome": "picked", "at": at}
-        self.server.publish({"event": "record", **record})
+        self.server.publish(RecordEvent(f"p{self.moves}", "picked"))
         return {"records": [record]}
 
 
@@ -172,9 +175,9 @@ async def test_malformed_and_oversized_requests_get_errors_and_the_connection_st
     finally:
         await close(writer)
     assert server.error_counts == {
-        ErrorCode.BAD_REQUEST: 1,
-        ErrorCode.UNKNOWN_REQUEST: 1,
-        ErrorCode.TOO_LARGE: 1,
+        ReplyCode.BAD_REQUEST: 1,
+        ReplyCode.UNKNOWN_REQUEST: 1,
+        ReplyCode.TOO_LARGE: 1,
     }
     async with await ControlClient.connect(server.path) as client:  # and the server too
         assert (await client.status())["state"] == "idle"
@@ -210,10 +213,10 @@ async def test_a_second_motion_is_busy_while_the_first_runs(
     served: tuple[ControlServer, ArmDesk],
 ) -> None:
     server, desk = served
-    events: list[dict[str, Any]] = []
+    events: list[Event] = []
     started = asyncio.Event()
 
-    def on_event(event: dict[str, Any]) -> None:
+    def on_event(event: Event) -> None:
         events.append(event)
         started.set()
 
@@ -225,16 +228,16 @@ async def test_a_second_motion_is_busy_while_the_first_runs(
         await asyncio.wait_for(started.wait(), 2.0)
         with pytest.raises(ApiError) as busy:
             await second.pick()
-        assert busy.value.code == ErrorCode.BUSY
+        assert busy.value.code == ReplyCode.BUSY
         with pytest.raises(ApiError) as busy_home:
             await second.home()
-        assert busy_home.value.code == ErrorCode.BUSY
+        assert busy_home.value.code == ReplyCode.BUSY
         assert (await second.status())["busy"] is True  # other requests still served
         reply = await picking
     assert reply == {"records": [{"pick_id": "p1", "outcome": "picked", "at": [0.9, 0.1, 0.2]}]}
     assert desk.moves == 1
     # The picking client saw the motion's events before its reply.
-    assert [e["event"] for e in events] == [
+    assert [e.kind for e in events] == [
         "state", "phase", "phase", "state", "phase", "phase", "state", "record",
     ]  # fmt: skip
 
@@ -242,14 +245,14 @@ async def test_a_second_motion_is_busy_while_the_first_runs(
 async def test_events_reach_every_watcher(served: tuple[ControlServer, ArmDesk]) -> None:
     server, desk = served
 
-    async def watch(client: ControlClient, seen: list[dict[str, Any]]) -> None:
+    async def watch(client: ControlClient, seen: list[Event]) -> None:
         async for event in client.watch():
             seen.append(event)
-            if event["event"] == "record":
+            if isinstance(event, RecordEvent):
                 return
 
-    seen_a: list[dict[str, Any]] = []
-    seen_b: list[dict[str, Any]] = []
+    seen_a: list[Event] = []
+    seen_b: list[Event] = []
     async with (
         await ControlClient.connect(server.path) as a,
         await ControlClient.connect(server.path) as b,
@@ -263,7 +266,7 @@ async def test_events_reach_every_watcher(served: tuple[ControlServer, ArmDesk])
         await picker.pick()
         await asyncio.wait_for(asyncio.gather(*watchers), 2.0)
     assert seen_a == seen_b
-    assert [(e["event"], e.get("state") or e.get("phase")) for e in seen_a] == [
+    assert [(e.kind, getattr(e, "state", None) or getattr(e, "phase", None)) for e in seen_a] == [
         ("state", "approaching"),
         ("phase", "approach"),
         ("phase", "approach"),
@@ -294,7 +297,7 @@ async def test_unreachable_fault_and_internal_errors_are_typed(
     async with await ControlClient.connect(server.path) as client:
         with pytest.raises(ApiError) as unreachable:
             await client.pick((1.5, 0.0, 0.2))
-        assert unreachable.value.code == ErrorCode.UNREACHABLE
+        assert unreachable.value.code == ReplyCode.UNREACHABLE
         assert "prismatic needs 0.800 m" in unreachable.value.message
         assert desk.moves == 0
 
@@ -304,20 +307,20 @@ async def test_unreachable_fault_and_internal_errors_are_typed(
             assert await operator.estop("hand in the tree") == {"state": "faulted"}
         with pytest.raises(ApiError) as fault:
             await picking
-        assert fault.value.code == ErrorCode.FAULT
+        assert fault.value.code == ReplyCode.FAULT
 
         with pytest.raises(ApiError) as not_ready:
             await client.pick()
-        assert not_ready.value.code == ErrorCode.NOT_READY
+        assert not_ready.value.code == ReplyCode.NOT_READY
 
         desk.handle = _broken  # type: ignore[method-assign]
         with pytest.raises(ApiError) as internal:
             await client.status()
-        assert internal.value.code == ErrorCode.INTERNAL
+        assert internal.value.code == ReplyCode.INTERNAL
         assert "ZeroDivisionError" in internal.value.message
         del desk.handle  # the desk's own method again: the same connection is still served
         assert (await client.status())["state"] == "faulted"
-    assert server.error_counts[ErrorCode.INTERNAL] == 1
+    assert server.error_counts[ReplyCode.INTERNAL] == 1
 
 
 async def _broken(request: Request) -> Mapping[str, Any]:
@@ -431,7 +434,7 @@ async def test_close_cancels_every_connection_and_removes_the_socket(tmp_path: P
     await server.start()
     watcher = await ControlClient.connect(server.path)
     picker = await ControlClient.connect(server.path)
-    events: list[dict[str, Any]] = []
+    events: list[Event] = []
 
     async def watch() -> None:
         async for event in watcher.watch():

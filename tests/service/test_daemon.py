@@ -20,7 +20,8 @@ from typing import IO, Any
 
 import pytest
 
-from harvestd.picklog import PickLog, PickLogError
+from harvestd.errors import PickLogError
+from harvestd.picklog import PickLog
 from harvestd.records import PHASES, PickRecord
 
 HARVESTD = (sys.executable, "-m", "harvestd.cli")

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 import structlog
 
-from harvestd.picklog import SCHEMA_VERSION, PickLog, PickLogError, ThreadedPickLog
+from harvestd.errors import PickLogError
+from harvestd.picklog import SCHEMA_VERSION, PickLog, ThreadedPickLog
 from harvestd.records import OUTCOMES, PHASES, SessionRecord
 
 from .conftest import make_record

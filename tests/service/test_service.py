@@ -1,6 +1,6 @@
 """The daemon's ``Service`` in-process, on the simulated robot and virtual time: what a stop or
-an e-stop commands when the motion does not end or the session is faulted already, what
-``status`` says of a heartbeat that crashed, and the records a pick of what is in view returns.
+an e-stop commands when the work does not end or the session is faulted already, what
+``status`` says of a supervisor that crashed, and the records a pick of what is in view returns.
 ``test_daemon.py`` drives the same service as a subprocess, over its socket."""
 
 from __future__ import annotations
@@ -16,13 +16,13 @@ import pytest
 import structlog
 
 from harvestd import clock
-from harvestd.api import ApiError, ErrorCode, EstopRequest, PickRequest, StopRequest
+from harvestd.api import EstopRequest, PickRequest, StopRequest
 from harvestd.config import HarvestdConfig, parse_config
 from harvestd.control.kinematics import Joints, Point
-from harvestd.daemon import FeedbackHeartbeat, Service
+from harvestd.daemon import Service
 from harvestd.drivers import Frame
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
-from harvestd.motion import Feedback
+from harvestd.errors import ApiError, ReplyCode
 from harvestd.notify import Notifier
 from harvestd.picklog import PickLog
 from harvestd.planner import Plan, Sighting, Target
@@ -41,7 +41,7 @@ async def no_apples(frame: Frame) -> list[Sighting]:
 @contextlib.asynccontextmanager
 async def service_on(tmp_path: Path, config: HarvestdConfig = CONFIG) -> AsyncIterator[Service]:
     """A ``Service`` over the simulated robot (an empty camera view), logging to a pick log in
-    ``tmp_path``; no socket, no supervisor."""
+    ``tmp_path``; no socket. The session is entered: its supervisor runs."""
     async with open_sim_robot(config) as robot:
         with PickLog(tmp_path / "picks.db") as picklog:
             service = Service(
@@ -55,7 +55,8 @@ async def service_on(tmp_path: Path, config: HarvestdConfig = CONFIG) -> AsyncIt
                 db_path=tmp_path / "picks.db",
             )
             try:
-                yield service
+                async with service.session:
+                    yield service
             finally:
                 await service.close()
 
@@ -76,13 +77,13 @@ def test_a_stop_whose_motion_does_not_end_makes_the_robot_safe_beside_it(tmp_pat
             robot = service.robot
             release = asyncio.Event()
 
-            async def deaf() -> dict[str, Any]:  # a motion that does not heed the stop
+            async def deaf() -> None:  # work that does not heed the stop
                 await robot.servos.set_velocity(DRIFT_RAD_S, 0.0)
                 await release.wait()
-                return {}
 
+            await service.session.home()
             motion = asyncio.create_task(
-                service._run_motion("pick", ("idle",), deaf), name="test-deaf-motion"
+                service.session.exclusive("pick", deaf), name="test-deaf-work"
             )
             await asyncio.sleep(0.1)
             assert await pan_moving(robot)
@@ -99,11 +100,8 @@ def test_a_stop_whose_motion_does_not_end_makes_the_robot_safe_beside_it(tmp_pat
         return moving, refused, [e["event"] for e in logs if e["log_level"] == "error"]
 
     moving, refused, errors = clock.run(main(), realtime=False)
-    assert (refused.code, refused.message) == (
-        ErrorCode.INTERNAL,
-        "the motion did not stop in time",
-    )
-    assert errors == ["the motion did not end in time; making safe beside it"]
+    assert (refused.code, refused.message) == (ReplyCode.NOT_READY, "the pick did not stop in time")
+    assert errors == ["the work did not end in time; making safe beside it"]
     assert not moving
 
 
@@ -126,43 +124,41 @@ def test_an_estop_while_faulted_commands_the_safe_state_again(tmp_path: Path) ->
     assert not moving
 
 
-class CrashingFeedback(Feedback):
-    """Real readings for ``good`` beats, then a bug: an exception no driver raises."""
+def test_a_crashed_supervisor_is_logged_at_once_and_status_says_not_ok(tmp_path: Path) -> None:
+    """Real readings for five rounds, then a bug in reading the feedback (an exception no
+    driver raises): the supervisor's crash is logged as it happens, once, and ``status`` says
+    the feedback is not ok."""
 
-    def __init__(self, config: HarvestdConfig, robot: SimRobot, good: int) -> None:
-        super().__init__(config, robot)
-        self.good = good
-
-    async def joints(self, now_s: float) -> Joints:
-        if self.good == 0:
-            raise ZeroDivisionError("tilt gain")
-        self.good -= 1
-        return await super().joints(now_s)
-
-
-def test_a_crashed_heartbeat_is_logged_at_once_and_status_says_not_ok(tmp_path: Path) -> None:
-    async def main() -> tuple[bool, bool, list[dict[str, Any]], list[dict[str, Any]], int]:
+    async def main() -> tuple[bool, bool, list[dict[str, Any]], list[dict[str, Any]], str]:
         async with service_on(tmp_path) as service:
-            assert isinstance(service.robot, SimRobot)
-            feedback = CrashingFeedback(CONFIG, service.robot, good=5)
-            with structlog.testing.capture_logs() as logs:
-                async with FeedbackHeartbeat(feedback, 0.02, 0.5) as heartbeat:
-                    service.heartbeat = heartbeat
-                    await asyncio.sleep(0.05)
-                    ok_before = service.status()["feedback"]["ok"]
-                    await asyncio.sleep(0.1)  # the 6th reading crashes it, within the window
-                    ok_after = service.status()["feedback"]["ok"]
-                    at_once = list(logs)
-            return ok_before, ok_after, at_once, logs, service.status()["feedback"]["readings"]
+            feedback = service.session.feedback
+            real_read = feedback.read
+            good = 5
 
-    ok_before, ok_after, at_once, logs, readings = clock.run(main(), realtime=False)
-    assert (ok_before, ok_after, readings) == (True, False, 5)
-    crashes = [e for e in at_once if e["log_level"] == "error"]
-    assert [(e["event"], e["task"]) for e in crashes] == [
-        ("background task had failed", "harvestd-heartbeat")
+            async def read(now_s: float) -> Joints:
+                nonlocal good
+                if good == 0:
+                    raise ZeroDivisionError("tilt gain")
+                good -= 1
+                return await real_read(now_s)
+
+            with structlog.testing.capture_logs() as logs:
+                await asyncio.sleep(0.1)
+                ok_before = service.status()["feedback"]["ok"]
+                feedback.read = read  # type: ignore[method-assign]
+                await asyncio.sleep(0.2)  # the 6th round crashes it
+                ok_after = service.status()["feedback"]["ok"]
+                at_once = list(logs)
+                state = service.session.state
+            return ok_before, ok_after, at_once, logs, state
+
+    ok_before, ok_after, at_once, logs, state = clock.run(main(), realtime=False)
+    assert (ok_before, ok_after, state) == (True, False, "faulted")
+    crashes = [e for e in at_once if e["event"] == "background task had failed"]
+    assert [(e["task"], e["error"]) for e in crashes] == [
+        ("harvestd-supervisor", "ZeroDivisionError: tilt gain")
     ]
-    assert crashes[0]["error"] == "ZeroDivisionError: tilt gain"
-    assert [e for e in logs if e["log_level"] == "error"] == crashes  # not again at the stop
+    assert [e for e in logs if e["event"] == "background task had failed"] == crashes  # once
 
 
 BEYOND_THE_CARRIAGE = (2.5, 0.0, 0.0)  # base frame, m: past the carriage's travel
@@ -178,7 +174,7 @@ def test_pick_of_what_is_in_view_returns_the_records_of_targets_refused(tmp_path
             async def survey() -> Plan:  # a queue of targets the arm cannot reach after all
                 return Plan([target(OUT_OF_REACH), target(BEYOND_THE_CARRIAGE)], [])
 
-            service.session.survey = survey  # type: ignore[method-assign]
+            service.session.cycle.survey = survey  # type: ignore[method-assign]
             return dict(await service.handle(PickRequest()))
 
     reply = clock.run(main(), realtime=False)
@@ -187,6 +183,6 @@ def test_pick_of_what_is_in_view_returns_the_records_of_targets_refused(tmp_path
     assert [r["outcome"] for r in records] == ["unreachable", "unreachable"]
     assert "pan: target is out of reach" in records[0]["fault"]
     assert "prismatic" in records[1]["fault"]
-    assert reply["state"] == "idle"
+    assert reply["state"] == "unhomed"  # refused before anything moved, homing included
     with PickLog(tmp_path / "picks.db", readonly=True) as picklog:
         assert [r.pick_id for r in picklog.picks()] == [r["pick_id"] for r in records]

@@ -1,0 +1,189 @@
+"""The pneumatic carriage (the prismatic joint D): its set-point, the S2's learnt overrun, the
+hold reference the supervisor checks, and the one rule for when it has arrived.
+
+Arrival, for every move (approach, return, detach's pull-back, homing): with a transducer, the
+carriage is within ``control.prismatic_tolerance_m`` of its target and still (its readings
+spread less than ``CARRIAGE_STILL_M`` over ``CARRIAGE_STILL_WINDOW_S``); in S2 set-point mode,
+once the trim legs are spent, still within three tolerances. Without a transducer, the time the
+S2 takes to cross that travel. Metres, seconds on the loop clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections import deque
+
+from harvestd.config import HarvestdConfig
+from harvestd.control.loop import Ticker
+from harvestd.control.prismatic import PrismaticPI, s2_setpoint
+from harvestd.drivers import Robot
+from harvestd.errors import Fault, FaultKind
+from harvestd.feedback import Feedback
+
+# A carriage whose readings spread less than this over the window has stopped: above the BTL6
+# reading's noise and step, below what a carriage still on its way covers in the window.
+CARRIAGE_STILL_M = 0.002
+CARRIAGE_STILL_WINDOW_S = 0.1
+# S2 legs after the first, when the transducer shows the carriage stopped off its target.
+_SETPOINT_TRIMS = 2
+
+
+class Carriage:
+    """The carriage of one session. ``hold_m``: where it must stay while it holds (set when a
+    move arrives, with a transducer; None while it moves or is unmeasured). ``overrun_m``: how
+    far past its set-point the S2 stopped on its last measured leg, in the direction of travel;
+    the next set-points allow for it."""
+
+    def __init__(self, config: HarvestdConfig, robot: Robot, feedback: Feedback) -> None:
+        self._robot = robot
+        self._feedback = feedback
+        axis = config.arm.prismatic
+        self._axis = axis
+        self._tolerance = config.control.prismatic_tolerance_m
+        self._period_s = config.control.period_s
+        self._overruns_allowed = config.control.max_overruns_in_row
+        self._pi = PrismaticPI.from_config(axis.pi)
+        self._history: deque[tuple[float, float]] = deque()
+        self._blind_done_s = 0.0
+        self._leg: tuple[float, float] | None = None  # (start, set-point) of the S2's leg
+        self._trims_left = 0
+        self.target_m = config.arm.home.prismatic_m
+        self.position_m = self.target_m
+        self.hold_m: float | None = None
+        self.overrun_m = axis.s2_overrun_prior_m
+
+    @property
+    def measured(self) -> bool:
+        return self._feedback.has_transducer
+
+    @property
+    def setpoint_m(self) -> float:
+        """Where the carriage was last sent (its position, as far as a robot without a
+        transducer knows)."""
+        return self._feedback.carriage_setpoint_m
+
+    def reset(self) -> None:
+        """Forget what a fault may have taught: the hold and the learnt overrun (a stuck valve
+        teaches up to the bound)."""
+        self.hold_m = None
+        self.overrun_m = self._axis.s2_overrun_prior_m
+
+    def release_hold(self) -> None:
+        """The carriage is about to be moved by something else (a pull-back): stop checking it."""
+        self.hold_m = None
+
+    async def go(self, target_m: float, now_s: float) -> None:
+        """Send the carriage toward ``target_m``; ``tick`` every period says when it is there."""
+        travel = abs(target_m - self.setpoint_m)
+        self.hold_m = None
+        self.target_m = target_m
+        self._feedback.carriage_setpoint_m = target_m
+        self._history.clear()
+        self._pi.reset()
+        # Without a transducer, all we know is that the S2 settles a full stroke within ~1 s.
+        self._blind_done_s = now_s + 0.2 + 1.3 * travel
+        if self._axis.mode != "s2_setpoint":
+            return
+        if not self.measured:
+            await self._robot.prismatic.set_target(target_m)
+            return
+        self._trims_left = _SETPOINT_TRIMS
+        self.position_m = await self._feedback.carriage()
+        await self._next_leg()
+
+    async def _next_leg(self) -> None:
+        """Send the S2 the set-point of its next leg from ``position_m``; none if it is there
+        (a leg that short would not move)."""
+        self._leg = None
+        if abs(self.position_m - self.target_m) <= self._tolerance:
+            return
+        axis = self._axis
+        command = s2_setpoint(
+            self.target_m,
+            self.position_m,
+            self.overrun_m,
+            axis.s2_min_leg_m,
+            axis.min_m,
+            axis.max_m,
+        )
+        self._leg = (self.position_m, command)
+        await self._robot.prismatic.set_target(command)
+
+    def _learn_overrun(self) -> None:
+        """Take the S2's overrun from the leg that has just come to rest at ``position_m``."""
+        if self._leg is None:
+            return
+        start, command = self._leg
+        self._leg = None
+        travel = command - start
+        axis = self._axis
+        at_an_end = not (
+            axis.min_m + self._tolerance < self.position_m < axis.max_m - self._tolerance
+        )
+        if abs(travel) < axis.s2_min_leg_m or at_an_end:
+            return  # no move, or one the stroke's end stopped
+        overrun = math.copysign(1.0, travel) * (self.position_m - command)
+        bound = axis.s2_overrun_max_m
+        self.overrun_m = min(max(overrun, -bound), bound)
+
+    async def tick(self, now_s: float, dt_s: float) -> bool:
+        """One control period of the move; whether the carriage has now arrived (see the
+        module's rule). Arrived and measured, it holds there."""
+        if not self.measured:
+            return now_s >= self._blind_done_s
+        self.position_m = position = await self._feedback.carriage()
+        if self._axis.mode == "host_pi":
+            await self._robot.prismatic.set_valve(self._pi.step(self.target_m, position, dt_s))
+        if not self._still(now_s, position):
+            return False
+        if self._axis.mode == "s2_setpoint":
+            self._learn_overrun()
+        off = abs(position - self.target_m)
+        arrived = off <= self._tolerance
+        if not arrived and self._axis.mode == "s2_setpoint":
+            if self._trims_left > 0:
+                self._trims_left -= 1
+                await self._next_leg()
+                self._history.clear()
+                return False
+            arrived = off <= 3 * self._tolerance
+        if arrived:
+            self.hold_m = position
+        return arrived
+
+    def _still(self, now_s: float, position_m: float) -> bool:
+        history = self._history
+        history.append((now_s, position_m))
+        while history[0][0] < now_s - CARRIAGE_STILL_WINDOW_S:
+            history.popleft()
+        span = now_s - history[0][0]
+        moved = max(p for _, p in history) - min(p for _, p in history)
+        return span >= 0.9 * CARRIAGE_STILL_WINDOW_S and moved < CARRIAGE_STILL_M
+
+    async def finish(self) -> None:
+        """End of a move: a host PI stops driving the valve."""
+        if self._axis.mode == "host_pi":
+            await self._robot.prismatic.hold()
+
+    async def move(self, target_m: float, timeout_s: float) -> float:
+        """Drive the carriage to ``target_m`` and wait until it has arrived; its position.
+        ``carriage_stalled`` if it has not within ``timeout_s``."""
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        await self.go(target_m, start)
+        try:
+            async with Ticker(self._period_s, self._overruns_allowed, timing_samples=0) as ticker:
+                while not await self.tick((await ticker.next()).now_s, self._period_s):
+                    if loop.time() - start > timeout_s:
+                        raise self.stalled(timeout_s)
+        finally:
+            await self.finish()
+        return self.position_m if self.measured else target_m
+
+    def stalled(self, after_s: float) -> Fault:
+        where = f"at {self.position_m:.3f} m" if self.measured else "unmeasured"
+        return Fault(
+            FaultKind.CARRIAGE_STALLED,
+            f"carriage did not reach {self.target_m:.3f} m within {after_s:.2f} s ({where})",
+        )

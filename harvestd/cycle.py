@@ -1,0 +1,299 @@
+"""The pick cycle, step by step: homing, a survey (detect, plan), a pick (approach, detach,
+return, release, retried on a failed seal), the walk of a pick queue and a whole harvest.
+
+Each step fires its trigger on the session and runs as the session's motion; the session's
+state refuses a step once a fault or a stop holds it. Commands reach these through the session
+(``PickSession``), which admits them; nothing here checks who may run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Coroutine, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import structlog
+
+from harvestd.control.kinematics import Joints, Point, forward, solve
+from harvestd.detach import detach, holding
+from harvestd.errors import Fault, NotReady, ResetRefused, UnreachableError
+from harvestd.motion import MotionResult, move_to
+from harvestd.planner import Plan, Sighting, Target, plan
+from harvestd.records import PickRecord, SessionRecord
+
+if TYPE_CHECKING:
+    from harvestd.session import PickSession
+
+log = structlog.get_logger(__name__)
+T = TypeVar("T")
+
+
+@dataclass(slots=True)
+class HarvestSummary:
+    """One harvest or pick command: every record it wrote (as the pick log has them, the
+    attempt a fault or a stop ended included) and the planner's reasons for the targets it
+    rejected."""
+
+    session: SessionRecord
+    records: list[PickRecord] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+
+
+class PickCycle:
+    """The steps of the work, on one session."""
+
+    def __init__(self, session: PickSession) -> None:
+        self.s = session
+        self._failed_at: list[tuple[float, float, float]] = []  # apples that failed a pick
+        self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
+
+    # -- homing and reset -----------------------------------------------------------------------
+
+    async def home(self, *, declare: bool = False) -> None:
+        """Bring the arm home. The first time, or with ``declare`` (the operator has put the arm
+        at its home pose), the present pose is declared home: the pulse counter has no absolute
+        reference. Otherwise the arm is driven home, which the table forbids once a fault may
+        have cost counts, until home is declared again. Declared, this also leaves ``faulted``
+        (a reset whose fault check sees the declared counts)."""
+        s = self.s
+        if declare and s.state == "faulted":
+            # Counts a fault left past a joint limit hold the fault; declared, they are gone.
+            await self.reset(declare_home=True)
+        declaring = declare or not s._counter_zeroed
+        try:
+            await s.fire("declare_home" if declaring else "go_home")
+        except NotReady:
+            if s.reference_lost is not None:
+                raise NotReady(
+                    f"pan/tilt reference lost ({s.reference_lost.reason}): put the arm at its "
+                    "home pose and home with declare (harvestd home --declare)"
+                ) from None
+            raise
+        async with s.ends_work():
+            await s.run_motion("home", self._go_home(declaring))
+        await s.fire("home_reached")
+
+    async def _go_home(self, declaring: bool) -> None:
+        s = self.s
+        await s.robot.vacuum.set(s.config.pick.vacuum.safe_state == "on")
+        if declaring:
+            # Pan and tilt have no absolute reference: where they are now is home. The
+            # carriage does: send it home and wait until it is there.
+            await s.feedback.zero_at_home()
+            s._counter_zeroed = True
+            s.reference_lost = None
+            await s.carriage.move(s.model.home.prismatic_m, s.config.control.prismatic_timeout_s)
+            return
+        await self._move_arm(forward(s.model.links, s.model.home))
+
+    async def reset(self, *, declare_home: bool = False) -> None:
+        """From faulted or stopped to unhomed; the arm must be homed again before it picks.
+
+        With ``declare_home`` the operator has put pan and tilt at their home pose by hand: the
+        counter is zeroed there before the fault check, so counts that a fault left past a
+        joint limit (or off after a lost reference) no longer hold the session faulted."""
+        s = self.s
+        if s.state not in ("faulted", "stopped"):
+            raise NotReady(f"reset only from faulted or stopped, not {s.state}")
+        if s.fault is not None and not s.fault.kind.resettable:
+            raise ResetRefused(f"cannot reset {s.fault.kind}: restart harvestd ({s.fault.reason})")
+        s.carriage.reset()  # the arm is homed again before it moves; so is the carriage
+        if declare_home:
+            try:
+                await s.feedback.zero_at_home()
+            except Fault as exc:
+                raise ResetRefused(f"cannot reset: cannot declare home: {exc}") from exc
+            s.reference_lost = None
+            s._counter_zeroed = False  # the next homing declares again, moving pan/tilt not
+        supervisor = s.supervisor
+        cause = await supervisor.check()
+        if cause is not None:
+            raise ResetRefused(f"cannot reset: the fault persists: {cause.reason}")
+        supervisor.rearm()
+        s.fault = None
+        await s.trigger("clear")  # not fire: that refuses anything from a halted state
+
+    async def ready(self) -> None:
+        """Refused while halted; busy unless idle; homed first if not yet."""
+        s = self.s
+        s._refuse_if_halted()
+        if s.state == "unhomed":
+            await self.home()
+        if s.state != "idle":
+            raise NotReady(f"busy: state is {s.state}")
+
+    # -- a survey and a pick --------------------------------------------------------------------
+
+    async def survey(self) -> Plan:
+        """Detect and plan from one frame: the pick queue and what was rejected."""
+        s = self.s
+        await self.ready()
+        loop = asyncio.get_running_loop()
+        self.last_survey_s = {}
+        async with s.ends_work():
+            await s.fire("detect")
+            t0 = loop.time()
+            sightings = await s.run_motion("detect", self._sight())
+            self.last_survey_s["detect"] = loop.time() - t0
+            await s.fire("detected")
+            t0 = loop.time()
+            result = await s.run_motion("plan", self._plan(sightings))
+            self.last_survey_s["plan"] = loop.time() - t0
+            await s.fire("planned")
+        for r in result.rejected:
+            log.info("target_rejected", centre=r.sighting.centre_base_m, reason=r.reason)
+        return result
+
+    async def _sight(self) -> list[Sighting]:
+        frame = await self.s.robot.camera.capture()
+        return await self.s._locate(frame)
+
+    async def _plan(self, sightings: list[Sighting]) -> Plan:
+        here = await self.s.feedback.read(asyncio.get_running_loop().time())
+        return plan(self.s.config, sightings, here, self._release_after)
+
+    def _release_after(self, q: Joints) -> Joints:
+        """Where the arm goes after a pick whose approach ended at ``q``."""
+        home = self.s.model.home
+        keep = self.s.config.pick.release_carriage != "home"
+        return Joints(home.pan_rad, home.tilt_rad, q.prismatic_m if keep else home.prismatic_m)
+
+    async def pick_at(
+        self, point: Point, *, target: Target | None = None, shared_s: Mapping[str, float] = {}
+    ) -> PickRecord:
+        """Pick with the tube mouth sent to ``point`` (base frame). Raises ``UnreachableError``
+        before anything moves (its record written); a fault ends in ``faulted`` with a record
+        written. ``shared_s``: phase times this pick is charged from a survey that served
+        several."""
+        s = self.s
+        record = s.new_record("fault")
+        record.target_base_m = (point.x_m, point.y_m, point.z_m)
+        record.phases_s.update(shared_s)
+        if target is not None:
+            record.target_camera_m = target.sighting.centre_camera_m
+            record.detection_score = target.sighting.score
+        try:
+            solve(s.model, point)  # refuse before anything moves (and before homing)
+        except UnreachableError as exc:
+            record.outcome, record.fault = "unreachable", str(exc)
+            s.write(record)
+            raise
+        await self.ready()
+        with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
+            async with s.ends_work(record):
+                await self._attempts(point, record)
+                s.write(record)
+        return record
+
+    async def _timed(self, record: PickRecord, phase: str, work: Coroutine[Any, Any, T]) -> T:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        try:
+            return await self.s.run_motion(phase, work)
+        finally:
+            record.phases_s[phase] = record.phases_s.get(phase, 0.0) + loop.time() - t0
+
+    def _move_arm(self, target: Point, *, trace: bool = False) -> Coroutine[Any, Any, MotionResult]:
+        s = self.s
+        return move_to(s.config, s.robot, s.feedback, s.carriage, target, record_trace=trace)
+
+    async def _attempts(self, point: Point, record: PickRecord) -> None:
+        s = self.s
+        traces = s._record_traces
+        for attempt in range(1, s.config.pick.detach.retries + 2):
+            record.attempt = attempt
+            await s.fire("approach")
+            motion = await self._timed(record, "approach", self._move_arm(point, trace=traces))
+            record.joints_target = _joints_tuple(motion.joints_target)
+            record.joints_final = _joints_tuple(motion.joints_final)
+            record.approach_error_m = motion.error_m
+            record.trace = motion.trace
+            await s.fire("arrived")
+            if s.config.pick.detach.mode == "pressure":
+                s.carriage.release_hold()  # it pulls the carriage back
+            result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))
+            await s.fire("detach_done")
+            release = self._release_after(Joints(0.0, 0.0, result.carriage_m))
+            await self._timed(record, "return", self._move_arm(forward(s.model.links, release)))
+            await s.fire("returned")
+            outcome = result.outcome
+            if outcome == "detached":
+                held = await holding(s.config, s.robot)
+                outcome = "slipped" if held is False else "detached"
+            await self._timed(record, "release", self._release())
+            await s.fire("released")
+            if outcome == "detached":
+                record.outcome = "picked"
+                return
+            record.outcome = outcome  # no_seal or slipped
+            log.info("pick_retry", outcome=outcome, attempt=attempt)
+
+    async def _release(self) -> None:
+        await self.s.robot.vacuum.set(False)
+        await asyncio.sleep(self.s.config.pick.vacuum.release_s)
+
+    # -- queues and harvests --------------------------------------------------------------------
+
+    async def walk(self, queue: list[Target], share: Mapping[str, float]) -> None:
+        """Pick every target of ``queue`` in order (an unreachable one is recorded and passed
+        over); a fault or a stop ends the walk by raising."""
+        for target in queue:
+            try:
+                record = await self.pick_at(target.point, target=target, shared_s=share)
+            except UnreachableError as exc:
+                log.info("target_unreachable", reason=str(exc))
+                continue
+            if record.outcome != "picked":
+                self._failed_at.append(target.sighting.centre_base_m)
+
+    async def pick_seen(self, summary: HarvestSummary) -> None:
+        """One survey, then every target of its queue in the planner's order; raises
+        ``UnreachableError`` if apples are in view but none is reachable."""
+        survey = await self.survey()
+        summary.rejected.extend(r.reason for r in survey.rejected)
+        if not survey.queue and survey.rejected:
+            first = survey.rejected[0].reason
+            raise UnreachableError(
+                "target", None, "a reachable apple", f"{len(survey.rejected)} in view: {first}"
+            )
+        await self.walk(survey.queue, self.survey_share(len(survey.queue)))
+
+    def survey_share(self, picks: int) -> dict[str, float]:
+        """Each of ``picks`` picks' share of the last survey's detect and plan time (s)."""
+        return {p: t / picks for p, t in self.last_survey_s.items()} if picks else {}
+
+    def _tries_at(self, target: Target) -> int:
+        """Failed picks so far at this apple (sightings within the merge distance)."""
+        near = self.s.config.planner.merge_distance_m
+        centre = target.sighting.centre_base_m
+        return sum(math.dist(where, centre) < near for where in self._failed_at)
+
+    async def harvest(self, summary: HarvestSummary, limit: int) -> None:
+        """Detect, plan and pick until nothing reachable is left or ``limit`` attempts; a
+        section with nothing left to pick is left for the next (the platform advances once)."""
+        s = self.s
+        advanced = False
+        while s.session.picks_attempted < limit:
+            survey = await self.survey()
+            summary.rejected.extend(r.reason for r in survey.rejected)
+            tries = s.config.pick.max_attempts_per_apple
+            fresh = [t for t in survey.queue if self._tries_at(t) < tries]
+            if not fresh:
+                if s.robot.platform is None or advanced:
+                    return
+                advanced = True
+                await s.robot.platform.advance()  # what is left here cannot be picked
+                self._failed_at.clear()
+                continue
+            advanced = False
+            queue = fresh[: limit - s.session.picks_attempted]
+            await self.walk(queue, self.survey_share(len(queue)))  # one survey served them
+
+
+def _joints_tuple(q: Joints) -> tuple[float, float, float]:
+    return (math.degrees(q.pan_rad), math.degrees(q.tilt_rad), q.prismatic_m)
+
+
+__all__ = ["HarvestSummary", "PickCycle"]
