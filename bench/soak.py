@@ -58,9 +58,10 @@ from harvestd.config.overrides import with_overrides
 from harvestd.config.sim import FAULT_NAMES
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.world import World
-from harvestd.errors import HarvestdError, ResetRefused
-from harvestd.fsm import Event, PickSession
+from harvestd.errors import HarvestdError, NotReady, ResetRefused
+from harvestd.events import Event, RecordEvent
 from harvestd.logs import configure_logging
+from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
 from tests.faults.by_hand import push_home_by_hand
 from tests.faults.detectable import counted_joints
@@ -106,6 +107,7 @@ class Soak:
     outcomes: Counter[str] = field(default_factory=Counter)
     unhandled: list[str] = field(default_factory=list)
     resets_refused: int = 0
+    not_ready: int = 0  # a recovery step the session's state refused
     homing_failed: int = 0
     declared: int = 0
     stuck: str | None = None
@@ -146,13 +148,13 @@ async def _chaos(soak: Soak, robot: SimRobot, session: PickSession, rng: random.
             world.faults.inject(name, **_fault_params(rng, name))
 
 
-def _category(reason: str) -> str:
-    """The fault reason's kind: the text before the first colon (after 'supervisor: ')."""
-    text = reason.removeprefix("supervisor: ")
-    head = text.split(":", 1)[0]
-    if "LinkLost" in text:
-        return f"{head}: LinkLost" if head == "link" else "LinkLost"
-    return head
+def _category(session: PickSession) -> str:
+    """What a harvest ended in: the kind of the fault that holds the session (``stopped`` for
+    a stop), with who saw it when the supervisor did."""
+    fault = session.fault
+    if session.state == "stopped" or fault is None:
+        return session.state
+    return f"{fault.by}: {fault.kind}" if fault.by else str(fault.kind)
 
 
 async def _until_clear(robot: SimRobot) -> None:
@@ -166,9 +168,9 @@ async def _until_clear(robot: SimRobot) -> None:
 
 
 async def _recover(soak: Soak, robot: SimRobot, session: PickSession) -> None:
-    """The operator's routine after a fault or a stop: wait for the cause to clear, reset,
-    home; after a lost pan/tilt reference (the counts may be anywhere, past a limit even),
-    put the arm home by hand and declare it, which also leaves ``faulted``."""
+    """The operator's routine after a fault or a stop: wait for the cause to clear, reset (to
+    ``unhomed``), home; after a lost pan/tilt reference (the counts may be anywhere, past a
+    limit even), put the arm home by hand and declare it, which also leaves ``faulted``."""
     for _ in range(100):
         await _until_clear(robot)
         try:
@@ -182,6 +184,8 @@ async def _recover(soak: Soak, robot: SimRobot, session: PickSession) -> None:
                 await session.home()
         except ResetRefused:
             soak.resets_refused += 1
+        except NotReady:
+            soak.not_ready += 1
         except HarvestdError:
             soak.homing_failed += 1
         else:
@@ -278,8 +282,8 @@ async def run_soak(soak: Soak, config: HarvestdConfig) -> dict[str, Any]:
     async with open_sim_robot(config) as robot, PerceptionRunner(config) as locate:
 
         def on_event(event: Event) -> None:
-            if event.get("event") == "record":
-                soak.outcomes[str(event["outcome"])] += 1
+            if isinstance(event, RecordEvent):
+                soak.outcomes[event.outcome] += 1
 
         session = PickSession(config, robot, locate, on_event=on_event)
         async with session:
@@ -316,10 +320,8 @@ async def _harvest_all(soak: Soak, robot: SimRobot, session: PickSession, wall0:
             soak.unhandled.append(f"{type(exc).__name__}: {exc}")
             if len(soak.unhandled) > 50:
                 raise
-        if session.state == "faulted" and session.fault_reason is not None:
-            soak.fatal[_category(session.fault_reason)] += 1
-        elif session.state == "stopped":
-            soak.fatal["stopped"] += 1
+        if session.state in ("faulted", "stopped"):
+            soak.fatal[_category(session)] += 1
         elif (
             session.state == "idle"
             and session.session.picks_attempted == before
@@ -476,6 +478,7 @@ def main() -> None:
         "injected": dict(soak.injected),
         "ended_in": dict(soak.fatal),
         "resets_refused": soak.resets_refused,
+        "recovery_not_ready": soak.not_ready,
         "homing_failed": soak.homing_failed,
         "declared_home": soak.declared,
         "stuck": soak.stuck,
@@ -499,6 +502,8 @@ def main() -> None:
         ["faults injected", sum(soak.injected.values())],
         ["harvests ended faulted/stopped", sum(soak.fatal.values())],
         ["resets refused (cause still there)", soak.resets_refused],
+        ["recovery steps refused (not ready)", soak.not_ready],
+        ["homing faulted", soak.homing_failed],
         ["home declared after a lost reference", soak.declared],
         ["stuck (could not recover)", soak.stuck or "no"],
         ["re-referenced after unseen lost steps", soak.rereferenced],

@@ -68,7 +68,8 @@ class PickCycle:
             if s.reference_lost is not None:
                 raise NotReady(
                     f"pan/tilt reference lost ({s.reference_lost.reason}): put the arm at its "
-                    "home pose and home with declare (harvestd home --declare)"
+                    "home pose and home with declare (harvestd home --declare)",
+                    s.reference_lost,
                 ) from None
             raise
         async with s.ends_work():
@@ -98,19 +99,21 @@ class PickCycle:
         if s.state not in ("faulted", "stopped"):
             raise NotReady(f"reset only from faulted or stopped, not {s.state}")
         if s.fault is not None and not s.fault.kind.resettable:
-            raise ResetRefused(f"cannot reset {s.fault.kind}: restart harvestd ({s.fault.reason})")
+            raise ResetRefused(
+                f"cannot reset {s.fault.kind}: restart harvestd ({s.fault.reason})", s.fault
+            )
         s.carriage.reset()  # the arm is homed again before it moves; so is the carriage
         if declare_home:
             try:
                 await s.feedback.zero_at_home()
             except Fault as exc:
-                raise ResetRefused(f"cannot reset: cannot declare home: {exc}") from exc
+                raise ResetRefused(f"cannot reset: cannot declare home: {exc}", exc) from exc
             s.reference_lost = None
             s._counter_zeroed = False  # the next homing declares again, moving pan/tilt not
         supervisor = s.supervisor
         cause = await supervisor.check()
         if cause is not None:
-            raise ResetRefused(f"cannot reset: the fault persists: {cause.reason}")
+            raise ResetRefused(f"cannot reset: the fault persists: {cause.reason}", cause)
         supervisor.rearm()
         s.fault = None
         await s.trigger("clear")  # not fire: that refuses anything from a halted state

@@ -64,7 +64,7 @@ from harvestd.errors import (
     Busy,
     DriverError,
     Fault,
-    NotReady,
+    Refusal,
     ReplyCode,
     ResetRefused,
     UnreachableError,
@@ -299,10 +299,9 @@ async def _replying(work: Awaitable[T]) -> T:
         raise ApiError(ReplyCode.BUSY, str(exc)) from exc
     except UnreachableError as exc:
         raise ApiError(ReplyCode.UNREACHABLE, str(exc)) from exc
-    except ResetRefused as exc:  # the supervisor still sees the cause
-        raise ApiError(ReplyCode.FAULT, str(exc)) from exc
-    except NotReady as exc:
-        raise ApiError(ReplyCode.NOT_READY, str(exc)) from exc
+    except Refusal as exc:  # nothing moved; a fault that holds the session goes with it
+        code = ReplyCode.FAULT if isinstance(exc, ResetRefused) else ReplyCode.NOT_READY
+        raise ApiError(code, str(exc), exc.fault.kind if exc.fault else None) from exc
 
 
 async def _warm_up(locate: PerceptionRunner) -> None:

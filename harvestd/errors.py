@@ -7,8 +7,9 @@ HarvestdError
   Fault                a fault ended the work: a ``FaultKind`` and a detail for people
     RefusedByFault     work not begun: a fault holds the session (that fault has the record)
   Busy                 another command owns the arm (one at a time)
-  NotReady             the session cannot do this in its present state
-  ResetRefused         ``reset`` refused: the fault's cause is still there
+  Refusal              refused before anything moved; ``fault``: the fault behind it
+    NotReady           the session cannot do this in its present state
+    ResetRefused       ``reset`` refused: the fault's cause is still there
   PickLogError         the pick log cannot be opened or is not one
   ControlSocketError   the control socket cannot be served at its path
   DaemonUnreachable    no daemon answers on the control socket (exit 5)
@@ -169,12 +170,20 @@ class Busy(HarvestdError):
     """Another command owns the arm: one motion at a time."""
 
 
-class NotReady(HarvestdError):
+class Refusal(HarvestdError):
+    """A command refused before anything moved; ``fault``: the fault behind it, if one is."""
+
+    def __init__(self, message: str, fault: Fault | None = None) -> None:
+        self.fault = fault
+        super().__init__(message)
+
+
+class NotReady(Refusal):
     """The session cannot do this in its present state (faulted, stopped, not homed, ...)."""
 
 
-class ResetRefused(HarvestdError):
-    """``reset`` was refused: the fault's cause is still there (the message names it)."""
+class ResetRefused(Refusal):
+    """``reset`` was refused: the fault's cause is still there (``fault``, and the message)."""
 
 
 class PickLogError(HarvestdError):

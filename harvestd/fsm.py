@@ -12,6 +12,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from transitions.extensions.asyncio import AsyncMachine, AsyncTimeout
+from transitions.extensions.states import add_state_features
+
+from harvestd.config.pick import PhaseTimeoutsConfig
+
 ACTIVE_STATES = (
     "homing",
     "detecting",
@@ -65,6 +70,11 @@ def sources(trigger: str) -> frozenset[str]:
     return found
 
 
+def destination(trigger: str, source: str) -> str | None:
+    """Where ``trigger`` leads from ``source``, or None if it may not fire there."""
+    return next((t.dest for t in TRANSITIONS if t.trigger == trigger and source in t.sources), None)
+
+
 # What each operator command may start from: the sources of its first trigger. A pick from
 # ``unhomed`` homes first; nothing but a recovery starts from a halted state.
 COMMAND_SOURCES: dict[str, frozenset[str]] = {
@@ -113,6 +123,40 @@ def mermaid() -> str:
     return "\n".join(lines) + "\n"
 
 
+@add_state_features(AsyncTimeout)
+class _Machine(AsyncMachine):
+    pass
+
+
+def attach_machine(
+    model: object, timeouts: PhaseTimeoutsConfig, on_timeout: str, after_state_change: str
+) -> None:
+    """Make ``model`` the state machine of the table: its ``state``, a method per trigger, each
+    active state's time limit (``timeouts.<state>_s``) calling ``model.<on_timeout>``.
+
+    Queued per model (a trigger fired from a callback runs after the one in progress); triggers
+    report outcomes, they never cancel or time out (transitions' AsyncMachine swallows that)."""
+    _Machine(
+        model=model,
+        states=[
+            {"name": s, "timeout": getattr(timeouts, f"{s}_s"), "on_timeout": on_timeout}
+            if s in ACTIVE_STATES
+            else {"name": s}
+            for s in STATES
+        ],
+        transitions=[
+            {"trigger": t.trigger, "source": list(t.sources), "dest": t.dest}
+            | ({"conditions": t.guard} if t.guard else {})
+            for t in TRANSITIONS
+        ],
+        initial=INITIAL,
+        queued="model",
+        send_event=False,
+        auto_transitions=False,
+        after_state_change=after_state_change,
+    )
+
+
 check_table(STATES, TRANSITIONS, INITIAL, ACTIVE_STATES)
 
 __all__ = [
@@ -123,7 +167,9 @@ __all__ = [
     "STATES",
     "TRANSITIONS",
     "Transition",
+    "attach_machine",
     "check_table",
+    "destination",
     "mermaid",
     "sources",
 ]

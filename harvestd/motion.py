@@ -16,7 +16,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
 from harvestd.control.laws import JointVelocity, lyapunov, open_loop, saturate
 from harvestd.control.loop import Ticker
-from harvestd.control.trajectory import QuinticYZ, fastest_duration
+from harvestd.control.trajectory import QuinticYZ, ReferenceSample, fastest_duration
 from harvestd.drivers import Robot
 from harvestd.errors import Fault, FaultKind
 from harvestd.feedback import Feedback
@@ -36,6 +36,33 @@ class MotionResult:
     duration_s: float
     settled: bool
     trace: Trace | None
+
+
+def _law(
+    config: HarvestdConfig,
+    model: ArmModel,
+    law: str,
+    pan: float,
+    tilt: float,
+    y: float,
+    z: float,
+    ref: ReferenceSample,
+) -> JointVelocity | None:
+    """The joint velocities the law wants this tick (None: the servos' own position move);
+    ``tracking_error`` if (y, z) is off the reference beyond its bound."""
+    control = config.control
+    if law == "position":
+        return None
+    off_reference = math.hypot(y - ref.y_m, z - ref.z_m)
+    if off_reference > control.tracking_error_limit_m:
+        raise Fault(
+            FaultKind.TRACKING_ERROR,
+            f"(y, z) is {off_reference * 1e3:.1f} mm off the reference "
+            f"(limit {control.tracking_error_limit_m * 1e3:.0f} mm)",
+        )
+    if law == "lyapunov":
+        return lyapunov(model.links, pan, tilt, ref, control.k1_per_s, control.k2_per_s)
+    return open_loop(model.links, pan, tilt, ref)
 
 
 async def move_to(
@@ -84,21 +111,7 @@ async def move_to(
                 pan, tilt = await feedback.revolute(tick.now_s)
                 ref = reference.sample(t)
                 y, z = forward_yz(model.links, pan, tilt)
-                off_reference = math.hypot(y - ref.y_m, z - ref.z_m)
-                if law != "position" and off_reference > control.tracking_error_limit_m:
-                    raise Fault(
-                        FaultKind.TRACKING_ERROR,
-                        f"(y, z) is {off_reference * 1e3:.1f} mm off the reference "
-                        f"(limit {control.tracking_error_limit_m * 1e3:.0f} mm)",
-                    )
-                if law == "lyapunov":
-                    wanted = lyapunov(
-                        model.links, pan, tilt, ref, control.k1_per_s, control.k2_per_s
-                    )
-                elif law == "open_loop":
-                    wanted = open_loop(model.links, pan, tilt, ref)
-                else:
-                    wanted = None
+                wanted = _law(config, model, law, pan, tilt, y, z, ref)
                 if wanted is not None:
                     command = saturate(
                         model.pan, model.tilt, pan, tilt, wanted, command, control.period_s

@@ -28,8 +28,6 @@ from typing import Any, Protocol, Self, TypeVar
 
 import structlog
 from transitions import MachineError
-from transitions.extensions.asyncio import AsyncMachine, AsyncTimeout
-from transitions.extensions.states import add_state_features
 
 from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
@@ -39,7 +37,14 @@ from harvestd.drivers import Frame, Robot
 from harvestd.errors import Busy, Fault, FaultKind, NotReady, RefusedByFault, fault_of
 from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 from harvestd.feedback import Feedback
-from harvestd.fsm import ACTIVE_STATES, COMMAND_SOURCES, HALTED_STATES, INITIAL, STATES, TRANSITIONS
+from harvestd.fsm import (
+    ACTIVE_STATES,
+    COMMAND_SOURCES,
+    HALTED_STATES,
+    INITIAL,
+    attach_machine,
+    destination,
+)
 from harvestd.planner import Sighting
 from harvestd.records import Outcome, PickRecord, SessionRecord
 from harvestd.safety import make_safe
@@ -47,11 +52,6 @@ from harvestd.supervisor import Supervisor
 
 log = structlog.get_logger(__name__)
 T = TypeVar("T")
-
-
-@add_state_features(AsyncTimeout)
-class _Machine(AsyncMachine):
-    pass
 
 
 class Locator(Protocol):
@@ -101,7 +101,7 @@ class PickSession:
         self._command: asyncio.Task[Any] | None = None
         self.command_name: str | None = None
         self.closed: str | None = None  # why commands are refused for good (shutting down)
-        self._fault_lock = asyncio.Lock()
+        self._transition_lock = asyncio.Lock()  # one fault, or one step's trigger, at a time
         self._entering: Fault | None = None  # while a fault is being entered
         self._working = 0  # works under way, each in ``_ends_work``
         self._unrecorded: Fault | None = None  # entered during one, not yet recorded
@@ -109,26 +109,7 @@ class PickSession:
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
         self.cycle = PickCycle(self)
-        timeouts = config.pick.timeouts  # one field per active state: ``<state>_s``
-        self._machine = _Machine(
-            model=self,
-            states=[
-                {"name": s, "timeout": getattr(timeouts, f"{s}_s"), "on_timeout": "_on_timeout"}
-                if s in ACTIVE_STATES
-                else {"name": s}
-                for s in STATES
-            ],
-            transitions=[
-                {"trigger": t.trigger, "source": list(t.sources), "dest": t.dest}
-                | ({"conditions": t.guard} if t.guard else {})
-                for t in TRANSITIONS
-            ],
-            initial=INITIAL,
-            queued="model",
-            send_event=False,
-            auto_transitions=False,
-            after_state_change="_after_state_change",
-        )
+        attach_machine(self, config.pick.timeouts, "_on_timeout", "_after_state_change")
         self.session = SessionRecord(
             session_id=uuid.uuid4().hex[:12],
             wall_time=time.time(),
@@ -180,7 +161,9 @@ class PickSession:
 
     async def _after_state_change(self) -> None:
         structlog.contextvars.bind_contextvars(state=self.state)
-        held = self.fault if self.state in HALTED_STATES else None
+        if self.state not in HALTED_STATES:
+            self.fault = None  # what held it is behind it
+        held = self.fault
         self.emit(
             StateEvent(
                 self.state,
@@ -208,14 +191,18 @@ class PickSession:
             raise RefusedByFault.of(held)
 
     async def fire(self, trigger: str) -> None:
-        self._refuse_if_halted()
-        try:
-            fired = await self.trigger(trigger)
-        except MachineError:
-            fired = False
-        if not fired:
-            self._refuse_if_halted()  # the fault came while the trigger waited its turn
-            raise NotReady(f"{trigger!r} refused in state {self.state}")
+        """Fire ``trigger``; the table decides (from ``stopped`` only homing is allowed, from
+        ``faulted`` nothing), and a refusal in a halted state is ``RefusedByFault``."""
+        async with self._transition_lock:  # a fault being entered goes first, whole
+            source = self.state
+            expected = destination(trigger, source)
+            if expected is not None:
+                # A queued machine answers True even when a guard refused: the state tells.
+                with contextlib.suppress(MachineError):
+                    await self.trigger(trigger)
+            if expected is None or self.state != expected:
+                self._refuse_if_halted()
+                raise NotReady(f"{trigger!r} refused in state {source}")
 
     async def run_motion(self, phase: str, work: Coroutine[Any, Any, T]) -> T:
         """Run ``work`` as the owned motion task; a cancel (timeout, stop, e-stop, supervisor)
@@ -247,7 +234,9 @@ class PickSession:
 
     async def _enter(self, fault: Fault) -> Fault:
         """Make safe and enter ``faulted`` (``stopped`` for a stop); the fault as held."""
-        async with self._fault_lock:  # one fault at a time; a second one waits for the first
+        async with self._transition_lock:  # one fault at a time; a second one waits
+            if self.state == "faulted" and self.fault is not None:
+                return self.fault  # entered while this one waited: the first cause is kept
             self._entering = fault
             try:
                 if fault.kind.loses_reference:
@@ -326,7 +315,7 @@ class PickSession:
         when idle."""
         if self._cancel(fault):
             return
-        if self._fault_lock.locked() or self.state == "faulted":
+        if self._entering is not None or self.state == "faulted":
             return  # a fault already being entered, or held, has its own record
         if fault.kind.ends_stopped and not self.work_under_way:
             return  # a stop with nothing to stop
@@ -477,7 +466,7 @@ class PickSession:
             raise Busy(f"a {self.command_name} is running (state {self.state}); one at a time")
         if self.state not in COMMAND_SOURCES[sources or name]:
             if self.state == "faulted" and self.fault is not None:
-                raise NotReady(f"faulted ({self.fault.reason}): reset first")
+                raise NotReady(f"faulted ({self.fault.reason}): reset first", self.fault)
             raise NotReady(f"state is {self.state}: reset or home first")
         task = asyncio.create_task(work(), name=f"harvestd-{name}")
         self._command, self.command_name = task, name

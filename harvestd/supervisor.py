@@ -49,6 +49,7 @@ class Supervisor(OwnedLoop):
         self.tripped: Fault | None = None
         self.checks = 0
         self.last_seen_s = -math.inf  # when a round last read fresh feedback (loop clock)
+        self._lost = False  # the feedback, as last logged
         self._period_s = 1.0 / config.supervisor.rate_hz
 
     def seeing(self) -> bool:
@@ -62,11 +63,19 @@ class Supervisor(OwnedLoop):
         self.armed = True
 
     async def check(self) -> Fault | None:
-        """One round of checks; the fault it finds, or None."""
+        """One round of checks; the fault it finds, or None. A loss of the feedback is logged
+        when it begins and when it ends."""
         try:
-            return await self._check()
+            found = await self._check()
         except Fault as fault:  # the feedback's own: stale, or a link that failed
+            if not self._lost:
+                log.warning("feedback lost", error=fault.reason)
+                self._lost = True
             return Fault(fault.kind, fault.detail, by=BY)
+        if self._lost:
+            log.info("feedback back")
+            self._lost = False
+        return found
 
     async def _check(self) -> Fault | None:
         rules = self._rules

@@ -11,13 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harvestd.carriage import CARRIAGE_STILL_M, CARRIAGE_STILL_WINDOW_S
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
 from harvestd.control.laws import tracking_error
 from harvestd.control.trajectory import QuinticYZ, fastest_duration
 from harvestd.drivers.sim.world import World
-from harvestd.fsm import Event
-from harvestd.motion import CARRIAGE_STILL_M, CARRIAGE_STILL_WINDOW_S
+from harvestd.events import Event, PhaseEvent
 from tests.faults.specs import FaultSpec
 
 _MOTION_PHASES = ("home", "approach", "return")
@@ -82,10 +82,11 @@ def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) 
             or is_phase(mark, ("approach", "return"), "end")
         ):
             continue
-        if mark.event["status"] == "start":
+        assert isinstance(mark.event, PhaseEvent)
+        if mark.event.status == "start":
             if opened is not None:
                 out.append(_motion(opened, None, target, model))
-            if mark.event["phase"] == "approach":
+            if mark.event.phase == "approach":
                 target = targets[min(approaches, len(targets) - 1)]
                 approaches += 1
             else:
@@ -101,8 +102,9 @@ def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) 
 
 
 def _motion(mark: Mark, end_s: float | None, target: Point, model: ArmModel) -> Motion:
+    assert isinstance(mark.event, PhaseEvent)
     return Motion(
-        str(mark.event["phase"]),
+        mark.event.phase,
         mark.t_s,
         end_s,
         mark.counts,
@@ -157,25 +159,19 @@ def detectable_s(
     if spec.kind == "stop" or spec.key == "e-stop":
         return inject_s
     if spec.key == "link-loss(counter)":
-        # In a motion, the next tick's read (within a period) may take at most the staleness
-        # bound; otherwise the supervisor's next read gives up after the reply budget (or its
-        # own feedback timeout).
-        if _in_motion(motions, inject_s):
-            return inject_s + period + config.control.feedback_timeout_periods * period
-        return inject_s + supervisor_period + min(budget, config.supervisor.feedback_timeout_s)
+        # One staleness bound for every reader of the counter (``Feedback``): a read that does
+        # not come within ``feedback_timeout_periods`` control periods is stale, and one whose
+        # link fails sooner (the reply budget) is lost. In a motion the next tick reads within
+        # a period; otherwise the supervisor's next round does.
+        stale_s = config.control.feedback_timeout_periods * period
+        next_read_s = period if _in_motion(motions, inject_s) else supervisor_period
+        return inject_s + next_read_s + min(budget, stale_s)
     if spec.key == "link-loss(pulse)":
         # Only the board can act on its own link's loss: its watchdog, from the last frame.
         last = world.pulse_board.last_frame_s
         return None if last is None else last + link.watchdog_ms / 1000.0
     if spec.key == "camera-timeout":
-        starts = [
-            m.t_s
-            for m in marks
-            if m.event.get("event") == "phase"
-            and m.event.get("phase") == "detect"
-            and m.event.get("status") == "start"
-            and m.t_s >= inject_s
-        ]
+        starts = [m.t_s for m in marks if is_phase(m, ("detect",), "start") and m.t_s >= inject_s]
         return starts[0] + config.camera.capture_timeout_s if starts else None
     if spec.key == "counter-stall":
         return _stall_seen_s(config, inject_s, inject_counts, motions)
@@ -297,7 +293,7 @@ def _hold_intervals(marks: list[Mark]) -> list[tuple[float, float | None]]:
 
 def is_phase(mark: Mark, phases: tuple[str, ...], status: str) -> bool:
     ev = mark.event
-    return ev.get("event") == "phase" and ev.get("phase") in phases and ev.get("status") == status
+    return isinstance(ev, PhaseEvent) and ev.phase in phases and ev.status == status
 
 
 def _carriage_at(world: World, t_s: float) -> float | None:

@@ -9,9 +9,11 @@ e-stop requested) at once or ``offset_s`` into the phase. What is measured (``Ca
   it (``tests/faults/detectable.py``, one rule per fault, from the config and the trace);
 - the plant's last step pulse and last unsafe vacuum sample after the fault, from
   ``world.trace`` (1 ms samples);
-- the state, the fault reason and the pick records;
+- the state, the fault (its kind, and its reason for people) and the pick records;
 - recovery: ``reset()`` while the cause is still there, then clear it, reset, home and pick a
   fresh apple.
+
+A case is judged by fault kinds (``FaultKind``), never by a message's text.
 
 The faults and their points are ``tests/faults/specs.py``. ``tests/faults/test_matrix.py``
 asserts on the results; ``bench/fault_table.py`` writes the table of
@@ -35,8 +37,10 @@ from harvestd.control.kinematics import Point
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.scene import Apple, AppleState
 from harvestd.drivers.sim.world import World
-from harvestd.errors import HarvestdError
-from harvestd.fsm import Event, PickSession
+from harvestd.errors import HarvestdError, NotReady, ResetRefused
+from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
+from harvestd.fsm import HALTED_STATES
+from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
 from tests.faults.by_hand import push_home_by_hand
 from tests.faults.detectable import Mark, detectable_s, motions_of, pose_error_m
@@ -79,16 +83,23 @@ class CaseResult:
     detectable_s: float | None
     ended_s: float | None  # the session entered faulted / stopped
     state: str
-    fault_reason: str | None
-    records: list[tuple[str, str | None]]  # (outcome, fault) of every record after injection
+    fault_kind: str | None  # the kind of the fault that holds the session (a FaultKind value)
+    fault_by: str  # who saw it ("supervisor"), or ""
+    fault_reason: str | None  # the same, for people
+    # (outcome, fault_kind, fault reason) of every record after injection
+    records: list[tuple[str, str | None, str | None]]
     last_pulse_s: float | None  # the last 1 ms sample with step pulses on either axis
     last_unsafe_vacuum_s: float | None  # the last sample with the vacuum not in its safe state
     vacuum_safe_at_end: bool
     valve_holding_at_end: bool
     affected_apple: str | None  # the plant's state of the apple of the first record after it
     pose_error_m: float  # the worst true-vs-counted tube mouth at any event after the fault
-    reset_while_active: str  # "accepted" or the refusal
+    reset_while_active: str  # "accepted", "not needed" or "refused" (ResetRefused)
+    reset_refusal: str | None  # the refusal's message, for people
+    persisting_kind: str | None  # refused: the kind the supervisor's check still finds
     home_refused: str | None  # home's refusal after the reset (a lost pan/tilt reference)
+    reference_lost_kind: str | None  # then: the kind of the fault that lost the reference
+    home_refused_pulses: int  # 1 ms samples with step pulses while homing was refused (none)
     recovered_outcome: str  # the fresh apple's pick after clear, reset, home (or the error)
     home_error_m: float | None  # true tube mouth to the true home after re-homing
     period_s: float
@@ -135,7 +146,7 @@ class _Case:
         self.marks.append(
             Mark(
                 loop.time(),
-                dict(event),
+                event,
                 (self.world.pan.counted, self.world.tilt.counted),
                 self.world.joint_truth(),
             )
@@ -143,9 +154,9 @@ class _Case:
         if (
             self.inject_s is None
             and not self._armed
-            and event.get("event") == "phase"
-            and event.get("phase") == self.point.phase
-            and event.get("status") == "start"
+            and isinstance(event, PhaseEvent)
+            and event.phase == self.point.phase
+            and event.status == "start"
         ):
             self._armed = True
             if self.point.offset_s > 0.0:
@@ -153,11 +164,11 @@ class _Case:
             else:
                 self.inject()
         if (
-            event.get("event") == "record"
+            isinstance(event, RecordEvent)
             and self.inject_s is not None
             and self.first_record_after is None
         ):
-            self.first_record_after = str(event["pick_id"])
+            self.first_record_after = event.pick_id
             if self.spec.kind in ("tolerable", "undetected") and self.spec.sim_name is not None:
                 self.world.faults.clear(self.spec.sim_name)  # the harvest must go on after it
 
@@ -229,9 +240,9 @@ async def _measure(
     inject_s = case.inject_s
     # Records of this harvest after the fault, and the approach targets of every pick.
     records = list(session.records)
-    record_ids = [str(m.event["pick_id"]) for m in case.marks if m.event.get("event") == "record"]
-    after: list[tuple[str, str | None]] = [
-        (str(r.outcome), r.fault)
+    record_ids = [m.event.pick_id for m in case.marks if isinstance(m.event, RecordEvent)]
+    after: list[tuple[str, str | None, str | None]] = [
+        (str(r.outcome), r.fault_kind, r.fault)
         for r in records
         if case.first_record_after is not None
         and record_ids.index(r.pick_id) >= record_ids.index(case.first_record_after)
@@ -243,8 +254,8 @@ async def _measure(
     ended = [
         m.t_s
         for m in case.marks
-        if m.event.get("event") == "state"
-        and m.event.get("state") in ("faulted", "stopped")
+        if isinstance(m.event, StateEvent)
+        and m.event.state in ("faulted", "stopped")
         and m.t_s >= inject_s
     ]
     last_pulse, last_unsafe = _trace_after(world, inject_s, safe_on)
@@ -261,6 +272,8 @@ async def _measure(
         detectable_s=detectable,
         ended_s=ended[0] if ended else None,
         state=session.state,
+        fault_kind=_held_kind(session),
+        fault_by=session.fault.by if session.fault is not None and _held_kind(session) else "",
         fault_reason=session.fault_reason,
         records=after,
         last_pulse_s=last_pulse,
@@ -270,7 +283,11 @@ async def _measure(
         affected_apple=affected,
         pose_error_m=pose_error,
         reset_while_active="",
+        reset_refusal=None,
+        persisting_kind=None,
         home_refused=None,
+        reference_lost_kind=None,
+        home_refused_pulses=0,
         recovered_outcome="",
         home_error_m=None,
         period_s=period,
@@ -278,6 +295,13 @@ async def _measure(
     )
     await _recover(spec, robot, session, result)
     return result
+
+
+def _held_kind(session: PickSession) -> str | None:
+    """The kind of the fault (or stop) that holds the session halted, else None."""
+    if session.state not in HALTED_STATES or session.fault is None:
+        return None
+    return str(session.fault.kind)
 
 
 def _approach_targets(marks: list[Mark], records: list[Any]) -> list[Point]:
@@ -290,14 +314,10 @@ def _approach_targets(marks: list[Mark], records: list[Any]) -> list[Point]:
     pending = 0
     for mark in marks:
         ev = mark.event
-        if (
-            ev.get("event") == "phase"
-            and ev.get("phase") == "approach"
-            and ev.get("status") == "start"
-        ):
+        if isinstance(ev, PhaseEvent) and ev.phase == "approach" and ev.status == "start":
             pending += 1
-        elif ev.get("event") == "record":
-            record = by_id.get(str(ev["pick_id"]))
+        elif isinstance(ev, RecordEvent):
+            record = by_id.get(ev.pick_id)
             if record is not None and record.target_base_m is not None:
                 out.extend([Point(*record.target_base_m)] * pending)
             pending = 0
@@ -325,8 +345,16 @@ async def _recover(
         try:
             await session.reset()
             result.reset_while_active = "accepted"
+        except ResetRefused as exc:
+            result.reset_while_active = "refused"
+            result.reset_refusal = str(exc)
+            # The refusal's message names the cause for people; what it is, is the kind the
+            # supervisor's check (the reset's own) still finds.
+            persisting = await session.supervisor.check()
+            result.persisting_kind = None if persisting is None else str(persisting.kind)
         except HarvestdError as exc:
-            result.reset_while_active = str(exc)
+            result.reset_while_active = f"error: {type(exc).__name__}"
+            result.reset_refusal = str(exc)
     else:
         result.reset_while_active = "not needed"
     if spec.sim_name is not None:
@@ -335,12 +363,22 @@ async def _recover(
     try:
         if session.state in ("faulted", "stopped"):
             await session.reset()
+        loop = asyncio.get_running_loop()
+        world.advance_to(loop.time())
+        home_asked_s = loop.time()
         try:
             await session.home()
-        except HarvestdError as exc:
+        except NotReady as exc:
             if session.reference_lost is None:
                 raise
+            world.advance_to(loop.time())
             result.home_refused = str(exc)
+            result.reference_lost_kind = str(session.reference_lost.kind)
+            result.home_refused_pulses = sum(
+                1
+                for sample in world.trace
+                if sample.t_s >= home_asked_s and (sample.pan_pulse_hz or sample.tilt_pulse_hz)
+            )
             push_home_by_hand(robot)
             await session.home(declare=True)
         world.advance_to(asyncio.get_running_loop().time())
@@ -424,7 +462,7 @@ def summarise(results: list[CaseResult]) -> list[Row]:
                 worst[name], worst_at[name] = value, point
             else:
                 worst[name] = None
-        outcomes = sorted({outcome for r in mine for outcome, _ in r.records})
+        outcomes = sorted({outcome for r in mine for outcome, _, _ in r.records})
         rows.append(
             Row(
                 spec,

@@ -28,7 +28,7 @@ DETAIL_COLUMNS = (
     "fault",
     "at",
     "ends",
-    "reason",
+    "fault kind",
     *TIME_COLUMNS,
     "reset with the cause present",
     "after clear, reset, home",
@@ -76,25 +76,20 @@ def _summary_row(row: Row) -> list[str]:
     ]
 
 
-def _reason_kind(result: CaseResult) -> str:
-    reason = result.fault_reason
-    if result.state == "stopped":
-        return "stopped"
-    if reason is None:
-        outcomes = ", ".join(dict.fromkeys(o for o, _ in result.records)) or "-"
+def _fault_kind(result: CaseResult) -> str:
+    """The kind of the fault that holds the session (who saw it, if the supervisor did); with
+    none, the outcomes of the picks after the injection."""
+    if result.fault_kind is None:
+        outcomes = ", ".join(dict.fromkeys(o for o, _, _ in result.records)) or "-"
         return f"none ({outcomes})"
-    text = reason.removeprefix("supervisor: ")
-    kind = text.split(":", 1)[0]
-    return ("supervisor: " if reason.startswith("supervisor: ") else "") + (
-        "LinkLost" if "LinkLost" in text else kind
-    )
+    return f"`{result.fault_kind}`" + (f" ({result.fault_by})" if result.fault_by else "")
 
 
 def _detail_row(result: CaseResult) -> list[str]:
     times = case_times_ms(result)
     reset = result.reset_while_active
-    if reset.startswith("cannot reset"):
-        reset = "refused (fault persists)"
+    if reset == "refused":
+        reset = f"refused (`{result.persisting_kind}` persists)"
     recovered = result.recovered_outcome
     if result.home_refused is not None:
         recovered = f"home refused until declared; then {recovered}"
@@ -102,7 +97,7 @@ def _detail_row(result: CaseResult) -> list[str]:
         _name(result.key),
         result.point,
         result.state,
-        _reason_kind(result),
+        _fault_kind(result),
         _ms(times["to_detectable_ms"]),
         _ms(times["reaction_ms"]),
         _ms(times["to_state_ms"]),

@@ -1,13 +1,18 @@
 """The rows of the fault matrix: each fault the simulator can inject (and the operator's stop
 and e-stop), where in the pick cycle it is injected, what class of fault it is, and the words
-of ``docs/safety.md`` for it (how it is detected, the reaction, the recovery)."""
+of ``docs/safety.md`` for it (how it is detected, the reaction, the recovery).
+
+A row names the ``FaultKind``s that may end it: the tests judge a case by the kind the session
+holds and records, never by a message's text (messages are for people).
+"""
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
+
+from harvestd.errors import FaultKind
 
 Kind = Literal["fatal", "stop", "tolerable", "undetected"]
 
@@ -25,12 +30,20 @@ class FaultSpec:
     sim_name: str | None  # the simulator's fault name; None: an operator command
     params: Mapping[str, Any]
     kind: Kind
-    reason: str  # regex the fault reason must match (fatal and stop)
+    kinds: frozenset[FaultKind]  # the fault kinds that may end it (fatal and stop)
     detected_by: str
     reaction: str
     recovery: str
     points: tuple[str, ...] = STANDARD_POINTS
-    loses_reference: bool = False  # home is refused until declared (the counts may be off)
+
+    @property
+    def loses_reference(self) -> bool:
+        """Whether home is refused until declared after it (the counts may be off): what its
+        kinds say (``FaultKind.loses_reference``); a row's kinds must agree on it."""
+        lost = {kind.loses_reference for kind in self.kinds}
+        if len(lost) > 1:
+            raise ValueError(f"{self.key}: its kinds disagree on losing the reference")
+        return lost == {True}
 
 
 _SAFE = "servos stopped, carriage held, vacuum to its safe state"
@@ -41,13 +54,13 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="link-loss",
         params={"board": "pulse"},
         kind="fatal",
-        reason=r"LinkLost",
+        kinds=frozenset({FaultKind.LINK_LOST, FaultKind.CARRIAGE_LOST}),
         detected_by="board: its watchdog, no frame for `drivers.link.watchdog_ms`; host: a "
-        "pulse-board call, or the supervisor's transducer read, gets no reply within "
-        "`reply_timeout_ms` x (1 + `retries`)",
+        "pulse-board call (`link_lost`), or the supervisor's transducer read "
+        "(`carriage_lost`), gets no reply within `reply_timeout_ms` x (1 + `retries`)",
         reaction="the board's watchdog stops the pulses, holds the valve and puts the vacuum in "
-        "its safe state; the host faults with `LinkLost` (its own safe-state commands cannot "
-        "reach the board)",
+        "its safe state; the host faults with `link_lost` or `carriage_lost` (its own "
+        "safe-state commands cannot reach the board)",
         recovery="`reset` refused while the link is down; once it answers: reset, home, pick",
         points=MOTION_POINTS,
     ),
@@ -56,36 +69,34 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="link-loss",
         params={"board": "counter"},
         kind="fatal",
-        reason=r"LinkLost|stale_feedback",
-        detected_by="in a motion: a control tick's counter read does not come within "
-        "`control.feedback_timeout_periods` periods (`stale_feedback`); otherwise the "
-        "supervisor's read gets no reply within `reply_timeout_ms` x (1 + `retries`)",
-        reaction=f"{_SAFE}; `faulted` with `stale_feedback` or `LinkLost`",
+        kinds=frozenset({FaultKind.COUNTER_LOST, FaultKind.STALE_FEEDBACK}),
+        detected_by="a counter read (a control tick's in a motion, the supervisor's at "
+        "`supervisor.rate_hz` always) does not come within `control.feedback_timeout_periods` "
+        "periods (`stale_feedback`), or its link fails (`counter_lost`)",
+        reaction=f"{_SAFE}; `faulted` with `stale_feedback` or `counter_lost`",
         recovery="`reset` refused while the link is down; then the counts may be off: home is "
         "refused until the operator puts the arm home and declares it (`home --declare`)",
         points=MOTION_POINTS,
-        loses_reference=True,
     ),
     FaultSpec(
         key="counter-stall",
         sim_name="counter-stall",
         params={},
         kind="fatal",
-        reason=r"^tracking_error",
+        kinds=frozenset({FaultKind.TRACKING_ERROR}),
         detected_by="in a motion: the first control tick at which the counted (y, z) is more "
         "than `control.tracking_error_limit_m` off the reference; unseen while nothing moves",
         reaction=f"{_SAFE}; `faulted` with `tracking_error`",
         recovery="reset; the counts missed while stalled are lost: home is refused until the "
         "operator puts the arm home and declares it (`home --declare`)",
         points=MOTION_POINTS,
-        loses_reference=True,
     ),
     FaultSpec(
         key="lost-steps",
         sim_name="lost-steps",
         params={"fraction": 0.3},
         kind="undetected",
-        reason=r"",
+        kinds=frozenset(),
         detected_by="**not detected**: the counter counts the pulses the motor missed, so the "
         "counted pose follows the reference while the arm falls short",
         reaction="none: picks miss (`slipped` / `no_seal`) and the harvest goes on",
@@ -98,11 +109,11 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="valve-stuck",
         params={},
         kind="fatal",
-        reason=r"carriage_stalled|carriage_drift",
+        kinds=frozenset({FaultKind.CARRIAGE_STALLED, FaultKind.CARRIAGE_DRIFT}),
         detected_by="in a motion: the carriage not at its target by t_f + "
         "`control.settle_timeout_s` (`carriage_stalled`); while holding: the supervisor sees "
         "it move more than `supervisor.carriage_drift_m` (`carriage_drift`)",
-        reaction=f"{_SAFE} (a stuck spool may not obey the hold); `faulted` with the reason",
+        reaction=f"{_SAFE} (a stuck spool may not obey the hold); `faulted` with its kind",
         recovery="reset, home, pick once the valve works",
         points=MOTION_POINTS,
     ),
@@ -111,10 +122,10 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="air-loss",
         params={},
         kind="fatal",
-        reason=r"carriage_stalled|carriage_drift",
+        kinds=frozenset({FaultKind.CARRIAGE_STALLED, FaultKind.CARRIAGE_DRIFT}),
         detected_by="as valve-stuck: `carriage_stalled` at the end of a motion, or "
         "`carriage_drift` while holding away from the stroke's end",
-        reaction=f"{_SAFE} (without air it sags); `faulted` with the reason",
+        reaction=f"{_SAFE} (without air it sags); `faulted` with its kind",
         recovery="reset is accepted, but homing faults (`carriage_stalled`) until the air is "
         "back; then reset, home, pick",
         points=MOTION_POINTS,
@@ -124,7 +135,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="vacuum-fail",
         params={},
         kind="fatal",
-        reason=r"^vacuum_fail",
+        kinds=frozenset({FaultKind.VACUUM_FAIL}),
         detected_by="at the end of the detach's hold (a pressure-judged detach: when no seal "
         "forms) the pressure is below `pick.vacuum.min_running_kpa`",
         reaction=f"{_SAFE}; `faulted` with `vacuum_fail` (a held apple falls)",
@@ -135,7 +146,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="vacuum-fail",
         params={"duration_s": 0.3},
         kind="tolerable",
-        reason=r"",
+        kinds=frozenset(),
         detected_by="a dropout while carrying the apple: at home the pressure shows no apple "
         "(`slipped`)",
         reaction="the apple is retried (`pick.detach.retries`); the harvest goes on",
@@ -147,7 +158,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="seal-leak",
         params={},
         kind="tolerable",
-        reason=r"",
+        kinds=frozenset(),
         detected_by="at home the pressure shows no apple (`slipped`)",
         reaction="the apple is retried, then left; the harvest goes on",
         recovery="none needed",
@@ -157,10 +168,10 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="camera-timeout",
         params={},
         kind="fatal",
-        reason=r"DeviceTimeout: camera",
+        kinds=frozenset({FaultKind.DEVICE_TIMEOUT}),
         detected_by="the next capture gets no frame within `camera.capture_timeout_s`",
         reaction="nothing is moving (detect runs with the arm home); `faulted` with "
-        "`DeviceTimeout`",
+        "`device_timeout`",
         recovery="reset, home, pick once frames arrive",
     ),
     FaultSpec(
@@ -168,7 +179,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name="apple-sway",
         params={},
         kind="tolerable",
-        reason=r"",
+        kinds=frozenset(),
         detected_by="the seal forms or not; a missed apple shows as `slipped` at home",
         reaction="a missed apple is retried, then left; the harvest goes on",
         recovery="none needed",
@@ -178,7 +189,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name=None,
         params={},
         kind="stop",
-        reason=r"^stop:",
+        kinds=frozenset({FaultKind.STOP}),
         detected_by="the operator's `stop` (SIGTERM to the daemon): `session.request_stop()`",
         reaction=f"the motion task is cancelled; {_SAFE}; `stopped`",
         recovery="reset, home, pick",
@@ -189,7 +200,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         sim_name=None,
         params={},
         kind="fatal",
-        reason=r"^estop:",
+        kinds=frozenset({FaultKind.ESTOP}),
         detected_by="the operator's `estop`: `session.request_estop()`",
         reaction=f"the motion task is cancelled; {_SAFE}; `faulted`",
         recovery="reset, home, pick",
@@ -225,5 +236,7 @@ def cases() -> list[tuple[str, str]]:
     return [(spec.key, point) for spec in FAULTS for point in spec.points]
 
 
-def reason_matches(spec: FaultSpec, reason: str | None) -> bool:
-    return reason is not None and re.search(spec.reason, reason) is not None
+def kind_matches(spec: FaultSpec, kind: str | None) -> bool:
+    """Whether ``kind`` (a ``FaultKind`` value, as records and events carry it) is one of the
+    kinds that may end ``spec``."""
+    return kind is not None and kind in {str(k) for k in spec.kinds}

@@ -1,7 +1,7 @@
 """A device fault through the daemon (``harvestd run`` on the simulated robot, wall clock): the
-camera delivers no frames. A pick ends faulted with the device named (exit 4); ``status`` still
-answers and names it; the pick log has the record; ``reset`` clears the state but does not hide
-the cause: the next pick names it again."""
+camera delivers no frames. A pick ends faulted with ``device_timeout`` (exit 4); ``status``
+still answers with that kind; the pick log has the record; ``reset`` clears the state but does
+not hide the cause: the next pick faults with it again. Judged by fault kinds, not text."""
 
 from __future__ import annotations
 
@@ -10,9 +10,11 @@ from collections.abc import Iterator
 
 import pytest
 
+from harvestd.errors import FaultKind
 from harvestd.picklog import PickLog
-from tests.service.test_daemon import CONFIG, DaemonProcess, cli, cli_json, status
+from tests.service.test_daemon import CONFIG, DaemonProcess, cli_json, status
 
+DEVICE_TIMEOUT = str(FaultKind.DEVICE_TIMEOUT)
 DEAD_CAMERA = CONFIG + "  faults: [{name: camera-timeout}]\ncamera: {capture_timeout_s: 0.5}\n"
 
 
@@ -34,34 +36,34 @@ def test_a_dead_camera_faults_the_pick_and_the_daemon_answers(
     code, reply = cli_json("pick", socket_path=d.socket)
     assert code == 4, reply
     assert reply["error"]["code"] == "fault"
-    assert "DeviceTimeout: camera" in reply["error"]["message"]
+    assert reply["error"].get("fault_kind") == DEVICE_TIMEOUT, reply
     now = status(d)
     assert now["state"] == "faulted"
-    assert "DeviceTimeout: camera" in now["fault"]
-    # Faulted: a pick is refused until reset, naming the fault.
-    refused = cli("pick", "--at", "0.9", "0.05", "0.05", socket_path=d.socket)
-    assert refused.returncode == 4
-    assert "DeviceTimeout: camera" in refused.stderr
+    assert now["fault_kind"] == DEVICE_TIMEOUT, now
+    # Faulted: a pick is refused until reset, and the fault still holds the session.
+    code, refused = cli_json("pick", "--at", "0.9", "0.05", "0.05", socket_path=d.socket)
+    assert code == 4, refused
+    assert refused["error"]["code"] == "not_ready", refused
+    assert status(d)["fault_kind"] == DEVICE_TIMEOUT
     code, reset = cli_json("reset", socket_path=d.socket)
     assert (code, reset.get("state")) == (0, "idle"), reset
-    # The camera is still dead: the next pick says so again.
+    # The camera is still dead: the next pick faults with it again.
     code, again = cli_json("pick", socket_path=d.socket)
     assert code == 4, again
-    assert "DeviceTimeout: camera" in again["error"]["message"]
+    assert again["error"].get("fault_kind") == DEVICE_TIMEOUT, again
     assert d.proc.poll() is None
-    # The pick log has both, each naming the device.
+    # The pick log has both, each of that kind.
     faults = _logged_faults(d)
-    assert len(faults) == 2, faults
-    assert all("DeviceTimeout: camera" in (f or "") for f in faults)
+    assert faults == [DEVICE_TIMEOUT, DEVICE_TIMEOUT], faults
 
 
 def _logged_faults(d: DaemonProcess, timeout_s: float = 30.0) -> list[str | None]:
-    """The fault records in the daemon's pick log, once both are committed (the log writes on
-    a thread of its own)."""
+    """The kinds of the fault records in the daemon's pick log, once both are committed (the
+    log writes on a thread of its own)."""
     deadline = time.monotonic() + timeout_s
     while True:
         with PickLog(d.db, readonly=True) as picklog:
-            faults = [r.fault for r in picklog.picks() if r.outcome == "fault"]
+            faults = [r.fault_kind for r in picklog.picks() if r.outcome == "fault"]
         if len(faults) >= 2 or time.monotonic() > deadline:
             return faults
         time.sleep(0.05)

@@ -2,7 +2,7 @@
 
 A pick starts; 150 ms into its approach (the arm moving fast) one board's link goes dead. The
 plant's trace must show the pulses stopped within two control periods of the loss being
-detectable, the session faulted with the link named and a record written, the vacuum safe;
+detectable, the session faulted with a link fault's kind and a record written, the vacuum safe;
 once the link is back, ``reset`` and homing recover. Real time on a shared machine: the host's
 side is allowed ``JITTER_S`` of scheduling delay on top (the board's watchdog needs none: the
 plant splits its integration at the watchdog's deadline).
@@ -18,15 +18,22 @@ import pytest
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.sim.emulated import EmulatedRobot, open_emulated_robot
-from harvestd.errors import HarvestdError
-from harvestd.fsm import Event, Fault, PickSession
+from harvestd.errors import Fault, FaultKind, HarvestdError
+from harvestd.events import Event, PhaseEvent
 from harvestd.planner import Sighting
+from harvestd.session import PickSession
 from tests.faults.by_hand import push_home_by_hand
 from tests.hardware.emulated_rig import emulated_config, wait_for
 from tests.pick.test_harvest import _approach_point
 
 JITTER_S = 0.02
 INTO_APPROACH_S = 0.15
+# The kinds a lost link may fault with, per board: a pulse-board call's, or the supervisor's
+# transducer read; the counter's link failing, or its reading not coming in time.
+LINK_KINDS = {
+    "pulse": {FaultKind.LINK_LOST, FaultKind.CARRIAGE_LOST},
+    "counter": {FaultKind.COUNTER_LOST, FaultKind.STALE_FEEDBACK},
+}
 
 
 async def _no_detection(frame: object) -> list[Sighting]:
@@ -69,9 +76,10 @@ class LinkCase:
     last_pulse_s: float
     vacuum_on: bool
     state: str
-    reason: str | None
-    fault_records: list[str | None]
-    raised: str
+    kind: FaultKind | None  # of the fault that holds the session
+    reason: str | None  # the same, for people
+    fault_records: list[str | None]  # the kinds of the fault records
+    raised: FaultKind
     recovered: str
     home_error_m: float
 
@@ -86,7 +94,11 @@ async def _lose_link_mid_approach(config: HarvestdConfig, board: str) -> LinkCas
             await session.home()
             before = len(session.records)
             pick = asyncio.create_task(session.pick_at(_approach_point()), name="test-pick")
-            await wait_for(lambda: any(e.get("phase") == "approach" for e in events), 5.0, "it")
+            await wait_for(
+                lambda: any(isinstance(e, PhaseEvent) and e.phase == "approach" for e in events),
+                5.0,
+                "it",
+            )
             await asyncio.sleep(INTO_APPROACH_S)
             world.advance_to(loop.time())
             assert world.pan.pulse_hz != 0.0 or world.tilt.pulse_hz != 0.0, "not moving"
@@ -105,9 +117,10 @@ async def _lose_link_mid_approach(config: HarvestdConfig, board: str) -> LinkCas
                 last_pulse_s=max(moving, default=cut),
                 vacuum_on=world.trace[-1].vacuum_on,
                 state=session.state,
+                kind=session.fault.kind if session.fault is not None else None,
                 reason=session.fault_reason,
-                fault_records=[r.fault for r in records if r.outcome == "fault"],
-                raised=info.value.reason,
+                fault_records=[r.fault_kind for r in records if r.outcome == "fault"],
+                raised=info.value.kind,
                 recovered="",
                 home_error_m=math.inf,
             )
@@ -137,13 +150,10 @@ async def test_a_link_lost_mid_approach_ends_safe_named_and_recoverable(board: s
     assert case.last_pulse_s <= detectable + 2 * period + slack
     assert not case.vacuum_on
     assert case.state == "faulted"
-    assert case.reason is not None
-    assert "LinkLost" in case.reason or "stale_feedback" in case.reason
-    # One fault, one record, and the record says what the state says.
+    assert case.kind in LINK_KINDS[board], case.reason
+    # One fault, one record, and the record and the pick's error say what the state says.
     assert len(case.fault_records) == 1, case.fault_records
-    (fault,) = case.fault_records
-    assert fault is not None
-    assert case.reason == fault
-    assert fault.startswith(case.raised)  # the record adds what the safe state could not do
+    assert case.fault_records == [case.kind]
+    assert case.raised is case.kind
     assert case.recovered == "idle"
     assert case.home_error_m < 0.02

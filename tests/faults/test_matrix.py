@@ -1,7 +1,8 @@
 """Every named fault of the simulator, and stop and e-stop, at each point of the pick cycle:
 the plant's own trace shows the servos stopped and the vacuum safe within two control periods
-of the fault being detectable, the state and the last record name it, and a reset recovers once
-the cause has cleared. Faults a harvest can live with are not fatal: the harvest goes on."""
+of the fault being detectable, the state and the last record carry its kind, and a reset
+recovers once the cause has cleared. Faults a harvest can live with are not fatal: the harvest
+goes on. Every oracle is a fault's kind (``FaultKind``), never a message's text."""
 
 from __future__ import annotations
 
@@ -12,8 +13,9 @@ import pytest
 
 from harvestd import clock
 from harvestd.config.sim import FAULT_NAMES
+from harvestd.errors import FaultKind
 from tests.faults.matrix import CaseResult, run_case, scenario_config
-from tests.faults.specs import FAULTS, FAULTS_BY_KEY, FaultSpec, cases, reason_matches
+from tests.faults.specs import FAULTS, FAULTS_BY_KEY, FaultSpec, cases, kind_matches
 
 CASES = cases()
 CONFIG = scenario_config()
@@ -50,6 +52,15 @@ def test_the_matrix_covers_every_named_fault_of_the_simulator() -> None:
     assert {"stop", "e-stop"} <= {spec.key for spec in FAULTS}
     points = {point for _, point in CASES}
     assert {"detect", "approach", "detach", "return"} <= points
+
+
+def test_each_row_names_its_kinds_and_they_agree_on_the_reference() -> None:
+    for spec in FAULTS:
+        if spec.kind in ("fatal", "stop"):
+            assert spec.kinds, f"{spec.key}: no fault kind may end it"
+        else:
+            assert not spec.kinds, f"{spec.key}: a {spec.kind} fault ends nothing"
+        spec.loses_reference  # noqa: B018  (raises if its kinds disagree)
 
 
 def _assert_safe_in_time(result: CaseResult) -> None:
@@ -96,7 +107,7 @@ def test_fault_case(case: tuple[str, str]) -> None:
 
 def _check_fatal(result: CaseResult, spec: FaultSpec) -> None:
     assert result.state == "faulted"
-    assert reason_matches(spec, result.fault_reason), result.fault_reason
+    assert kind_matches(spec, result.fault_kind), (result.fault_kind, result.fault_reason)
     _assert_safe_in_time(result)
     assert result.ended_s is not None
     assert result.detectable_s is not None
@@ -106,16 +117,20 @@ def _check_fatal(result: CaseResult, spec: FaultSpec) -> None:
         assert result.ended_s <= result.detectable_s + 2 * PERIOD_S
     # The session answers status, and its last record names the fault: one fault, one record.
     assert result.records, "no pick record was written for the fault"
-    faults = [f for outcome, f in result.records if outcome in ("fault", "timeout", "stopped")]
+    faults = [r for r in result.records if r[0] in ("fault", "timeout", "stopped")]
     assert len(faults) == 1, f"{len(faults)} fault records for one fault: {faults}"
-    outcome, fault = result.records[-1]
+    outcome, fault_kind, fault = result.records[-1]
     assert outcome == "fault"
-    assert reason_matches(spec, fault), fault
-    assert result.fault_reason is not None
-    assert fault is not None
-    assert result.fault_reason.startswith(fault)
-    if spec.key.startswith("link-loss"):
-        assert result.reset_while_active.startswith("cannot reset: the fault persists: link:")
+    # The record says what the state says: the same kind.
+    assert fault_kind == result.fault_kind, (fault_kind, fault, result.fault_reason)
+    if spec.sim_name == "link-loss":
+        # The link is still down: reset is refused, and the check that refused it still
+        # finds a fault of the row's kinds.
+        assert result.reset_while_active == "refused", result.reset_refusal
+        assert kind_matches(spec, result.persisting_kind), (
+            result.persisting_kind,
+            result.reset_refusal,
+        )
     _assert_reference(result, spec)
     _assert_recovered(result)
 
@@ -124,30 +139,36 @@ def _assert_reference(result: CaseResult, spec: FaultSpec) -> None:
     """A fault that may have cost counts makes homing refuse until home is declared."""
     if spec.loses_reference:
         assert result.home_refused is not None, "homing trusted counts the fault may have cost"
-        assert "reference lost" in result.home_refused
-        assert "declare" in result.home_refused
+        # Refused because of the reference this very fault lost.
+        assert kind_matches(spec, result.reference_lost_kind), result.reference_lost_kind
+        assert FaultKind(result.reference_lost_kind).loses_reference
+        # Refused before it moved: driving "home" on counts the fault may have cost puts the
+        # arm somewhere else.
+        assert result.home_refused_pulses == 0, (
+            f"the refused homing sent step pulses for {result.home_refused_pulses} ms first"
+        )
     else:
         assert result.home_refused is None, result.home_refused
 
 
 def _check_stop(result: CaseResult, spec: FaultSpec) -> None:
     assert result.state == "stopped"
-    assert result.fault_reason is None
+    assert kind_matches(spec, result.fault_kind), (result.fault_kind, result.fault_reason)
     _assert_safe_in_time(result)
     assert result.records, "no pick record was written for the stop"
-    stops = [f for outcome, f in result.records if outcome in ("fault", "timeout", "stopped")]
+    stops = [r for r in result.records if r[0] in ("fault", "timeout", "stopped")]
     assert len(stops) == 1, f"{len(stops)} records for one stop: {stops}"
-    outcome, fault = result.records[-1]
+    outcome, fault_kind, fault = result.records[-1]
     assert outcome == "stopped"
-    assert reason_matches(spec, fault), fault
+    assert kind_matches(spec, fault_kind), (fault_kind, fault)
     _assert_reference(result, spec)
     _assert_recovered(result)
 
 
 def _check_tolerable(result: CaseResult) -> None:
     assert result.state == "idle"
-    assert result.fault_reason is None
-    outcomes = [outcome for outcome, _ in result.records]
+    assert result.fault_kind is None, result.fault_reason
+    outcomes = [outcome for outcome, _, _ in result.records]
     assert outcomes, "the fault cost no pick: the case did not exercise it"
     assert outcomes[0] in ("picked", "slipped", "no_seal")
     # The harvest went on after the pick the fault hit, and picked.
@@ -160,8 +181,8 @@ def _check_tolerable(result: CaseResult) -> None:
 def _check_undetected(result: CaseResult) -> None:
     # Never seen: no fault, no record says fault...
     assert result.state == "idle"
-    assert result.fault_reason is None
-    outcomes = [outcome for outcome, _ in result.records]
+    assert result.fault_kind is None, result.fault_reason
+    outcomes = [outcome for outcome, _, _ in result.records]
     assert "fault" not in outcomes
     # ...but real: the arm was off its counted pose by more than the seal tolerates, and a
     # pick missed because of it.
@@ -171,9 +192,9 @@ def _check_undetected(result: CaseResult) -> None:
 
 
 def test_an_estop_while_idle_faults_with_a_record_and_a_reset_recovers() -> None:
-    async def main() -> tuple[str, str | None, tuple[str, str | None], bool, str]:
+    async def main() -> tuple[str, str, tuple[str, str | None], bool, str, str]:
         from harvestd.drivers.sim.backend import open_sim_robot
-        from harvestd.fsm import PickSession
+        from harvestd.session import PickSession
 
         async def no_detection(frame: object) -> list[object]:
             raise AssertionError("nothing detects here")
@@ -187,14 +208,24 @@ def test_an_estop_while_idle_faults_with_a_record_and_a_reset_recovers() -> None
                 await asyncio.sleep(0.05)
                 robot.world.advance_to(asyncio.get_running_loop().time())
                 vacuum_on = robot.world.trace[-1].vacuum_on
-                state, reason = session.state, session.fault_reason
+                assert session.fault is not None
+                state, kind = session.state, str(session.fault.kind)
                 last = session.records[-1]
                 await session.reset()
+                cleared = session.state
                 await session.home()
-                return state, reason, (last.outcome, last.fault), vacuum_on, session.state
+                return (
+                    state,
+                    kind,
+                    (last.outcome, last.fault_kind),
+                    vacuum_on,
+                    cleared,
+                    session.state,
+                )
 
-    state, reason, record, vacuum_on, after = clock.run(main(), realtime=False)
-    assert (state, reason) == ("faulted", "estop: hand in the tree")
-    assert record == ("fault", "estop: hand in the tree")
+    state, kind, record, vacuum_on, cleared, after = clock.run(main(), realtime=False)
+    assert (state, kind) == ("faulted", FaultKind.ESTOP)
+    assert record == ("fault", FaultKind.ESTOP)
     assert not vacuum_on
+    assert cleared == "unhomed"  # a reset clears to unhomed: home before anything moves
     assert after == "idle"

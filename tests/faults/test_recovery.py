@@ -18,8 +18,9 @@ import pytest
 from harvestd import clock
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.scene import AppleState
-from harvestd.errors import HarvestdError, ResetRefused
-from harvestd.fsm import Event, PickSession
+from harvestd.errors import Fault, FaultKind, NotReady, ResetRefused
+from harvestd.events import Event, StateEvent
+from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
 from tests.faults.by_hand import push_home_by_hand
 from tests.faults.matrix import FRESH_APPLE_M, _apple, scenario_config
@@ -34,7 +35,7 @@ async def _homed_session() -> AsyncIterator[tuple[SimRobot, PickSession, asyncio
     faulted = asyncio.Event()
 
     def on_event(event: Event) -> None:
-        if event.get("event") == "state" and event.get("state") == "faulted":
+        if isinstance(event, StateEvent) and event.state == "faulted":
             faulted.set()
 
     async with open_sim_robot(CONFIG) as sim, PerceptionRunner(CONFIG) as locate:
@@ -56,13 +57,14 @@ async def _drive_pan_past_its_limit(robot: SimRobot, faulted: asyncio.Event) -> 
 
 @dataclass
 class Recovery:
-    fault: str
-    reference_lost: str | None
+    fault: Fault | None
+    reference_lost: Fault | None
     counted_pan_deg: float
-    refused: str
+    persisting: Fault | None  # what the refused reset's check still found
+    home_refused_with: Fault | None  # the lost reference that refused a driven home
     state: str
     homed: bool
-    reference_after: str | None
+    reference_after: Fault | None
     home_error_m: float
     outcomes: list[str]
     fresh: AppleState
@@ -73,15 +75,17 @@ def test_a_pan_past_its_limit_is_declared_home_from_faulted_and_picks_again() ->
         async with _homed_session() as (robot, session, faulted):
             world = robot.world
             await _drive_pan_past_its_limit(robot, faulted)
-            fault, reference_lost = session.fault_reason or "", session.reference_lost
+            fault, reference_lost = session.fault, session.reference_lost
             await asyncio.sleep(0.2)
             counted_pan_rad, _ = session.feedback.joints_from(await robot.counter.read())
 
             push_home_by_hand(robot)
-            with pytest.raises(ResetRefused, match="joint_limit: pan") as refused:
+            with pytest.raises(ResetRefused):
                 await session.reset()  # the counts still say past the limit
-            with pytest.raises(HarvestdError, match="reference lost"):
+            persisting = await session.supervisor.check()
+            with pytest.raises(NotReady):
                 await session.home()  # driving "home" on these counts goes elsewhere
+            home_refused_with = session.reference_lost
 
             await session.home(declare=True)
             state, homed, reference_after = session.state, session.homed, session.reference_lost
@@ -95,7 +99,8 @@ def test_a_pan_past_its_limit_is_declared_home_from_faulted_and_picks_again() ->
                 fault,
                 reference_lost,
                 math.degrees(counted_pan_rad),
-                str(refused.value),
+                persisting,
+                home_refused_with,
                 state,
                 homed,
                 reference_after,
@@ -105,10 +110,13 @@ def test_a_pan_past_its_limit_is_declared_home_from_faulted_and_picks_again() ->
             )
 
     seen = clock.run(main(), realtime=False)
-    assert seen.fault.startswith("supervisor: joint_limit: pan"), seen.fault
-    assert seen.reference_lost == seen.fault
+    assert seen.fault is not None
+    assert (seen.fault.kind, seen.fault.by) == (FaultKind.JOINT_LIMIT, "supervisor")
+    assert seen.reference_lost is seen.fault
     assert seen.counted_pan_deg > CONFIG.arm.pan.max_deg
-    assert seen.refused.startswith("cannot reset: the fault persists: joint_limit: pan")
+    assert seen.persisting is not None
+    assert seen.persisting.kind is FaultKind.JOINT_LIMIT
+    assert seen.home_refused_with is seen.fault
     assert (seen.state, seen.homed, seen.reference_after) == ("idle", True, None)
     assert seen.home_error_m < 0.005  # the declared pose is the true home
     assert seen.outcomes == ["picked"]
@@ -119,7 +127,7 @@ def test_declaring_home_needs_the_counter_and_moves_nothing_without_it() -> None
     """Declaring home zeroes the counter: with the counter's link lost it is refused, the
     session stays faulted with its reference still lost, and no pulse goes out."""
 
-    async def main() -> tuple[str, str | None, str | None, int]:
+    async def main() -> tuple[BaseException | None, str, Fault | None, int]:
         async with _homed_session() as (robot, session, faulted):
             world = robot.world
             world.faults.inject("link-loss", board="counter")
@@ -132,12 +140,13 @@ def test_declaring_home_needs_the_counter_and_moves_nothing_without_it() -> None
             await asyncio.sleep(0.2)
             world.advance_to(asyncio.get_running_loop().time())
             pulses = world.pan.generated + world.tilt.generated - before
-            return str(refused.value), session.state, session.reference_lost, pulses
+            return refused.value.__cause__, session.state, session.reference_lost, pulses
 
-    refused, state, reference_lost, pulses = clock.run(main(), realtime=False)
-    assert refused.startswith("cannot reset: cannot declare home: "), refused
-    assert "LinkLost" in refused or "counter" in refused, refused
+    cause, state, reference_lost, pulses = clock.run(main(), realtime=False)
+    # Refused because declaring home could not zero the counter: its link is lost.
+    assert isinstance(cause, Fault), cause
+    assert cause.kind is FaultKind.COUNTER_LOST
     assert state == "faulted"
     assert reference_lost is not None
-    assert "counter" in reference_lost
+    assert reference_lost.kind in (FaultKind.COUNTER_LOST, FaultKind.STALE_FEEDBACK)
     assert pulses == 0

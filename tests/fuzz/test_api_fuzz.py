@@ -122,7 +122,12 @@ async def test_malformed_requests_through_the_server_move_nothing(tmp_path: Path
                     if i % 50 == 0:  # the server still serves the session between them
                         writer.write(b'{"request": "status", "id": "probe"}\n')
                         probe = json.loads(await asyncio.wait_for(reader.readline(), 2.0))
-                        assert probe == {"ok": True, "id": "probe", "state": "unhomed", "fault": None}
+                        assert probe == {
+                            "ok": True,
+                            "id": "probe",
+                            "state": "unhomed",
+                            "fault": None,
+                        }
             finally:
                 writer.close()
                 with contextlib.suppress(OSError):

@@ -460,7 +460,11 @@ def test_second_motion_is_busy_and_estop_ends_the_first_with_exit_4(idle: Daemon
     assert sorted(replies) == [2, 4], replies
     assert first_out.returncode == 2
     assert replies[2]["error"]["code"] == "busy"
-    assert replies[4]["error"] == {"code": "fault", "message": "estop: person near the tree"}
+    assert replies[4]["error"] == {
+        "code": "fault",
+        "message": "estop: person near the tree",
+        "fault_kind": "estop",
+    }
     assert events[-1]["outcome"] == "fault"
     assert any(state_is("faulted")(e) for e in events)
     # Faulted: motions are refused until reset (exit 4), status still answers.
@@ -471,7 +475,7 @@ def test_second_motion_is_busy_and_estop_ends_the_first_with_exit_4(idle: Daemon
     code, reset = cli_json("reset", socket_path=idle.socket)
     assert (code, reset.get("state"), reset.get("homed")) == (0, "idle", True), reset
     last = logged(idle.db, events[-1]["pick_id"])
-    assert (last.outcome, last.fault) == ("fault", "estop: person near the tree")
+    assert (last.outcome, last.fault_kind) == ("fault", "estop")
 
 
 def test_stop_ends_a_pick_stopped_and_home_goes_on(idle: DaemonProcess) -> None:

@@ -91,7 +91,7 @@ def test_sigterm_in_the_middle_of_an_approach_stops_safely_and_exits_0(
     assert rest[-1] == {
         "ok": False,
         "id": 1,
-        "error": {"code": "stopped", "message": "stop: SIGTERM"},
+        "error": {"code": "stopped", "message": "stop: SIGTERM", "fault_kind": "stop"},
     }
     assert [m["outcome"] for m in rest if m.get("event") == "record"] == ["stopped"]
     assert code == 0
@@ -101,7 +101,7 @@ def test_sigterm_in_the_middle_of_an_approach_stops_safely_and_exits_0(
     # What the daemon reports of its shutdown, in order; the counter shows the servos still.
     log = d.log()
     events = [r["event"] for r in log]
-    order = ["signal received; stopping", "stopping the motion", "safe state", "servos stopped"]
+    order = ["signal received; stopping", "stopping the work", "safe state", "servos stopped"]
     assert [events.index(e) for e in order] == sorted(events.index(e) for e in order)
     assert events[-1] == "stopped"
     assert "servos still moving" not in events
@@ -111,7 +111,7 @@ def test_sigterm_in_the_middle_of_an_approach_stops_safely_and_exits_0(
     with PickLog(d.db, readonly=True) as picklog:
         (record,) = picklog.picks()
         (session,) = picklog.sessions()
-    assert (record.outcome, record.fault) == ("stopped", "stop: SIGTERM")
+    assert (record.outcome, record.fault_kind) == ("stopped", "stop")
     assert "approach" in record.phases_s
     assert "detach" not in record.phases_s
     assert session.ended_wall_time is not None
@@ -166,16 +166,14 @@ def test_watchdog_pings_only_while_the_feedback_flows(
     assert stalled_status is not None
     assert stalled_status["feedback"]["ok"] is False
     # The read gives up within the feedback bound, or the link says it is lost.
-    error = stalled_status["feedback"]["error"]
-    assert "stale_feedback" in error or "LinkLost" in error, error
+    assert stalled_status["feedback"]["error"] is not None
     # The control socket still answers; the supervisor faulted the session on the lost link.
     assert stalled_status["state"] == "faulted"
+    assert stalled_status["fault_kind"] in ("stale_feedback", "counter_lost"), stalled_status
     fault = stalled_status["fault"]
-    assert fault.startswith("supervisor: ")
-    assert "link: counter: LinkLost" in fault or "stale_feedback" in fault, fault
     assert recovered["feedback"]["ok"] is True
     assert recovered["watchdog"]["missed"] > 0
-    assert (reset["ok"], reset.get("state"), reset.get("homed")) == (True, "idle", False), reset
+    assert (reset["ok"], reset.get("state"), reset.get("homed")) == (True, "unhomed", False), reset
     assert reset["reference_lost"] == fault
     assert (pick["ok"], pick["error"]["code"]) == (False, "not_ready")
     assert "home with declare" in pick["error"]["message"]

@@ -355,13 +355,17 @@ async def open_emulated_robot(config: HarvestdConfig) -> AsyncIterator[EmulatedR
         pulse, counter = await stack.enter_async_context(open_emulated_boards(config, world))
         links = make_links(config, pulse_path=str(pulse.path), counter_path=str(counter.path))
         devices = make_devices(config, links)
+        # Built before the links come up: the renderer's set-up blocks the loop for tens of
+        # milliseconds, which between the links' start and the first command would trip the
+        # boards' watchdogs on a loaded machine.
+        camera = make_camera(config, world)
         await open_links(stack, links)
         robot = EmulatedRobot(
             servos=devices.servos,
             counter=devices.counter,
             prismatic=devices.prismatic,
             vacuum=devices.vacuum,
-            camera=make_camera(config, world),
+            camera=camera,
             platform=SimPlatform(world, config),
             world=world,
             pulse_board=pulse,
