@@ -14,9 +14,19 @@ import asyncio
 import math
 
 from harvestd.config import HarvestdConfig
+from harvestd.config.arm import ArmConfig
 from harvestd.control.kinematics import ArmModel, Joints
 from harvestd.drivers import CounterReading, Robot
 from harvestd.errors import DeviceTimeout, DriverError, Fault, FaultKind, LinkLost
+
+
+def counted_joints(arm: ArmConfig, pan_counts: int, tilt_counts: int) -> tuple[float, float]:
+    """(pan, tilt) in radians for counts from the counter's zero at home."""
+    home = ArmModel.from_config(arm).home
+    return (
+        home.pan_rad + pan_counts / arm.pan.counts_per_rad,
+        home.tilt_rad + tilt_counts / arm.tilt.counts_per_rad,
+    )
 
 
 class Feedback:
@@ -28,10 +38,8 @@ class Feedback:
 
     def __init__(self, config: HarvestdConfig, robot: Robot) -> None:
         self._robot = robot
-        arm = config.arm
-        self._pan_cpr = arm.pan.counts_per_rad
-        self._tilt_cpr = arm.tilt.counts_per_rad
-        self._home = ArmModel.from_config(arm).home
+        arm = self._arm = config.arm
+        home = ArmModel.from_config(arm).home
         self.stale_after_s = config.control.feedback_timeout_periods * config.control.period_s
         self.has_transducer = arm.prismatic.transducer_fitted and robot.prismatic.has_transducer
         self.last_good_s = -math.inf
@@ -40,7 +48,7 @@ class Feedback:
         self.readings = 0
         # Without a transducer the carriage is where it was last sent (the carriage object
         # keeps this current).
-        self.carriage_setpoint_m = self._home.prismatic_m
+        self.carriage_setpoint_m = home.prismatic_m
 
     def fresh(self, now_s: float) -> bool:
         """Whether a reading passed the staleness check within the bound before ``now_s``."""
@@ -55,10 +63,7 @@ class Feedback:
 
     def joints_from(self, reading: CounterReading) -> tuple[float, float]:
         """(pan, tilt) in radians for a counter reading."""
-        return (
-            self._home.pan_rad + reading.pan_counts / self._pan_cpr,
-            self._home.tilt_rad + reading.tilt_counts / self._tilt_cpr,
-        )
+        return counted_joints(self._arm, reading.pan_counts, reading.tilt_counts)
 
     async def revolute(self, now_s: float) -> tuple[float, float]:
         """(pan, tilt) in radians, checked fresh: a ``Fault`` if the reading does not come

@@ -38,6 +38,20 @@ class MotionResult:
     trace: Trace | None
 
 
+def reference_for(
+    config: HarvestdConfig, model: ArmModel, pan: float, tilt: float, target: Point
+) -> QuinticYZ:
+    """The quintic (y, z) reference a move from (pan, tilt) to ``target`` tracks: its duration
+    configured, or the fastest the joint limits allow."""
+    y0, z0 = forward_yz(model.links, pan, tilt)
+    duration = config.control.trajectory.duration_s
+    if duration == "fastest":
+        duration = fastest_duration(
+            model, y0, z0, target.y_m, target.z_m, floor_s=config.control.trajectory.min_duration_s
+        )
+    return QuinticYZ(y0, z0, target.y_m, target.z_m, duration)
+
+
 def _law(
     config: HarvestdConfig,
     model: ArmModel,
@@ -88,13 +102,8 @@ async def move_to(
     loop = asyncio.get_running_loop()
     t0 = loop.time()
     pan, tilt = await feedback.revolute(t0)
-    y0, z0 = forward_yz(model.links, pan, tilt)
-    duration = control.trajectory.duration_s
-    if duration == "fastest":
-        duration = fastest_duration(
-            model, y0, z0, target.y_m, target.z_m, floor_s=control.trajectory.min_duration_s
-        )
-    reference = QuinticYZ(y0, z0, target.y_m, target.z_m, duration)
+    reference = reference_for(config, model, pan, tilt, target)
+    duration = reference.duration_s
     trace = Trace() if record_trace else None
     command = JointVelocity(0.0, 0.0)
     settled = False

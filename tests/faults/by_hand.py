@@ -6,15 +6,15 @@ declare it home."""
 from __future__ import annotations
 
 import asyncio
-import math
 
+from harvestd.control.kinematics import ArmModel
 from harvestd.drivers.sim.backend import SimRobot
 
 
 def push_home_by_hand(robot: SimRobot) -> None:
     """Put pan and tilt at their home angles with the drives disabled: nothing is counted."""
     world = robot.world
-    home = world.config.arm.home
+    home = ArmModel.from_config(world.config.arm).home
     world.advance_to(asyncio.get_running_loop().time())
-    world.pan.move_by_hand(math.radians(home.pan_deg))
-    world.tilt.move_by_hand(math.radians(home.tilt_deg))
+    world.pan.move_by_hand(home.pan_rad)
+    world.tilt.move_by_hand(home.tilt_rad)

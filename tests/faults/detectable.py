@@ -11,13 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harvestd import feedback
 from harvestd.carriage import CARRIAGE_STILL_M, CARRIAGE_STILL_WINDOW_S
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
+from harvestd.control.kinematics import ArmModel, Joints, Point, forward, solve
 from harvestd.control.laws import tracking_error
-from harvestd.control.trajectory import QuinticYZ, fastest_duration
+from harvestd.control.trajectory import QuinticYZ
 from harvestd.drivers.sim.world import World
 from harvestd.events import Event, PhaseEvent
+from harvestd.motion import reference_for
 from tests.faults.specs import FaultSpec
 
 _MOTION_PHASES = ("home", "approach", "return")
@@ -35,12 +37,8 @@ class Mark:
 
 
 def counted_joints(config: HarvestdConfig, counts: tuple[int, int]) -> tuple[float, float]:
-    """pan, tilt (rad) the host computes from counter counts (home angle + counts / cpr)."""
-    arm = config.arm
-    return (
-        math.radians(arm.home.pan_deg) + counts[0] / arm.pan.counts_per_rad,
-        math.radians(arm.home.tilt_deg) + counts[1] / arm.tilt.counts_per_rad,
-    )
+    """pan, tilt (rad) the host computes from counter counts: the product's own rule."""
+    return feedback.counted_joints(config.arm, *counts)
 
 
 def pose_error_m(config: HarvestdConfig, mark: Mark) -> float:
@@ -69,9 +67,7 @@ def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) 
     """The approach and return motions of the run, from the phase marks. ``targets`` are the
     approach targets in the order of the approaches."""
     model = ArmModel.from_config(config.arm)
-    home = config.arm.home
-    home_q = Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m)
-    release = forward(model.links, home_q)
+    release = forward(model.links, model.home)
     out: list[Motion] = []
     opened: Mark | None = None
     target = release
@@ -114,17 +110,10 @@ def _motion(mark: Mark, end_s: float | None, target: Point, model: ArmModel) -> 
 
 
 def _reference(config: HarvestdConfig, motion: Motion) -> QuinticYZ:
-    """The quintic the motion tracked, rebuilt as ``move_to`` builds it."""
+    """The quintic the motion tracked, as ``move_to`` builds it (``reference_for``)."""
     model = ArmModel.from_config(config.arm)
     pan, tilt = counted_joints(config, motion.start_counts)
-    y0, z0 = forward_yz(model.links, pan, tilt)
-    ty, tz = motion.target.y_m, motion.target.z_m
-    duration = config.control.trajectory.duration_s
-    if duration == "fastest":
-        duration = fastest_duration(
-            model, y0, z0, ty, tz, floor_s=config.control.trajectory.min_duration_s
-        )
-    return QuinticYZ(y0, z0, ty, tz, duration)
+    return reference_for(config, model, pan, tilt, motion.target)
 
 
 def _first_motion_at_or_after(motions: list[Motion], t_s: float) -> Motion | None:
