@@ -16,6 +16,9 @@ HarvestdError
   ApiError             a request failed; ``code`` is the reply's error code
   DriverError          a device did not do what it was asked
     LinkLost, DeviceTimeout, WrongDevice, SensorFault, NotFitted, CameraUnavailable, BoardRefused
+  DecodeError          a board's frame that is not a valid message (counted, never raised far)
+    FramingError, CrcError, UnknownType, BadBody
+  EncodeError          a message field that does not fit its wire type (the host's mistake)
 ```
 
 A fault's identity is its ``FaultKind``: whether home must be declared again, whether the
@@ -258,6 +261,35 @@ class NotFitted(DriverError):
     """The configuration says this sensor is not fitted on the robot."""
 
     fault_kind = FaultKind.NOT_FITTED
+
+
+class DecodeError(HarvestdError):
+    """A board's frame that is not a valid message. ``frame``: the raw bytes between
+    delimiters. The link counts it and reads on; nothing moves because of it."""
+
+    def __init__(self, message: str, frame: bytes = b"") -> None:
+        super().__init__(message)
+        self.frame = frame
+
+
+class FramingError(DecodeError):
+    """Bad COBS, or a frame too long or too short."""
+
+
+class CrcError(DecodeError):
+    """The CRC does not match: the frame was corrupted on the line."""
+
+
+class UnknownType(DecodeError):
+    """A type byte no message has."""
+
+
+class BadBody(DecodeError):
+    """The body's length or a field's value does not fit the message type."""
+
+
+class EncodeError(HarvestdError, ValueError):
+    """A message field does not fit its wire type (the host's own mistake, never the line's)."""
 
 
 def fault_of(exc: BaseException) -> Fault:

@@ -165,17 +165,8 @@ class ServoAxis:
         for _ in range(n):
             if position_mode:
                 rate = self._ramp(generated, dt)
-            pulses = 0
             if rate != 0.0:
-                phase += rate * dt
-                pulses = int(phase)
-                phase -= pulses
-                if position_mode:
-                    remaining = self.target_counts - generated
-                    if (pulses > 0 and pulses >= remaining) or (pulses < 0 and pulses <= remaining):
-                        pulses = remaining
-                        phase = 0.0
-                        rate = self._ramp_hz = 0.0
+                pulses, phase, rate = self._step(rate, phase, generated, dt, position_mode)
                 if pulses:
                     generated += pulses
                     if not stalled:
@@ -218,6 +209,21 @@ class ServoAxis:
         self._phase = phase
         self.generated, self.counted, self.received = generated, counted, received
         self.shaft_rad, self.shaft_rad_s, self.joint_rad = shaft, vel, joint
+
+    def _step(
+        self, rate: float, phase: float, generated: int, dt: float, position_mode: bool
+    ) -> tuple[int, float, float]:
+        """The pulses of one substep at ``rate`` Hz from ``phase``: (pulses, phase, rate); a
+        positioning move ends on its target count."""
+        phase += rate * dt
+        pulses = int(phase)
+        phase -= pulses
+        if position_mode:
+            remaining = self.target_counts - generated
+            if (pulses > 0 and pulses >= remaining) or (pulses < 0 and pulses <= remaining):
+                pulses, phase = remaining, 0.0
+                rate = self._ramp_hz = 0.0
+        return pulses, phase, rate
 
     def _ramp(self, generated: int, dt: float) -> float:
         """Position mode: the next producible rate of a trapezoidal ramp to the target."""
