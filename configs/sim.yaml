@@ -496,8 +496,10 @@ daemon:
   db_synchronous: full
   # longest request line; longer ones get too_large (>= 256, <= 1048576)
   request_max_bytes: 4096
-  # concurrent control connections (>= 1, <= 1024)
+  # concurrent control connections; as many again are let in for stop and e-stop only, which no limit refuses (>= 1, <= 1024)
   max_clients: 16
+  # a connection with no request in flight, not watching events, is closed after this long (> 0.0, <= 3600.0)
+  idle_timeout_s: 30.0
   # unsent replies and events per client before a slow client is dropped (>= 10, <= 100000)
   client_queue_max: 1000
   # WATCHDOG=1 every this fraction of WATCHDOG_USEC (>= 0.1, <= 0.9)

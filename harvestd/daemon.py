@@ -411,6 +411,7 @@ class Daemon:
                 max_request_bytes=config.daemon.request_max_bytes,
                 max_clients=config.daemon.max_clients,
                 client_queue_max=config.daemon.client_queue_max,
+                idle_timeout_s=config.daemon.idle_timeout_s,
             )
             service.server = await stack.enter_async_context(server)
             watchdog = Watchdog.from_env(

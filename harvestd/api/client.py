@@ -91,8 +91,9 @@ class ControlClient:
         try:
             self._writer.write(encode(tagged.model_dump(mode="json", exclude_none=True)))
             await self._writer.drain()
-        except OSError as exc:
-            raise DaemonUnreachable(f"connection to harvestd failed: {exc}") from None
+        except OSError:
+            # A daemon that refused the connection said why before it closed: read that.
+            pass
         while True:
             message = await self._read_message()
             if "event" in message:

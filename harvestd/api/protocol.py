@@ -31,6 +31,8 @@ class _Request(BaseModel):
 
     # Motion requests: the connection receives events while they run.
     streams_events: ClassVar[bool] = False
+    # Stop and e-stop: never counted against a limit, never refused for load.
+    halts: ClassVar[bool] = False
     id: RequestId | None = None
 
 
@@ -60,6 +62,7 @@ class StopRequest(_Request):
     """Stop the current motion safely; the arm holds, the vacuum goes to its safe state."""
 
     request: Literal["stop"] = "stop"
+    halts: ClassVar[bool] = True
 
 
 class EstopRequest(_Request):
@@ -67,6 +70,7 @@ class EstopRequest(_Request):
 
     request: Literal["estop"] = "estop"
     reason: Annotated[str, Field(max_length=200)] | None = None
+    halts: ClassVar[bool] = True
 
 
 class ResetRequest(_Request):

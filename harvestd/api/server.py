@@ -5,11 +5,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
+import math
 import os
 import socket
 import stat
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Coroutine, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Protocol
@@ -40,8 +41,10 @@ from harvestd.tasks import stop_tasks
 log = get_logger("harvestd.api")
 
 SOCKET_MODE = 0o660
-_MAX_IN_FLIGHT = 8  # concurrent requests per connection
+_MAX_IN_FLIGHT = 8  # concurrent requests per connection, stop and e-stop not counted
 _FLUSH_TIMEOUT_S = 1.0
+_DRAIN_S = 0.5  # a refused connection is read this long before it is closed (no EPIPE)
+_REFUSAL_LOG_S = 10.0  # at most one refusal line this often; the rest are counted
 _SUN_PATH_MAX = 107  # bytes of a socket path: Linux's sockaddr_un.sun_path (108) less its NUL
 
 
@@ -64,15 +67,21 @@ class _Client:
         number: int,
         reader: asyncio.StreamReader,
         writer: asyncio.StreamWriter,
+        *,
+        halts_only: bool = False,
     ) -> None:
         self.server = server
         self.number = number
+        # Let in past ``max_clients``: it may stop or e-stop, nothing else.
+        self.halts_only = halts_only
+        self.ended = False
         self.reader = reader
         self.writer = writer
         self.outbox: asyncio.Queue[bytes | None] = asyncio.Queue()
         self.watching = False
         self.streaming = 0
         self.requests: set[asyncio.Task[None]] = set()
+        self.halting: set[asyncio.Task[None]] = set()  # the stops and e-stops among them
         self.dropped = False
 
     @property
@@ -103,20 +112,28 @@ class _Client:
                 await asyncio.wait({flusher}, timeout=_FLUSH_TIMEOUT_S)
             finally:
                 flusher.cancel()
+                if self.ended:  # refused: let it read why before the close
+                    await _refuse(self.reader, self.writer, None)
                 self.writer.close()
                 await asyncio.gather(flusher, return_exceptions=True)
 
     async def _read_loop(self) -> None:
         framer = LineFramer(self.server.max_request_bytes)
         while True:
+            # Idle (nothing in flight, no events wanted), a connection holds a slot only so long.
+            idle = not self.requests and not self.wants_events
             try:
-                data = await self.reader.read(65536)
+                async with asyncio.timeout(self.server.idle_timeout_s if idle else None):
+                    data = await self.reader.read(65536)
+            except TimeoutError:
+                log.info("control client idle; closed", client=self.number)
+                return
             except OSError:
                 return
             items = framer.feed(data) if data else framer.finish()
             for item in items:
                 self._dispatch(item)
-            if not data or self.dropped:
+            if not data or self.dropped or self.ended:
                 return
 
     def _dispatch(self, item: bytes | Oversized) -> None:
@@ -130,7 +147,12 @@ class _Client:
         if isinstance(parsed, tuple):
             self._refuse(*parsed)
             return
-        if len(self.requests) >= _MAX_IN_FLIGHT:
+        if self.halts_only and not parsed.halts:
+            full = f"{self.server.max_clients} clients already connected; only stop and estop"
+            self._refuse(ApiError(ReplyCode.BUSY, full), parsed.id)
+            self.ended = True
+            return
+        if not parsed.halts and len(self.requests) - len(self.halting) >= _MAX_IN_FLIGHT:
             busy = ApiError(ReplyCode.BUSY, f"{_MAX_IN_FLIGHT} requests already in flight")
             self._refuse(busy, parsed.id)
             return
@@ -138,12 +160,12 @@ class _Client:
         task = asyncio.create_task(self._run(parsed), name=name)
         self.requests.add(task)
         task.add_done_callback(self.requests.discard)
+        if parsed.halts:
+            self.halting.add(task)
+            task.add_done_callback(self.halting.discard)
 
     def _refuse(self, error: ApiError, request_id: RequestId | None = None) -> None:
-        self.server.error_counts[error.code] += 1
-        log.warning(
-            "control request refused", client=self.number, code=str(error.code), error=error.message
-        )
+        self.server.refused(error, "control request refused", client=self.number)
         self.send(encode(error_reply(error, request_id)))
 
     async def _run(self, request: Request) -> None:
@@ -179,6 +201,28 @@ class _Client:
             except (OSError, RuntimeError):  # the client is gone; RuntimeError: closed transport
                 self.dropped = True
                 return
+
+
+async def _refuse(
+    reader: asyncio.StreamReader, writer: asyncio.StreamWriter, error: ApiError | None
+) -> None:
+    """Tell a refused connection why (unless told already), then read what it sent until it
+    hangs up (at most ``_DRAIN_S``): closing on unread bytes would reset it, and it would never
+    see the reply."""
+    try:
+        if error is not None:
+            writer.write(encode(error_reply(error)))
+        if writer.can_write_eof():
+            writer.write_eof()
+        async with asyncio.timeout(_DRAIN_S):
+            while await reader.read(65536):
+                pass
+    except (OSError, TimeoutError):
+        pass
+    finally:
+        writer.close()
+        with contextlib.suppress(OSError):
+            await writer.wait_closed()
 
 
 def _cannot_listen(path: Path, exc: OSError) -> ControlSocketError:
@@ -251,6 +295,7 @@ class ControlServer:
         max_request_bytes: int = DEFAULT_MAX_REQUEST_BYTES,
         max_clients: int = 16,
         client_queue_max: int = 1000,
+        idle_timeout_s: float = 30.0,
     ) -> None:
         self.path = Path(path)
         self.handler = handler
@@ -259,7 +304,11 @@ class ControlServer:
         self.client_queue_max = client_queue_max
         self.error_counts: Counter[ReplyCode] = Counter()
         self._server: asyncio.AbstractServer | None = None
+        self.idle_timeout_s = idle_timeout_s
         self._clients: dict[_Client, asyncio.Task[None]] = {}
+        self._tasks: set[asyncio.Task[None]] = set()  # every connection's, refused ones too
+        self._last_refusal_log_s = -math.inf
+        self._unlogged_refusals = 0
         self._numbers = itertools.count(1)
         self._inode: int | None = None
 
@@ -297,19 +346,39 @@ class ControlServer:
 
     def _accept(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         number = next(self._numbers)
-        if len(self._clients) >= self.max_clients:
-            self.error_counts[ReplyCode.BUSY] += 1
-            log.warning("control client refused: too many clients", client=number)
-            error = error_reply(
-                ApiError(ReplyCode.BUSY, f"{self.max_clients} clients already connected")
-            )
-            writer.write(encode(error))
-            writer.close()
+        connected = len(self._clients)
+        if connected >= 2 * self.max_clients:
+            error = ApiError(ReplyCode.BUSY, f"{connected} clients already connected")
+            self.refused(error, "control client refused: too many clients", client=number)
+            self._own(_refuse(reader, writer, error), f"control-{number}-refused")
             return
-        client = _Client(self, number, reader, writer)
-        task = asyncio.create_task(client.serve(), name=f"control-{number}")
-        self._clients[client] = task
-        task.add_done_callback(lambda _: self._clients.pop(client, None))
+        # Past max_clients a connection is let in for stop and e-stop only.
+        client = _Client(self, number, reader, writer, halts_only=connected >= self.max_clients)
+        self._clients[client] = self._own(client.serve(), f"control-{number}")
+        self._clients[client].add_done_callback(lambda _: self._clients.pop(client, None))
+
+    def _own(self, work: Coroutine[Any, Any, None], name: str) -> asyncio.Task[None]:
+        task = asyncio.create_task(work, name=name)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
+
+    def refused(self, error: ApiError, event: str, **fields: object) -> None:
+        """Count a refusal; log it, at most one line every ``_REFUSAL_LOG_S`` (a flood of them
+        must not drown real fault lines), with how many were counted unlogged since."""
+        self.error_counts[error.code] += 1
+        now = asyncio.get_running_loop().time()
+        if now - self._last_refusal_log_s < _REFUSAL_LOG_S:
+            self._unlogged_refusals += 1
+            return
+        log.warning(
+            event,
+            code=str(error.code),
+            error=error.message,
+            unlogged_since=self._unlogged_refusals,
+            **fields,
+        )
+        self._last_refusal_log_s, self._unlogged_refusals = now, 0
 
     def publish(self, event: Event) -> None:
         """Send ``event`` to the clients that want events."""
@@ -323,7 +392,7 @@ class ControlServer:
         server, self._server = self._server, None
         if server is not None:
             server.close()
-        await stop_tasks(*self._clients.values())
+        await stop_tasks(*self._tasks)
         if server is not None:
             await server.wait_closed()
             self._unlink_ours()

@@ -40,7 +40,20 @@ class DaemonConfig(Section):
     request_max_bytes: int = Field(
         4096, ge=256, le=1_048_576, description="longest request line; longer ones get too_large"
     )
-    max_clients: int = Field(16, ge=1, le=1024, description="concurrent control connections")
+    max_clients: int = Field(
+        16,
+        ge=1,
+        le=1024,
+        description="concurrent control connections; as many again are let in for stop and "
+        "e-stop only, which no limit refuses",
+    )
+    idle_timeout_s: float = Field(
+        30.0,
+        gt=0.0,
+        le=3600.0,
+        description="a connection with no request in flight, not watching events, is closed "
+        "after this long",
+    )
     client_queue_max: int = Field(
         1000,
         ge=10,

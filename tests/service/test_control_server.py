@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import structlog
 
 from harvestd.api import (
     ControlClient,
@@ -366,18 +367,104 @@ async def test_a_half_closed_client_still_gets_its_reply(
     assert json.loads(data) == {"ok": True, "state": "idle", "busy": False}
 
 
-async def test_too_many_clients_are_refused_with_busy(tmp_path: Path) -> None:
+async def test_stop_and_estop_get_through_when_every_slot_is_taken(tmp_path: Path) -> None:
+    """Idle clients holding every slot do not lock out a halt: a connection past
+    ``max_clients`` may stop or e-stop, and is told ``busy`` for anything else; past twice
+    that, a connection is told ``busy`` before the close, and can read it (no reset)."""
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, max_clients=3) as server:
+        desk.server = server
+        idle = [await raw(server.path) for _ in range(3)]  # connect, send nothing
+        try:
+            async with await ControlClient.connect(server.path) as operator:
+                assert (await operator.estop("hand in the tree"))["state"] == "faulted"
+                with pytest.raises(ApiError) as busy:
+                    await operator.status()
+            assert busy.value.code == ReplyCode.BUSY
+            assert "only stop and estop" in busy.value.message
+            late = [await raw(server.path) for _ in range(3)]  # the halt-only places
+            reader, writer = await raw(server.path)  # past twice max_clients
+            try:
+                writer.write(b'{"request": "status"}\n' * 100)  # it talks before it reads
+                await writer.drain()
+                assert (await read_json(reader))["error"]["code"] == "busy"
+                assert await asyncio.wait_for(reader.read(), 2.0) == b""  # closed, not reset
+            finally:
+                await close(writer)
+            for _, w in late:
+                await close(w)
+        finally:
+            for _, w in idle:
+                await close(w)
+    assert desk.moves == 0
+
+
+async def test_a_client_refused_past_every_limit_is_told_busy_not_unreachable(
+    tmp_path: Path,
+) -> None:
     desk = ArmDesk()
     async with ControlServer(tmp_path / "c.sock", desk, max_clients=1) as server:
         desk.server = server
-        async with await ControlClient.connect(server.path) as first:
-            assert (await first.status())["state"] == "idle"
-            reader, writer = await raw(server.path)
-            try:
+        held = [await raw(server.path) for _ in range(2)]
+        try:
+            async with await ControlClient.connect(server.path) as refused:
+                with pytest.raises(ApiError) as busy:
+                    await refused.status()
+            assert busy.value.code == ReplyCode.BUSY
+        finally:
+            for _, w in held:
+                await close(w)
+
+
+async def test_a_stop_is_not_refused_behind_pipelined_requests(
+    served: tuple[ControlServer, ArmDesk],
+) -> None:
+    server, _ = served
+    reader, writer = await raw(server.path)
+    try:
+        writer.write(b'{"request": "pick", "id": 1}\n')
+        writer.write(b'{"request": "status"}\n' * 12)  # past the in-flight limit
+        writer.write(b'{"request": "estop", "id": "halt"}\n')
+        await writer.drain()
+        replies = [await read_json(reader) for _ in range(14)]
+    finally:
+        await close(writer)
+    halt = next(r for r in replies if r.get("id") == "halt")
+    assert halt == {"ok": True, "id": "halt", "state": "faulted"}
+    assert any(r.get("error", {}).get("code") == "busy" for r in replies)  # the statuses were
+
+
+async def test_an_idle_connection_is_closed_after_the_timeout(tmp_path: Path) -> None:
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, idle_timeout_s=0.2) as server:
+        desk.server = server
+        idle_reader, idle_writer = await raw(server.path)
+        async with await ControlClient.connect(server.path) as watcher:
+            watching = asyncio.create_task(anext(aiter(watcher.watch())), name="test-watch")
+            await desk.watchers_at(1)
+            assert await asyncio.wait_for(idle_reader.read(), 2.0) == b""  # the idle one went
+            await asyncio.sleep(0.4)
+            assert server.clients == 1  # the watcher stays: it wants events
+            watching.cancel()
+            await asyncio.gather(watching, return_exceptions=True)
+        await close(idle_writer)
+
+
+async def test_a_flood_of_refusals_is_counted_and_logged_sparingly(tmp_path: Path) -> None:
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, max_clients=1) as server:
+        desk.server = server
+        held = [await raw(server.path) for _ in range(2)]
+        with structlog.testing.capture_logs() as logs:
+            for _ in range(50):
+                reader, writer = await raw(server.path)
                 assert (await read_json(reader))["error"]["code"] == "busy"
-                assert await reader.read() == b""  # and closed
-            finally:
                 await close(writer)
+        for _, w in held:
+            await close(w)
+    assert server.error_counts[ReplyCode.BUSY] == 50
+    lines = [e for e in logs if e["event"] == "control client refused: too many clients"]
+    assert len(lines) == 1  # and the next one, ten seconds on, says how many went unlogged
 
 
 async def test_a_stale_socket_is_replaced(tmp_path: Path) -> None:
