@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from harvestd.config import HarvestdConfig, parse_config
@@ -33,10 +31,7 @@ def place_apple(
     """Make the scene one apple on the tube axis ahead of the mouth, ``standoff_m`` from its
     surface and ``lateral_m`` off the axis (sideways, +y)."""
     mouth = world.tube_mouth_m()
-    pan, tilt = world.pan.joint_rad, world.tilt.joint_rad
-    axis = np.array(
-        [math.cos(tilt) * math.cos(pan), math.sin(pan), -math.sin(tilt) * math.cos(pan)]
-    )
+    axis = np.array(world.tube_axis())
     side = np.cross(axis, [0.0, 0.0, 1.0])
     side = side / np.linalg.norm(side)
     centre = np.array([mouth.x_m, mouth.y_m, mouth.z_m]) + axis * (radius_m + standoff_m)

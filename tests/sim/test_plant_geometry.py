@@ -2,12 +2,15 @@
 
 ``drivers/sim/geometry.py`` builds the arm and the camera from rigid transforms; the
 controller writes eq. 1 out (``control/kinematics.py``) and the perception composes its own
-camera pose (``perception/geometry.py``). They must agree to rounding.
+camera pose (``perception/geometry.py``). They must agree to rounding; and the simulator must
+not use the other two, or an error in them would move the simulated robot too.
 """
 
 from __future__ import annotations
 
+import ast
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +29,7 @@ from harvestd.perception.geometry import (
 ARM = HarvestdConfig().arm
 CHAIN = ArmChain.from_config(ARM)
 LINKS = Links(ARM.d1_m, ARM.d2_m, ARM.d3_m)
+SIM_PACKAGE = Path(__file__).resolve().parents[2] / "harvestd" / "drivers" / "sim"
 
 
 def _random_joints(rng: np.random.Generator, n: int) -> list[Joints]:
@@ -113,3 +117,18 @@ def test_the_camera_is_the_one_described_in_words() -> None:
     # A point on the optical axis lands on the principal point.
     u, v = camera.pixel(0.0, 0.0, 1.5)
     assert (u, v) == (camera.intrinsics.cx_px, camera.intrinsics.cy_px)
+
+
+def test_the_simulator_uses_neither_the_controllers_nor_the_perceptions_code() -> None:
+    borrowed = []
+    for source in sorted(SIM_PACKAGE.glob("*.py")):
+        for node in ast.walk(ast.parse(source.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module is not None:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            for name in names:
+                if name.startswith(("harvestd.control", "harvestd.perception", "harvestd.planner")):
+                    borrowed.append(f"{source.name}: {name}")
+    assert borrowed == []

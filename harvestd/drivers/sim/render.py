@@ -27,14 +27,8 @@ from scipy import ndimage
 
 from harvestd.config.camera import CameraConfig, RenderConfig
 from harvestd.drivers.interfaces import Intrinsics
+from harvestd.drivers.sim.geometry import CameraGeometry
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene
-from harvestd.perception.geometry import (
-    RigidTransform,
-    base_to_camera,
-    camera_to_base,
-    intrinsics_from_config,
-    ray_directions,
-)
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
@@ -135,10 +129,9 @@ class Renderer:
     def __init__(self, camera: CameraConfig, rng: np.random.Generator) -> None:
         self._camera = camera
         self._cfg: RenderConfig = camera.render
-        self.intrinsics: Intrinsics = intrinsics_from_config(camera.intrinsics)
-        self._to_cam: RigidTransform = base_to_camera(camera.extrinsics)
-        self._to_base: RigidTransform = camera_to_base(camera.extrinsics)
-        self._xs, self._ys = ray_directions(self.intrinsics)
+        self.geometry = CameraGeometry(camera)  # the plant's own camera model (geometry.py)
+        self.intrinsics: Intrinsics = self.geometry.intrinsics
+        self._xs, self._ys = self.geometry.ray_slopes()
         self._rng = rng
         self._seed = int(rng.integers(2**32))
         h, w = self.intrinsics.height_px, self.intrinsics.width_px
@@ -186,7 +179,7 @@ class Renderer:
         ids = np.full(layer.depth.shape, -1, dtype=np.int32)
         drawn: list[tuple[int, Apple, F64, tuple[int, int, int, int], int]] = []
         for index, apple in enumerate(apples):
-            centre = self._to_cam.apply(apple.centre_m)
+            centre = self.geometry.to_optical(apple.centre_m)
             box = self._sphere_box(centre, apple.radius_m)
             if box is None:
                 continue
@@ -314,9 +307,7 @@ class Renderer:
         mask: Bool,
         projected: int,
     ) -> AppleTruth:
-        k = self.intrinsics
-        u = k.fx_px * centre[0] / centre[2] + k.cx_px
-        v = k.fy_px * centre[1] / centre[2] + k.cy_px
+        u, v = self.geometry.pixel(*(float(c) for c in centre))
         rows = np.flatnonzero(mask.any(axis=1))
         cols = np.flatnonzero(mask.any(axis=0))
         bbox = None
@@ -332,7 +323,7 @@ class Renderer:
             apple_id=apple.apple_id,
             centre_cam_m=centre,
             radius_m=apple.radius_m,
-            centre_px=(float(u), float(v)),
+            centre_px=(u, v),
             projected_px=projected,
             visible_px=int(np.count_nonzero(mask)),
             mask_origin=origin,
@@ -370,8 +361,8 @@ class Renderer:
         """Sky, ground plane and the next row's canopy wall."""
         cfg = self._cfg
         h, w = self.intrinsics.height_px, self.intrinsics.width_px
-        rot = self._to_base.rotation
-        origin = self._to_base.translation
+        to_base = self.geometry.optical_to_base
+        rot, origin = to_base[:3, :3], to_base[:3, 3]
         # Base-frame direction of each pixel's ray, scaled so its optical z is 1.
         dx = rot[0, 0] * self._xs[None, :] + rot[0, 1] * self._ys[:, None] + rot[0, 2]
         dz = rot[2, 0] * self._xs[None, :] + rot[2, 1] * self._ys[:, None] + rot[2, 2]
@@ -414,11 +405,11 @@ class Renderer:
     ) -> None:
         """A tapered cylinder from ``p0`` to ``p1`` (base frame), radii ``r0``..``r1``."""
         k = self.intrinsics
-        a, b = self._to_cam.apply(p0), self._to_cam.apply(p1)
+        a, b = self.geometry.to_optical(p0), self.geometry.to_optical(p1)
         if a[2] < 0.1 or b[2] < 0.1:
             return
-        ua = np.array([k.fx_px * a[0] / a[2] + k.cx_px, k.fy_px * a[1] / a[2] + k.cy_px])
-        ub = np.array([k.fx_px * b[0] / b[2] + k.cx_px, k.fy_px * b[1] / b[2] + k.cy_px])
+        ua = np.array(self.geometry.pixel(*(float(c) for c in a)))
+        ub = np.array(self.geometry.pixel(*(float(c) for c in b)))
         wa, wb = k.fx_px * r0 / a[2], k.fx_px * r1 / b[2]
         margin = max(wa, wb) + 1.0
         u0 = max(math.floor(min(ua[0], ub[0]) - margin), 0)
@@ -451,11 +442,10 @@ class Renderer:
 
     def _draw_leaf(self, layer: _Layer, leaf: _Leaf) -> None:
         k = self.intrinsics
-        c = self._to_cam.apply(leaf.centre_m)
+        c = self.geometry.to_optical(leaf.centre_m)
         if c[2] < 0.1:
             return
-        u_c = k.fx_px * c[0] / c[2] + k.cx_px
-        v_c = k.fy_px * c[1] / c[2] + k.cy_px
+        u_c, v_c = self.geometry.pixel(*(float(v) for v in c))
         half_len = k.fx_px * leaf.length_m / 2.0 / c[2]
         half_wid = half_len * leaf.width_ratio
         u0 = max(math.floor(u_c - half_len) - 1, 0)

@@ -33,10 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from harvestd.config.sim import VacuumSimConfig
-from harvestd.control.kinematics import Joints, Links, forward
+from harvestd.drivers.sim.geometry import XYZ
 from harvestd.drivers.sim.scene import Apple, AppleState
 
-XYZ = tuple[float, float, float]
 EVENTS_KEPT = 1000  # vacuum events kept for inspection; older ones are dropped
 
 
@@ -67,12 +66,6 @@ class VacuumEvent:
     apple_id: int
 
 
-def tube_axis(pan_rad: float, tilt_rad: float) -> XYZ:
-    """Unit vector along the tube, out of the mouth, base frame (d/d3 of eq. 1)."""
-    cp = math.cos(pan_rad)
-    return (math.cos(tilt_rad) * cp, math.sin(pan_rad), -math.sin(tilt_rad) * cp)
-
-
 def approach_error(mouth: XYZ, axis: XYZ, centre: XYZ, radius_m: float) -> float:
     """Lateral offset from the tube axis and stand-off in front of the surface, combined (m);
     inf when the apple is behind the mouth."""
@@ -91,12 +84,10 @@ class VacuumPlant:
     def __init__(
         self,
         config: VacuumSimConfig,
-        links: Links,
         home_mouth: XYZ,
         rng: np.random.Generator,
     ) -> None:
         self.cfg = config
-        self.links = links
         self.home_mouth = home_mouth
         self._rng = rng
         self.on = False
@@ -120,15 +111,19 @@ class VacuumPlant:
         n: int,
         dt: float,
         times: list[float],
-        pans: list[float],
-        tilts: list[float],
-        carriage: list[float],
-        candidates: list[Apple],
+        path: Callable[[], tuple[list[XYZ], list[XYZ]]],
+        candidates_near: Callable[[XYZ], list[Apple]],
         position_of: Callable[[Apple, float], XYZ],
     ) -> list[float]:
-        """Integrate ``n`` substeps along the joint paths; returns the pressure after each."""
+        """Integrate ``n`` substeps; returns the pressure after each.
+
+        ``path()`` gives the mouth and the tube's axis after each substep (base frame), and
+        ``candidates_near(mouth)`` the apples a mouth ending the run there could reach; each is
+        asked at most once, and only if the run needs it (mostly it needs neither)."""
         cfg = self.cfg
-        d1, d2, d3 = self.links.d1_m, self.links.d2_m, self.links.d3_m
+        mouths: list[XYZ] = []
+        axes: list[XYZ] = []
+        candidates: list[Apple] | None = None
         rise = 1.0 - math.exp(-dt / cfg.rise_tau_s)
         fall = 1.0 - math.exp(-dt / cfg.fall_tau_s)
         sealed_level = cfg.sealed_kpa * (1.0 - self.leak_fraction)
@@ -152,36 +147,36 @@ class VacuumPlant:
             p += (target - p) * (rise if target > p else fall)
             if not self.on and p < 1e-3:  # the sensor cannot tell this from ambient
                 p = 0.0
-            if seal is None and (not candidates or not running or p < 0.5 * cfg.open_kpa):
+            if seal is None and (not running or p < 0.5 * cfg.open_kpa):
                 out.append(p)
                 continue
             if seal is not None and seal.detached:
                 # Held: only the slip and the release matter; the mouth only for the release.
                 seal.slip_hazard += slip_rate * dt
-                if seal.slip_hazard >= seal.slip_threshold:
-                    self._drop(t, seal, "slip", self._mouth_at(pans[i], tilts[i], carriage[i]))
+                slipped = seal.slip_hazard >= seal.slip_threshold
+                if (slipped or p < cfg.hold_min_kpa) and not mouths:
+                    mouths, axes = path()
+                if slipped:
+                    self._drop(t, seal, "slip", mouths[i])
                 elif p < cfg.hold_min_kpa:
-                    mouth = self._mouth_at(pans[i], tilts[i], carriage[i])
+                    mouth = mouths[i]
                     home = math.dist(mouth, self.home_mouth) <= cfg.home_radius_m
                     self._drop(t, seal, "harvested" if home else "dropped", mouth)
                 out.append(p)
                 continue
-            axis = tube_axis(pans[i], tilts[i])
-            # eq. 1 as the pan-tilt centre + d3 x axis: forward() would cost a microsecond
-            # of dataclasses per substep here.
-            mouth = (d3 * axis[0] + carriage[i], d3 * axis[1] + d2, d3 * axis[2] + d1)
+            if not mouths:
+                mouths, axes = path()
+            mouth = mouths[i]
             if seal is None:
-                self._try_seal(t, mouth, axis, candidates, position_of)
+                if candidates is None:
+                    candidates = candidates_near(mouths[-1])
+                if candidates:
+                    self._try_seal(t, mouth, axes[i], candidates, position_of)
             else:
                 self._on_tree(t, dt, p, seal, mouth, position_of)
             out.append(p)
         self.pressure_kpa = p
         return out
-
-    def _mouth_at(self, pan: float, tilt: float, carriage_m: float) -> XYZ:
-        """The tube mouth for these joints (eq. 1), metres."""
-        mouth = forward(self.links, Joints(pan, tilt, carriage_m))
-        return mouth.x_m, mouth.y_m, mouth.z_m
 
     def _try_seal(
         self,

@@ -39,13 +39,13 @@ from typing import NamedTuple
 import numpy as np
 
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import Joints, Links, Point, forward
 from harvestd.drivers.sim.boards import CounterBoard, PulseBoard
 from harvestd.drivers.sim.carriage import SETPOINT, VOLTS, Carriage
 from harvestd.drivers.sim.faults import FaultSet
+from harvestd.drivers.sim.geometry import XYZ, ArmChain, JointTruth, Position
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
 from harvestd.drivers.sim.servo import VELOCITY, ServoAxis
-from harvestd.drivers.sim.vacuum import XYZ, VacuumPlant, tube_axis
+from harvestd.drivers.sim.vacuum import VacuumPlant
 
 _NAN = math.nan
 _EPS = 1e-9
@@ -84,7 +84,7 @@ class World:
         self.start_s = float(start_s)
         self._k = 0  # substeps done
         self._rngs: dict[str, np.random.Generator] = {}
-        self.links = Links(arm.d1_m, arm.d2_m, arm.d3_m)
+        self.arm = ArmChain.from_config(arm)  # the plant's own geometry (geometry.py)
 
         def axis(name: str) -> ServoAxis:
             joint = arm.pan if name == "pan" else arm.tilt
@@ -109,16 +109,10 @@ class World:
             sim.carriage, arm.prismatic.min_m, arm.prismatic.max_m, self.rng_for("carriage")
         )
         self.carriage.position_m = arm.home.prismatic_m
-        home = forward(
-            self.links,
-            Joints(
-                math.radians(arm.home.pan_deg),
-                math.radians(arm.home.tilt_deg),
-                arm.home.prismatic_m,
-            ),
+        self.home_mouth: XYZ = self.arm.mouth(
+            math.radians(arm.home.pan_deg), math.radians(arm.home.tilt_deg), arm.home.prismatic_m
         )
-        self.home_mouth: XYZ = (home.x_m, home.y_m, home.z_m)
-        self.vacuum = VacuumPlant(sim.vacuum, self.links, self.home_mouth, self.rng_for("vacuum"))
+        self.vacuum = VacuumPlant(sim.vacuum, self.home_mouth, self.rng_for("vacuum"))
         self._scene = generate_scene(sim.scene, self.rng_for("scene"))
         self._scene_k = -1
         self._candidate_cache: tuple[int, XYZ, list[Apple]] | None = None
@@ -255,7 +249,12 @@ class World:
         vacuum_on = vacuum.on
         if vacuum.active():
             kpas: list[float] = vacuum.run(
-                n, dt, times, pans, tilts, xs, self._candidates(n * dt), self.apple_position
+                n,
+                dt,
+                times,
+                lambda: self.arm.along_path(pans, tilts, xs),
+                lambda mouth: self._candidates(n * dt, mouth),
+                self.apple_position,
             )
         else:
             kpas = [vacuum.pressure_kpa] * n
@@ -284,10 +283,10 @@ class World:
                 )
             )
 
-    def _candidates(self, span_s: float) -> list[Apple]:
-        """On-tree apples the mouth could reach within ``span_s`` seconds (a superset, kept
-        for up to ``_CANDIDATES_S`` while the mouth stays near where it was computed)."""
-        mouth = self._mouth()
+    def _candidates(self, span_s: float, mouth: XYZ) -> list[Apple]:
+        """On-tree apples the mouth, now at ``mouth``, could reach within ``span_s`` seconds (a
+        superset, kept for up to ``_CANDIDATES_S`` while the mouth stays near where it was
+        computed)."""
         cached = self._candidate_cache
         if (
             cached is not None
@@ -327,17 +326,20 @@ class World:
 
     # --- ground truth --------------------------------------------------------------------
 
-    def joint_truth(self) -> Joints:
+    def joint_truth(self) -> JointTruth:
         """The true tube-side joints: pan, tilt (rad) and carriage (m)."""
-        return Joints(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
+        return JointTruth(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
 
-    def tube_mouth_m(self) -> Point:
-        """The tube mouth in the base frame (FK of the true joints), metres."""
-        return forward(self.links, self.joint_truth())
+    def tube_mouth_m(self) -> Position:
+        """The tube mouth in the base frame (the plant's chain at the true joints), metres."""
+        return Position(*self._mouth())
+
+    def tube_axis(self) -> XYZ:
+        """Unit vector along the tube, out of the mouth, base frame (at the true joints)."""
+        return self.arm.axis(self.pan.joint_rad, self.tilt.joint_rad)
 
     def _mouth(self) -> XYZ:
-        p = self.tube_mouth_m()
-        return p.x_m, p.y_m, p.z_m
+        return self.arm.mouth(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
 
     @property
     def scene(self) -> Scene:
@@ -349,10 +351,11 @@ class World:
     def _refresh_scene(self) -> None:
         seal = self.vacuum.seal
         now = self.now_s
-        mouth = self._mouth()
-        axis = tube_axis(self.pan.joint_rad, self.tilt.joint_rad)
         for apple in self._scene.apples:
             if seal is not None and seal.apple is apple:
+                mouth, axis = self.arm.pose(
+                    self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m
+                )
                 r = apple.radius_m  # seated in the mouth, centre one radius ahead of it
                 apple.centre_m = np.array([mouth[i] + r * axis[i] for i in range(3)])
             elif apple.state is AppleState.ON_TREE:
