@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, Joints, Point, inverse, solve
+from harvestd.control.kinematics import ArmModel, Joints, Point, inverse, solve, tube_axis
 from harvestd.control.trajectory import QUINTIC_PEAK_ACCELERATION, QUINTIC_PEAK_VELOCITY
 from harvestd.errors import UnreachableError
 
@@ -48,13 +48,6 @@ class Rejected:
 class Plan:
     queue: list[Target]
     rejected: list[Rejected]
-
-
-def tube_axis(joints: Joints) -> XYZ:
-    """Unit vector of the tube, pointing out of the mouth, base frame (d/d3 of eq. 1)."""
-    cp, sp = math.cos(joints.pan_rad), math.sin(joints.pan_rad)
-    ct, st = math.cos(joints.tilt_rad), math.sin(joints.tilt_rad)
-    return (ct * cp, sp, -st * cp)
 
 
 @dataclass(frozen=True, slots=True)

@@ -86,6 +86,12 @@ def forward(links: Links, q: Joints) -> Point:
     )
 
 
+def tube_axis(q: Joints) -> tuple[float, float, float]:
+    """Unit vector along the tube, out of the mouth, base frame (d/d3 of eq. 1)."""
+    c_pan = math.cos(q.pan_rad)
+    return (math.cos(q.tilt_rad) * c_pan, math.sin(q.pan_rad), -math.sin(q.tilt_rad) * c_pan)
+
+
 def forward_yz(links: Links, pan_rad: float, tilt_rad: float) -> tuple[float, float]:
     """The (y, z) of the tube mouth, which only pan and tilt move."""
     return (

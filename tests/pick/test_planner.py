@@ -11,9 +11,9 @@ import pytest
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.config.sim import SceneConfig
-from harvestd.control.kinematics import ArmModel, Joints, forward
+from harvestd.control.kinematics import ArmModel, Joints, forward, tube_axis
 from harvestd.drivers.sim.scene import generate_scene
-from harvestd.planner import Sighting, move_time_s, plan, tube_axis
+from harvestd.planner import Sighting, move_time_s, plan
 from tests.pick.pickrig import config_from, rig
 
 CONFIG = HarvestdConfig()
