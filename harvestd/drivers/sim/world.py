@@ -21,7 +21,8 @@ The firmware's API (what the board emulators and the sim devices call; ``boards.
     ``read_counts() -> (pan, tilt)``, ``zero_counts()``.
 
 Ground truth for tests: ``scene`` (apple centres current: sway, held apples at the mouth),
-``joint_truth()``, ``tube_mouth_m()``, ``trace`` (one ``TraceSample`` per substep, bounded),
+``joint_truth()``, ``tube_mouth_m()`` and ``tube_axis()`` (the plant's own geometry,
+``geometry.ArmChain``), ``trace`` (one ``TraceSample`` per substep, bounded),
 ``vacuum.seal`` and ``vacuum.events`` (the latest 1000), ``next_tree()``. ``rng_for(name)``
 gives each subsystem its own generator, derived from ``sim.seed`` and the name only.
 """
