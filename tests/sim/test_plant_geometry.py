@@ -95,7 +95,7 @@ def test_the_camera_pose_is_the_perceptions(seed: int) -> None:
     base = rng.uniform(-2.0, 2.0, (50, 3))
     assert plant.to_optical(base) == pytest.approx(theirs.inverse().apply(base), abs=1e-12)
     ahead = optical + np.array([0.0, 0.0, 3.0])  # in front of the camera
-    pixels = [plant.pixel(*p) for p in ahead.tolist()]
+    pixels = [plant.pixel(p) for p in ahead]
     intrinsics = intrinsics_from_config(camera.intrinsics)
     assert np.array(pixels) == pytest.approx(project(ahead, intrinsics), abs=1e-9)
     for mine, perceptions in zip(plant.ray_slopes(), ray_directions(intrinsics), strict=True):
@@ -115,7 +115,7 @@ def test_the_camera_is_the_one_described_in_words() -> None:
     assert to_base[:3, 0] == pytest.approx([0.0, -1.0, 0.0], abs=1e-15)
     assert to_base[2, 1] < 0.0
     # A point on the optical axis lands on the principal point.
-    u, v = camera.pixel(0.0, 0.0, 1.5)
+    u, v = camera.pixel((0.0, 0.0, 1.5))
     assert (u, v) == (camera.intrinsics.cx_px, camera.intrinsics.cy_px)
 
 

@@ -35,6 +35,7 @@ the centre of pixel (row i, column j) being at (u, v) = (j, i).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -196,15 +197,7 @@ class CameraGeometry:
         )
         self.optical_to_base: F64 = body @ _OPTICAL_ON_BODY
         self.base_to_optical: F64 = inverse(self.optical_to_base)
-        k = camera.intrinsics
-        self.intrinsics = Intrinsics(
-            width_px=k.width_px,
-            height_px=k.height_px,
-            fx_px=k.fx_px,
-            fy_px=k.fy_px,
-            cx_px=k.cx_px,
-            cy_px=k.cy_px,
-        )
+        self.intrinsics = Intrinsics(**camera.intrinsics.model_dump())  # the same six fields
 
     def to_optical(self, points_base: npt.ArrayLike) -> F64:
         """Base-frame points (3,) or (..., 3) in the optical frame."""
@@ -214,8 +207,9 @@ class CameraGeometry:
         """Optical-frame points (3,) or (..., 3) in the base frame."""
         return transform_points(self.optical_to_base, points_optical)
 
-    def pixel(self, x: float, y: float, z: float) -> tuple[float, float]:
+    def pixel(self, point_optical: Sequence[float] | F64) -> tuple[float, float]:
         """(u, v) where the optical-frame point (x, y, z), z > 0, is imaged."""
+        x, y, z = (float(c) for c in point_optical)
         k = self.intrinsics
         return k.fx_px * x / z + k.cx_px, k.fy_px * y / z + k.cy_px
 

@@ -307,7 +307,7 @@ class Renderer:
         mask: Bool,
         projected: int,
     ) -> AppleTruth:
-        u, v = self.geometry.pixel(*(float(c) for c in centre))
+        u, v = self.geometry.pixel(centre)
         rows = np.flatnonzero(mask.any(axis=1))
         cols = np.flatnonzero(mask.any(axis=0))
         bbox = None
@@ -408,8 +408,8 @@ class Renderer:
         a, b = self.geometry.to_optical(p0), self.geometry.to_optical(p1)
         if a[2] < 0.1 or b[2] < 0.1:
             return
-        ua = np.array(self.geometry.pixel(*(float(c) for c in a)))
-        ub = np.array(self.geometry.pixel(*(float(c) for c in b)))
+        ua = np.array(self.geometry.pixel(a))
+        ub = np.array(self.geometry.pixel(b))
         wa, wb = k.fx_px * r0 / a[2], k.fx_px * r1 / b[2]
         margin = max(wa, wb) + 1.0
         u0 = max(math.floor(min(ua[0], ub[0]) - margin), 0)
@@ -445,7 +445,7 @@ class Renderer:
         c = self.geometry.to_optical(leaf.centre_m)
         if c[2] < 0.1:
             return
-        u_c, v_c = self.geometry.pixel(*(float(v) for v in c))
+        u_c, v_c = self.geometry.pixel(c)
         half_len = k.fx_px * leaf.length_m / 2.0 / c[2]
         half_wid = half_len * leaf.width_ratio
         u0 = max(math.floor(u_c - half_len) - 1, 0)
