@@ -112,14 +112,14 @@ class VacuumPlant:
         dt: float,
         times: list[float],
         path: Callable[[], tuple[list[XYZ], list[XYZ]]],
-        candidates_near: Callable[[XYZ], list[Apple]],
+        candidates_near: Callable[[], list[Apple]],
         position_of: Callable[[Apple, float], XYZ],
     ) -> list[float]:
         """Integrate ``n`` substeps; returns the pressure after each.
 
         ``path()`` gives the mouth and the tube's axis after each substep (base frame), and
-        ``candidates_near(mouth)`` the apples a mouth ending the run there could reach; each is
-        asked at most once, and only if the run needs it (mostly it needs neither)."""
+        ``candidates_near()`` the apples the mouth could reach during the run; each is asked at
+        most once, and only if the run needs it (mostly it needs neither)."""
         cfg = self.cfg
         mouths: list[XYZ] = []
         axes: list[XYZ] = []
@@ -164,16 +164,17 @@ class VacuumPlant:
                     self._drop(t, seal, "harvested" if home else "dropped", mouth)
                 out.append(p)
                 continue
+            if seal is None and candidates is None:
+                candidates = candidates_near()
+            if seal is None and not candidates:
+                out.append(p)
+                continue
             if not mouths:
                 mouths, axes = path()
-            mouth = mouths[i]
             if seal is None:
-                if candidates is None:
-                    candidates = candidates_near(mouths[-1])
-                if candidates:
-                    self._try_seal(t, mouth, axes[i], candidates, position_of)
+                self._try_seal(t, mouths[i], axes[i], candidates or [], position_of)
             else:
-                self._on_tree(t, dt, p, seal, mouth, position_of)
+                self._on_tree(t, dt, p, seal, mouths[i], position_of)
             out.append(p)
         self.pressure_kpa = p
         return out

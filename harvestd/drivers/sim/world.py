@@ -74,6 +74,15 @@ class TraceSample(NamedTuple):
     vacuum_kpa: float
 
 
+class _Candidates(NamedTuple):
+    """On-tree apples near the mouth, listed at the joints ``joints`` (pan, tilt, carriage)."""
+
+    valid_k: int  # the last substep the list may serve
+    joints: XYZ
+    apples: list[Apple]
+    clearance_m: float  # how far the mouth must move before it can seal on any of them
+
+
 class World:
     """The plant of the simulated robot. ``start_s`` is the loop time it starts at."""
 
@@ -116,7 +125,7 @@ class World:
         self.vacuum = VacuumPlant(sim.vacuum, self.home_mouth, self.rng_for("vacuum"))
         self._scene = generate_scene(sim.scene, self.rng_for("scene"))
         self._scene_k = -1
-        self._candidate_cache: tuple[int, XYZ, list[Apple]] | None = None
+        self._candidate_cache: _Candidates | None = None
         self._sway_fault: tuple[float, float] | None = None  # amplitude m, Hz
         self.pulse_board = PulseBoard(
             self, config.drivers.link.watchdog_ms, config.pick.vacuum.safe_state == "on"
@@ -221,6 +230,7 @@ class World:
             else (float(getattr(sway, "amplitude_m", 0.0)), float(getattr(sway, "hz", 0.0)))
         )
         self._scene_k = -1
+        self._candidate_cache = None  # the sway may have changed
         edge = faults.next_change_after(self.elapsed_s)
         self._fault_k = math.inf if edge == math.inf else self._k_at(self.start_s + edge)
 
@@ -254,7 +264,7 @@ class World:
                 dt,
                 times,
                 lambda: self.arm.along_path(pans, tilts, xs),
-                lambda mouth: self._candidates(n * dt, mouth),
+                lambda: self._candidates(n * dt, pans, tilts, xs),
                 self.apple_position,
             )
         else:
@@ -284,31 +294,55 @@ class World:
                 )
             )
 
-    def _candidates(self, span_s: float, mouth: XYZ) -> list[Apple]:
-        """On-tree apples the mouth, now at ``mouth``, could reach within ``span_s`` seconds (a
-        superset, kept for up to ``_CANDIDATES_S`` while the mouth stays near where it was
-        computed)."""
+    def _candidates(
+        self, span_s: float, pans: list[float], tilts: list[float], xs: list[float]
+    ) -> list[Apple]:
+        """On-tree apples the mouth could seal on along a run of ``span_s`` seconds through
+        these joints (ending at the present ones): a superset, or none when it cannot come
+        close enough to any. The list is kept for up to ``_CANDIDATES_S`` while the mouth stays
+        within 5 cm of where it was made."""
+        d3 = self.arm.d3_m
+
+        def moved(since: XYZ) -> float:
+            # The mouth is d3 from both revolute axes: it moves at most d3 per radian of
+            # either, and as far as the carriage. No need to know where it is.
+            pan, tilt, x = since
+            return max(
+                d3 * (abs(p - pan) + abs(t - tilt)) + abs(c - x)
+                for p, t, c in zip(pans, tilts, xs, strict=True)
+            )
+
         cached = self._candidate_cache
-        if (
-            cached is not None
-            and span_s <= _CANDIDATES_S
-            and self._k <= cached[0]
-            and math.dist(mouth, cached[1]) < 0.05
-        ):
-            return cached[2]
+        fresh = cached is not None and span_s <= _CANDIDATES_S and self._k <= cached.valid_k
+        travel = moved(cached.joints) if cached is not None and fresh else math.inf
+        if cached is None or travel >= 0.05:
+            cached = self._list_candidates(span_s)
+            travel = moved(cached.joints)
+        return [] if travel < cached.clearance_m else cached.apples
+
+    def _list_candidates(self, span_s: float) -> _Candidates:
+        joints = (self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
+        mouth = self.arm.mouth(*joints)
         # Reach: the mouth's travel (at most ~3 m/s) over the list's life and the tolerance
         # above, an apple's radius and the capture distance, and its sway.
-        reach = 0.06 + 3.0 * max(span_s, _CANDIDATES_S) + 0.1 + self.config.sim.vacuum.capture_m
+        capture = self.config.sim.vacuum.capture_m
+        reach = 0.06 + 3.0 * max(span_s, _CANDIDATES_S) + 0.1 + capture
         fault_sway = self._sway_fault[0] if self._sway_fault is not None else 0.0
-        out = []
+        apples = []
+        clearance = math.inf
         for apple in self._scene.apples:
             if apple.state is AppleState.ON_TREE:
                 c = apple.rest_m
                 sway = float(np.abs(apple.sway_amplitude_m).sum()) + fault_sway
-                if math.dist(mouth, (float(c[0]), float(c[1]), float(c[2]))) < reach + sway:
-                    out.append(apple)
-        self._candidate_cache = (self._k + round(_CANDIDATES_S / self.dt_s), mouth, out)
-        return out
+                distance = math.dist(mouth, (float(c[0]), float(c[1]), float(c[2])))
+                if distance < reach + sway:
+                    apples.append(apple)
+                    # A mouth more than radius + capture from the centre cannot seal on it.
+                    clearance = min(clearance, distance - sway - apple.radius_m - capture)
+        self._candidate_cache = _Candidates(
+            self._k + round(_CANDIDATES_S / self.dt_s), joints, apples, clearance
+        )
+        return self._candidate_cache
 
     def apple_position(self, apple: Apple, t_s: float) -> XYZ:
         """Where an apple hanging on the tree is at loop time ``t_s`` (sway), metres."""
