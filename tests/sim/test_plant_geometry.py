@@ -76,6 +76,18 @@ def test_the_chain_is_the_arm_described_in_words() -> None:
     assert np.linalg.det(rotation) == pytest.approx(1.0)
 
 
+def test_the_mouth_moves_at_most_d3_per_radian_and_with_the_carriage() -> None:
+    """The bound the world uses to skip the mouth's path when no apple is within reach."""
+    rng = np.random.default_rng(3)
+    for a, b in zip(_random_joints(rng, 500), _random_joints(rng, 500), strict=True):
+        moved = math.dist(
+            CHAIN.mouth(a.pan_rad, a.tilt_rad, a.prismatic_m),
+            CHAIN.mouth(b.pan_rad, b.tilt_rad, b.prismatic_m),
+        )
+        bound = ARM.d3_m * (abs(a.pan_rad - b.pan_rad) + abs(a.tilt_rad - b.tilt_rad))
+        assert moved <= bound + abs(a.prismatic_m - b.prismatic_m) + 1e-12
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_the_camera_pose_is_the_perceptions(seed: int) -> None:
     rng = np.random.default_rng(seed)
