@@ -23,7 +23,7 @@ from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.control.kinematics import Joints, Links
 from harvestd.drivers.sim.scene import AppleState
 from harvestd.drivers.sim.vacuum import approach_error
-from harvestd.fsm import Event
+from harvestd.events import Event, PhaseEvent
 from tests.pick.pickrig import config_from, rig
 
 PICKS = 2
@@ -52,7 +52,7 @@ def _harvest(law: str = "lyapunov") -> Harvest:
 
     async def main() -> Harvest:
         def on_event(event: Event) -> None:
-            if event.get("phase") == "approach" and event.get("status") == "end":
+            if isinstance(event, PhaseEvent) and (event.phase, event.status) == ("approach", "end"):
                 world = r.robot.world
                 world.advance_to(world.now_s)
                 mouth, axis = world.tube_mouth_m(), world.tube_axis()
