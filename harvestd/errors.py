@@ -163,7 +163,8 @@ class UnreachableError(HarvestdError):
         if needed is None:
             msg = f"{joint}: target is out of reach ({detail}); needs {limit}"
         else:
-            msg = f"{joint} needs {needed:.3f} {unit}, outside its limit {limit}".replace("  ", " ")
+            value = f"{needed:.3f}" if abs(needed) < 1e6 else f"{needed:.6g}"
+            msg = f"{joint} needs {value} {unit}, outside its limit {limit}".replace("  ", " ")
             if detail:
                 msg += f" ({detail})"
         super().__init__(msg)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -17,6 +18,30 @@ EXIT_FAULT = 4
 EXIT_NO_DAEMON = 5
 
 Command = Callable[[argparse.Namespace], int]
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a finite number (no nan, no inf), else a usage error naming it."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def at_least_one(text: str) -> int:
+    """An argparse type: a whole number >= 1, else a usage error naming it."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text[:40]!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 Subparsers = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 

@@ -13,9 +13,10 @@ from harvestd.cli.common import (
     add_config_option,
     add_json_option,
     config_from,
+    finite_float,
     print_json,
 )
-from harvestd.control.kinematics import ArmModel, Joints, Point, forward, solve
+from harvestd.control.kinematics import ArmModel, Joints, Point, check_limits, forward, solve
 from harvestd.errors import UnreachableError
 
 
@@ -28,7 +29,7 @@ def register(sub: Any) -> None:
         "the value and the limit if the point is out of reach.",
     )
     for axis in ("x", "y", "z"):
-        ik.add_argument(axis, type=float, metavar=f"{axis.upper()}_M")
+        ik.add_argument(axis, type=finite_float, metavar=f"{axis.upper()}_M")
     add_config_option(ik)
     add_json_option(ik)
     ik.set_defaults(func=_ik)
@@ -36,11 +37,16 @@ def register(sub: Any) -> None:
     fk: argparse.ArgumentParser = sub.add_parser(
         "fk",
         help="tube-mouth point for joint values",
-        description="Forward kinematics (eq. 1): the base-frame point of the tube mouth.",
+        description="Forward kinematics (eq. 1): the base-frame point of the tube mouth. Exit 3 "
+        "with the joint, the value and the limit for a joint outside its limits, unless "
+        "--no-limits.",
     )
-    fk.add_argument("pan_deg", type=float, metavar="PAN_DEG")
-    fk.add_argument("tilt_deg", type=float, metavar="TILT_DEG")
-    fk.add_argument("prismatic_m", type=float, metavar="PRISMATIC_M")
+    fk.add_argument("pan_deg", type=finite_float, metavar="PAN_DEG")
+    fk.add_argument("tilt_deg", type=finite_float, metavar="TILT_DEG")
+    fk.add_argument("prismatic_m", type=finite_float, metavar="PRISMATIC_M")
+    fk.add_argument(
+        "--no-limits", action="store_true", help="compute for joints outside their limits too"
+    )
     add_config_option(fk)
     add_json_option(fk)
     fk.set_defaults(func=_fk)
@@ -69,10 +75,15 @@ def _ik(args: argparse.Namespace) -> int:
 
 
 def _fk(args: argparse.Namespace) -> int:
-    links = ArmModel.from_config(config_from(args).arm).links
-    p = forward(
-        links, Joints(math.radians(args.pan_deg), math.radians(args.tilt_deg), args.prismatic_m)
-    )
+    model = ArmModel.from_config(config_from(args).arm)
+    q = Joints(math.radians(args.pan_deg), math.radians(args.tilt_deg), args.prismatic_m)
+    if not args.no_limits:
+        try:
+            check_limits(model, q)
+        except UnreachableError as exc:
+            print(f"outside the limits: {exc}", file=sys.stderr)
+            return EXIT_UNREACHABLE
+    p = forward(model.links, q)
     result = {"x_m": p.x_m, "y_m": p.y_m, "z_m": p.z_m}
     if args.json:
         print_json(result)

@@ -13,6 +13,7 @@ from harvestd.cli.common import (
     EXIT_OK,
     add_config_option,
     add_json_option,
+    at_least_one,
     config_from,
     print_json,
 )
@@ -36,7 +37,9 @@ def register(sub: Any) -> None:
         "--realtime. Exit 4 if a fault ended the harvest.",
     )
     add_config_option(p)
-    p.add_argument("--picks", type=int, default=20, metavar="N", help="attempts (default 20)")
+    p.add_argument(
+        "--picks", type=at_least_one, default=20, metavar="N", help="attempts, >= 1 (default 20)"
+    )
     p.add_argument("--seed", type=int, metavar="S", help="scene and noise seed (default: config)")
     p.add_argument("--law", choices=LAWS, help="pan/tilt control law (default: config)")
     p.add_argument(

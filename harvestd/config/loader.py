@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -14,6 +16,9 @@ from harvestd.config.model import HarvestdConfig
 from harvestd.errors import ConfigError
 
 Loc = tuple[str | int, ...]
+
+MAX_CONFIG_BYTES = 1_048_576  # a configuration is a few kilobytes; more is not one
+MAX_ERRORS_LISTED = 50  # past this the rest are counted, not listed
 
 
 def _node_lines(node: yaml.Node, loc: Loc = ()) -> Iterator[tuple[Loc, int]]:
@@ -39,9 +44,11 @@ def _line_for(lines: dict[Loc, int], loc: Loc) -> int:
     return 1
 
 
-def _format(source: str, lines: dict[Loc, int], error: Any) -> tuple[str, str]:
+def _format(
+    source: str, lines: dict[Loc, int], keys: set[str | int], error: Any
+) -> tuple[str, str]:
     # Pydantic puts union members and validator names in loc; keep only the YAML path.
-    loc: Loc = tuple(part for part in error["loc"] if isinstance(part, int) or part in _keys(lines))
+    loc: Loc = tuple(part for part in error["loc"] if isinstance(part, int) or part in keys)
     path = ".".join(str(part) for part in loc) or "(top level)"
     message = str(error["msg"]).removeprefix("Value error, ")
     return f"{source}:{_line_for(lines, loc)}: {path}", message
@@ -66,7 +73,11 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
         loader = yaml.SafeLoader(text)
         try:
             root = loader.get_single_node()
-            data = loader.construct_document(root) if root is not None else None
+            try:
+                data = loader.construct_document(root) if root is not None else None
+            except (ValueError, OverflowError) as exc:  # a number Python will not make
+                line = _first_huge_scalar_line(root)
+                raise ConfigError([f"{source}:{line}: (yaml): {exc}"]) from None
         finally:
             loader.dispose()
     except yaml.reader.ReaderError as exc:  # a character YAML refuses: no mark, an offset
@@ -86,14 +97,35 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
     try:
         return HarvestdConfig.model_validate(data)
     except ValidationError as exc:
+        keys = _keys(lines)  # once: a file of many unknown keys is not quadratic
         # A union field fails once per member: fold those into one line.
         messages: dict[str, list[str]] = {}
         for err in exc.errors():
-            where, message = _format(source, lines, err)
+            where, message = _format(source, lines, keys, err)
             messages.setdefault(where, []).append(message)
-        raise ConfigError(
-            [f"{where}: {' or '.join(msgs)}" for where, msgs in messages.items()]
-        ) from None
+        listed = [f"{where}: {' or '.join(msgs)}" for where, msgs in messages.items()]
+        if len(listed) > MAX_ERRORS_LISTED:
+            more = len(listed) - MAX_ERRORS_LISTED
+            listed = [*listed[:MAX_ERRORS_LISTED], f"{source}: ... and {more} more errors"]
+        raise ConfigError(listed) from None
+
+
+def _first_huge_scalar_line(root: yaml.Node | None) -> int:
+    """The line of the longest scalar under ``root`` (where a number too large to read is)."""
+    if root is None:
+        return 1
+    scalars: list[yaml.ScalarNode] = []
+    stack: list[yaml.Node] = [root]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, yaml.ScalarNode):
+            scalars.append(node)
+        elif isinstance(node, yaml.MappingNode):
+            stack.extend(n for pair in node.value for n in pair)
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend(node.value)
+    longest = max(scalars, key=lambda n: len(str(n.value)), default=root)
+    return int(longest.start_mark.line) + 1
 
 
 def load_config(path: str | Path | None = None) -> HarvestdConfig:
@@ -101,8 +133,27 @@ def load_config(path: str | Path | None = None) -> HarvestdConfig:
     if path is None:
         return HarvestdConfig()
     file = Path(path)
+    return parse_config(_read_text(file), str(file))
+
+
+def _read_text(file: Path) -> str:
+    """The file's text: a regular file (not a FIFO, a device, a directory) of at most
+    ``MAX_CONFIG_BYTES``, in UTF-8; anything else a ``ConfigError`` naming the file."""
     try:
-        text = file.read_text(encoding="utf-8")
+        # Non-blocking: opening a FIFO for reading would wait for a writer.
+        fd = os.open(file, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        with os.fdopen(fd, "rb") as stream:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise ConfigError([f"{file}:0: (file): not a regular file"])
+            raw = stream.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError([f"{file}:0: (file): {exc.strerror or exc}"]) from None
-    return parse_config(text, str(file))
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError([f"{file}:0: (file): larger than {MAX_CONFIG_BYTES} bytes"])
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            [f"{file}:{line}: (file): not UTF-8 text (byte 0x{raw[exc.start]:02x})"]
+        ) from None
