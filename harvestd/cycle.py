@@ -18,7 +18,7 @@ import structlog
 
 from harvestd.control.kinematics import Joints, Point, forward, solve
 from harvestd.detach import detach, holding
-from harvestd.errors import Fault, NotReady, ResetRefused, UnreachableError
+from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
 from harvestd.motion import MotionResult, move_to
 from harvestd.planner import Plan, Sighting, Target, plan
 from harvestd.records import PickRecord, SessionRecord
@@ -102,6 +102,10 @@ class PickCycle:
             raise ResetRefused(
                 f"cannot reset {s.fault.kind}: restart harvestd ({s.fault.reason})", s.fault
             )
+        try:
+            await s.flush_unlogged()  # what the pick log could not take goes in first
+        except PickLogError as exc:
+            raise ResetRefused(f"cannot reset: the pick log still fails: {exc}", s.fault) from exc
         s.carriage.reset()  # the arm is homed again before it moves; so is the carriage
         if declare_home:
             try:
@@ -181,13 +185,13 @@ class PickCycle:
             solve(s.model, point)  # refuse before anything moves (and before homing)
         except UnreachableError as exc:
             record.outcome, record.fault = "unreachable", str(exc)
-            s.write(record)
+            await s.write(record)
             raise
         await self.ready()
         with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
             async with s.ends_work(record):
                 await self._attempts(point, record)
-                s.write(record)
+                await s.write(record)
         return record
 
     async def _timed(self, record: PickRecord, phase: str, work: Coroutine[Any, Any, T]) -> T:

@@ -224,6 +224,7 @@ class Service:
                 "outcomes": {o: self.outcomes.get(o, 0) for o in OUTCOMES},
             },
             "last_record": pick_to_dict(last, include_trace=False) if last is not None else None,
+            "unlogged": len(s.unlogged),  # records the pick log has not taken yet
             "joints": joints,
             "feedback": {
                 "ok": s.supervisor.seeing(),

@@ -64,6 +64,7 @@ class FaultKind(StrEnum):
     NOT_FITTED = "not_fitted"
     DRIVER = "driver"
     # The operator and the clock.
+    PICKLOG_FAILED = "picklog_failed"  # a record could not be committed to the pick log
     STOP = "stop"  # operator stop or SIGTERM: ends in ``stopped``, not ``faulted``
     ESTOP = "estop"
     TIMEOUT = "timeout"  # a state ran out of time

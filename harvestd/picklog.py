@@ -18,7 +18,9 @@ which runs every statement on one dedicated thread. The simulator on virtual tim
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import json
+import os
 import sqlite3
 import sys
 import threading
@@ -49,6 +51,12 @@ from harvestd.records import (
 log = get_logger("harvestd.picklog")
 
 SCHEMA_VERSION = 2
+BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's lock
+COMMIT_RETRIES = 3
+COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
+_BUSY = (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED)
+_FILE_MODE = 0o640
+_DIR_MODE = 0o750
 # Each step from one version to the next; a log is migrated when it is opened for writing, and
 # read as it is when opened read-only.
 _MIGRATIONS: dict[int, tuple[str, ...]] = {
@@ -240,18 +248,47 @@ class PickLog:
 
     ``PickLog(path)`` opens the file, creating it unless ``readonly``. Use it from the thread
     that opened it; ``ThreadedPickLog`` offers the same writes without blocking the event loop.
+    A writer holds ``<path>.lock`` (an exclusive ``flock``) while open: one writer per log, a
+    second is refused. An existing file that is not a pick log (an empty file included) is
+    refused, never turned into one. A new log, its WAL and its lock are created 0640 (their
+    directory 0750), whatever the umask.
     """
 
     def __init__(
-        self, path: str | Path, *, synchronous: Synchronous = "full", readonly: bool = False
+        self,
+        path: str | Path,
+        *,
+        synchronous: Synchronous = "full",
+        readonly: bool = False,
+        busy_timeout_ms: int = BUSY_TIMEOUT_MS,
     ) -> None:
         self.path = Path(path)
-        self._conn = self._connect(self.path, synchronous, readonly)
+        self._lock = None if readonly else _writer_lock(self.path)
+        try:
+            created = not readonly and _create(self.path)
+            self._conn = self._connect(self.path, synchronous, readonly, created)
+            self._conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_ms)}")
+        except BaseException:
+            if self._lock is not None:
+                os.close(self._lock)
+            raise
+
+    async def commit_pick(self, record: PickRecord) -> None:
+        """``write_pick`` for the session, on the calling thread (the simulator's: its clock is
+        virtual); ``PickLogError`` if the row cannot be committed."""
+        try:
+            self.write_pick(record)
+        except sqlite3.Error as exc:
+            raise PickLogError(f"{self.path}: {exc}") from exc
 
     @classmethod
-    def _connect(cls, path: Path, synchronous: Synchronous, readonly: bool) -> sqlite3.Connection:
+    def _connect(
+        cls, path: Path, synchronous: Synchronous, readonly: bool, created: bool
+    ) -> sqlite3.Connection:
         if readonly and not path.is_file():
             raise PickLogError(f"{path}: no pick log there")
+        if not created and (not path.is_file() or path.stat().st_size == 0):
+            raise PickLogError(f"{path}: not a pick log (an empty file, or not a file)")
         if synchronous not in ("normal", "full"):
             raise ValueError(f"synchronous must be 'normal' or 'full', got {synchronous!r}")
         try:
@@ -270,7 +307,7 @@ class PickLog:
                 if mode != "wal":
                     raise PickLogError(f"{path}: cannot use WAL mode (journal_mode is {mode})")
                 conn.execute(f"PRAGMA synchronous = {synchronous.upper()}")
-            cls._check_schema(conn, path, create=not readonly)
+            cls._check_schema(conn, path, create=created, writable=not readonly)
         except (sqlite3.Error, PickLogError) as exc:
             conn.close()
             if isinstance(exc, PickLogError):
@@ -283,7 +320,9 @@ class PickLog:
         return {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
 
     @classmethod
-    def _check_schema(cls, conn: sqlite3.Connection, path: Path, *, create: bool) -> None:
+    def _check_schema(
+        cls, conn: sqlite3.Connection, path: Path, *, create: bool, writable: bool
+    ) -> None:
         if create and not cls._tables(conn):
             conn.execute("BEGIN IMMEDIATE")  # then look again: another process may have won
             try:
@@ -298,9 +337,9 @@ class PickLog:
         if "schema_version" not in cls._tables(conn):
             raise PickLogError(f"{path}: not a pick log (no schema_version table)")
         version = conn.execute("SELECT max(version) FROM schema_version").fetchone()[0]
-        if create and version in _MIGRATIONS:
+        if writable and version in _MIGRATIONS:
             version = cls._migrate(conn, version)
-        if version not in (SCHEMA_VERSION, *(() if create else _MIGRATIONS)):
+        if version not in (SCHEMA_VERSION, *(() if writable else _MIGRATIONS)):
             raise PickLogError(
                 f"{path}: pick log schema version {version}, this harvestd reads {SCHEMA_VERSION}"
             )
@@ -371,6 +410,9 @@ class PickLog:
 
     def close(self) -> None:
         self._conn.close()
+        if self._lock is not None:
+            os.close(self._lock)  # releases the flock
+            self._lock = None
 
     def __enter__(self) -> PickLog:
         return self
@@ -379,6 +421,44 @@ class PickLog:
         self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+
+
+def _create(path: Path) -> bool:
+    """Create the log's file 0640 if there is none (SQLite gives its WAL and shared-memory
+    files the same mode); whether it did."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, _FILE_MODE)
+    except FileExistsError:
+        return False
+    except OSError as exc:
+        raise PickLogError(f"{path}: cannot create: {exc.strerror or exc}") from None
+    os.fchmod(fd, _FILE_MODE)  # the umask may have taken bits off, never added them
+    os.close(fd)
+    return True
+
+
+def _writer_lock(path: Path) -> int:
+    """Hold ``<path>.lock`` exclusively (released when the descriptor closes, however the
+    process ends); ``PickLogError`` if another writer holds it. Makes the directory 0750."""
+    try:
+        path.parent.mkdir(mode=_DIR_MODE, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PickLogError(f"{path}: cannot make its directory: {exc.strerror or exc}") from None
+    lock = Path(f"{path}.lock")
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, _FILE_MODE)
+    except OSError as exc:
+        raise PickLogError(f"{lock}: cannot open: {exc.strerror or exc}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise PickLogError(
+            f"{path}: another harvestd writes to this pick log (it holds {lock})"
+        ) from None
+    return fd
 
 
 def _snapshot(record: PickRecord) -> PickRecord:
@@ -403,7 +483,13 @@ class ThreadedPickLog:
     queued (queued for microseconds), never a committed row.
     """
 
-    def __init__(self, path: str | Path, *, synchronous: Synchronous = "full") -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        synchronous: Synchronous = "full",
+        busy_timeout_ms: int = BUSY_TIMEOUT_MS,
+    ) -> None:
         self.path = Path(path)
         self.failures = 0
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="picklog")
@@ -411,7 +497,9 @@ class ThreadedPickLog:
         self._pending_lock = threading.Lock()  # the set is touched on both threads
         self._closed = False
         # Opened on the writer thread: sqlite3 connections belong to the thread that made them.
-        self._opened = self._executor.submit(PickLog, self.path, synchronous=synchronous)
+        self._opened = self._executor.submit(
+            PickLog, self.path, synchronous=synchronous, busy_timeout_ms=busy_timeout_ms
+        )
 
     async def open(self) -> Self:
         """Wait until the file is open; on an error (``PickLogError``), close and raise it."""
@@ -425,13 +513,14 @@ class ThreadedPickLog:
     def _run(self, method: Callable[[PickLog, Any], None], arg: Any) -> None:
         method(self._opened.result(), arg)  # the open's error, if it failed
 
-    def _submit(self, what: str, method: Callable[[PickLog, Any], None], arg: Any) -> None:
+    def _submit(self, what: str, method: Callable[[PickLog, Any], None], arg: Any) -> Future[None]:
         if self._closed:
             raise PickLogError(f"{self.path}: pick log is closed; {what} not written")
         future = self._executor.submit(self._run, method, arg)
         with self._pending_lock:
             self._pending.add(future)
         future.add_done_callback(partial(self._done, what))
+        return future
 
     def _done(self, what: str, future: Future[None]) -> None:
         with self._pending_lock:
@@ -443,6 +532,25 @@ class ThreadedPickLog:
 
     def write_pick(self, record: PickRecord) -> None:
         self._submit(f"pick {record.pick_id}", PickLog.write_pick, _snapshot(record))
+
+    async def commit_pick(self, record: PickRecord) -> None:
+        """Write the record on the writer thread and return once its row is committed (with
+        ``synchronous=full``, fsync'd). A database busy past SQLite's own wait (another
+        process holding its lock) is tried again ``COMMIT_RETRIES`` times with a growing
+        pause; then, or on any other error, ``PickLogError``."""
+        snapshot = _snapshot(record)
+        for attempt in range(COMMIT_RETRIES + 1):
+            try:
+                await asyncio.wrap_future(
+                    self._submit(f"pick {record.pick_id}", PickLog.write_pick, snapshot)
+                )
+                return
+            except sqlite3.OperationalError as exc:
+                if exc.sqlite_errorcode not in _BUSY or attempt == COMMIT_RETRIES:
+                    raise PickLogError(f"{self.path}: {exc}") from exc
+                await asyncio.sleep(COMMIT_BACKOFF_S * 2**attempt)
+            except sqlite3.Error as exc:
+                raise PickLogError(f"{self.path}: {exc}") from exc
 
     def write_session(self, session: SessionRecord) -> None:
         self._submit(f"session {session.session_id}", PickLog.write_session, replace(session))

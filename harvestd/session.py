@@ -34,7 +34,15 @@ from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Point
 from harvestd.cycle import HarvestSummary, PickCycle
 from harvestd.drivers import Frame, Robot
-from harvestd.errors import Busy, Fault, FaultKind, NotReady, RefusedByFault, fault_of
+from harvestd.errors import (
+    Busy,
+    Fault,
+    FaultKind,
+    NotReady,
+    PickLogError,
+    RefusedByFault,
+    fault_of,
+)
 from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 from harvestd.feedback import Feedback
 from harvestd.fsm import (
@@ -61,7 +69,9 @@ class Locator(Protocol):
 
 
 class PickLogWriter(Protocol):
-    def write_pick(self, record: PickRecord) -> None: ...
+    async def commit_pick(self, record: PickRecord) -> None:
+        """Return once the record's row is committed; ``PickLogError`` if it cannot be."""
+        ...
 
     def write_session(self, record: SessionRecord) -> None: ...
 
@@ -108,6 +118,7 @@ class PickSession:
         self._records_sink: list[PickRecord] | None = None  # the command's own records
         self._pick_seq = itertools.count(1)
         self.records: deque[PickRecord] = deque(maxlen=1000)
+        self.unlogged: deque[PickRecord] = deque()  # written, but not in the pick log yet
         self.cycle = PickCycle(self)
         attach_machine(self, config.pick.timeouts, "_on_timeout", "_after_state_change")
         self.session = SessionRecord(
@@ -260,7 +271,10 @@ class PickSession:
             log.error("faulted", reason=fault.reason, fault_kind=str(fault.kind))
             return fault
 
-    def write(self, record: PickRecord) -> None:
+    async def write(self, record: PickRecord) -> None:
+        """Keep ``record`` and commit it to the pick log; only then is it told (its event, and
+        the reply of the work it ends). One the log cannot take is kept in ``unlogged`` and
+        faults the session (``picklog_failed``, raised): no pick is acknowledged unlogged."""
         self.records.append(record)
         if self._records_sink is not None:
             self._records_sink.append(record)
@@ -268,8 +282,21 @@ class PickSession:
         if record.outcome == "picked":
             self.session.picked += 1
         if self._log is not None:
-            self._log.write_pick(record)
+            try:
+                await self._log.commit_pick(record)
+            except PickLogError as exc:
+                self.unlogged.append(record)
+                fault = Fault(FaultKind.PICKLOG_FAILED, f"{record.pick_id} not logged: {exc}")
+                await self._halt(fault, record_it=False)
+                raise fault from exc
         self.emit(RecordEvent(record.pick_id, record.outcome, record.fault_kind))
+
+    async def flush_unlogged(self) -> None:
+        """Commit the records the pick log could not take; ``PickLogError`` if it still cannot."""
+        while self.unlogged and self._log is not None:
+            await self._log.commit_pick(self.unlogged[0])
+            record = self.unlogged.popleft()
+            self.emit(RecordEvent(record.pick_id, record.outcome, record.fault_kind))
 
     def new_record(self, outcome: Outcome, fault: Fault | None = None) -> PickRecord:
         record = PickRecord(
@@ -299,20 +326,21 @@ class PickSession:
                 record = self.new_record(held.kind.outcome)
             record.outcome = held.kind.outcome
             record.set_fault(held)
-            self.write(record)
+            if not any(kept is record for kept in self.unlogged):  # not written already
+                await self.write(record)
             raise
         finally:
             self._working -= 1
             if not self._working and self._unrecorded is not None:
                 fault, self._unrecorded = self._unrecorded, None
-                self.write(self.new_record(fault.kind.outcome, fault))
+                await self.write(self.new_record(fault.kind.outcome, fault))
 
     # -- halts: stop, e-stop, the supervisor ----------------------------------------------------
 
-    async def _halt(self, fault: Fault) -> None:
+    async def _halt(self, fault: Fault, *, record_it: bool = True) -> None:
         """Cancel the motion with ``fault``; with none running, enter its state now if work is
         under way (the work is refused at its next step and records it) or, for a fault, even
-        when idle."""
+        when idle (recorded here, unless ``record_it`` is false)."""
         if self._cancel(fault):
             return
         if self._entering is not None or self.state == "faulted":
@@ -323,9 +351,11 @@ class PickSession:
             return
         held = await self._enter(fault)
         if self._working:
-            self._unrecorded = held
-        else:
-            self.write(self.new_record(held.kind.outcome, held))
+            self._unrecorded = held if record_it else None
+        elif record_it:
+            # A pick log that fails here faults the session itself: nothing more to do.
+            with contextlib.suppress(Fault):
+                await self.write(self.new_record(held.kind.outcome, held))
 
     async def _trip(self, fault: Fault) -> None:
         """The supervisor saw a fault: stop the motion (its pick records it), or fault now

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import os
 import signal
 import sqlite3
+import stat
 import subprocess
 import sys
 import textwrap
@@ -182,7 +184,9 @@ async def test_threaded_log_opens_while_the_loop_runs(tmp_path: Path) -> None:
     """Another process holds the file locked: the open waits for it on the writer thread (up to
     SQLite's busy timeout), not on the event loop, and succeeds once the lock is released."""
     path = tmp_path / "picks.db"
+    PickLog(path).close()  # a pick log, which another process then holds locked
     with closing(sqlite3.connect(path, isolation_level=None)) as holder:
+        holder.execute("PRAGMA journal_mode = DELETE")  # out of WAL: the open must wait
         holder.execute("BEGIN EXCLUSIVE")
         log = ThreadedPickLog(path)
         opening = asyncio.create_task(log.open(), name="test-open")
@@ -266,3 +270,66 @@ def test_kill_9_loses_no_committed_row(tmp_path: Path, synchronous: str) -> None
     assert committed <= rows <= committed + 1
     with PickLog(path, readonly=True) as log:
         assert log.pick(f"p{committed - 1}").trace is not None
+
+
+def test_one_writer_per_log_a_second_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "picks.db"
+    with PickLog(path):
+        with pytest.raises(PickLogError, match="another harvestd writes to this pick log"):
+            PickLog(path)
+        with PickLog(path, readonly=True) as reader:  # readers are welcome
+            assert reader.sessions() == []
+    with PickLog(path) as again:  # the lock goes with the writer
+        again.write_pick(make_record("after"))
+
+
+def test_an_empty_file_is_refused_not_turned_into_a_log(tmp_path: Path) -> None:
+    path = tmp_path / "empty.db"
+    path.touch()
+    with pytest.raises(PickLogError, match="not a pick log"):
+        PickLog(path)
+    assert path.stat().st_size == 0
+
+
+def test_a_new_log_is_not_world_readable_under_a_permissive_umask(tmp_path: Path) -> None:
+    path = tmp_path / "state" / "picks.db"
+    old = os.umask(0)
+    try:
+        with PickLog(path) as log:
+            log.write_pick(make_record("p1"))
+            modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in path.parent.iterdir()}
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.parent.stat().st_mode) == 0o750
+    assert modes == {
+        "picks.db": 0o640,
+        "picks.db-wal": 0o640,
+        "picks.db-shm": 0o640,
+        "picks.db.lock": 0o640,
+    }
+
+
+async def test_a_commit_held_up_by_another_process_is_retried(tmp_path: Path) -> None:
+    path = tmp_path / "picks.db"
+    PickLog(path).close()
+    async with ThreadedPickLog(path, busy_timeout_ms=50) as log:
+        with closing(sqlite3.connect(path, isolation_level=None)) as holder:
+            holder.execute("BEGIN IMMEDIATE")  # the write lock, as a long report might hold it
+            committing = asyncio.create_task(log.commit_pick(make_record("p1")), name="commit")
+            await asyncio.sleep(0.3)  # past SQLite's own wait: a retry is pending
+            assert not committing.done()
+            holder.execute("ROLLBACK")
+        await committing
+    with PickLog(path, readonly=True) as reader:
+        assert [r.pick_id for r in reader.picks()] == ["p1"]
+
+
+async def test_a_commit_that_cannot_be_made_is_an_error_not_an_ok(tmp_path: Path) -> None:
+    path = tmp_path / "picks.db"
+    PickLog(path).close()
+    async with ThreadedPickLog(path, busy_timeout_ms=20) as log:
+        with closing(sqlite3.connect(path, isolation_level=None)) as holder:
+            holder.execute("BEGIN IMMEDIATE")
+            with pytest.raises(PickLogError, match="locked"):
+                await log.commit_pick(make_record("p1"))
+            holder.execute("ROLLBACK")
