@@ -423,8 +423,6 @@ class PickLog:
         self.close()
 
 
-
-
 def _create(path: Path) -> bool:
     """Create the log's file 0640 if there is none (SQLite gives its WAL and shared-memory
     files the same mode); whether it did."""

@@ -9,12 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
-
-from harvestd.cli.common import EXIT_FAULT, EXIT_USAGE, Command
-from harvestd.errors import ConfigError, DriverError
-from harvestd.logs import configure_logging
+from types import FrameType
 
 # Modules that add subcommands, in --help order.
 COMMAND_MODULES = (
@@ -27,6 +25,18 @@ COMMAND_MODULES = (
     "harvestd.cli.daemon_cmd",
     "harvestd.cli.client_cmd",
 )
+
+
+def _stopped_before_start(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(0)  # nothing is open yet: a SIGTERM before the daemon's loop is a clean stop
+
+
+def _stop_cleanly_until_the_loop_runs(argv: Sequence[str]) -> None:
+    """``harvestd run`` stopped by SIGTERM while it still imports and reads its configuration
+    exits 0, as it does later (the daemon's own handler takes over once its loop runs)."""
+    words = [a for a in argv if not a.startswith("-")]
+    if words[:1] == ["run"]:
+        signal.signal(signal.SIGTERM, _stopped_before_start)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,6 +63,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    _stop_cleanly_until_the_loop_runs(sys.argv[1:] if argv is None else argv)
+    # Imported here, after the handler above: these take most of a second to import.
+    from harvestd.cli.common import EXIT_FAULT, EXIT_USAGE, Command
+    from harvestd.errors import ConfigError, DriverError
+    from harvestd.logs import configure_logging
+
     parser = build_parser()
     args = parser.parse_args(argv)
     default_level = getattr(args, "log_level", "WARNING")

@@ -313,3 +313,22 @@ def test_start_up_failures_exit_2_for_the_socket_path_and_4_for_the_robot(tmp_pa
     assert not d.socket.exists()
     events = [r["event"] for r in d.log()]
     assert "ready" not in events
+
+
+@pytest.mark.parametrize("after_s", [0.3, 1.0, 2.0])
+def test_sigterm_at_any_moment_of_bring_up_exits_0_with_nothing_pending(
+    tmp_path: Path, after_s: float
+) -> None:
+    """Importing, reading the configuration, starting the worker, homing: whenever SIGTERM
+    comes, the daemon exits 0 and leaves no task pending."""
+    d = DaemonProcess(tmp_path, CONFIG)
+    try:
+        time.sleep(after_s)
+        d.proc.terminate()
+        code = d.wait_exit()
+        tail = d.log_tail()
+    finally:
+        d.close()
+    assert code == 0, tail
+    assert "was destroyed but it is pending" not in tail
+    assert "Traceback" not in tail
