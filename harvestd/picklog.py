@@ -55,6 +55,8 @@ BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's loc
 COMMIT_RETRIES = 3
 COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
 _BUSY = (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED)
+# What a row that cannot be read back raises (a field of the wrong kind, a damaged trace).
+_DAMAGED = (ValueError, TypeError, KeyError, zlib.error, OverflowError)
 _FILE_MODE = 0o640
 _DIR_MODE = 0o750
 # Each step from one version to the next; a log is migrated when it is opened for writing, and
@@ -263,6 +265,7 @@ class PickLog:
         busy_timeout_ms: int = BUSY_TIMEOUT_MS,
     ) -> None:
         self.path = Path(path)
+        self.skipped = 0  # rows passed over as damaged by the reads so far
         self._lock = None if readonly else _writer_lock(self.path)
         try:
             created = not readonly and _create(self.path)
@@ -386,27 +389,49 @@ class PickLog:
     # reads
 
     def picks(self, session_id: str | None = None, *, with_trace: bool = False) -> list[PickRecord]:
-        """Every attempt (of one session if given), oldest first."""
+        """Every attempt (of one session if given), oldest first. A row that cannot be read
+        back (a damaged field or trace) is passed over and counted in ``skipped``."""
         where, args = ("WHERE session_id = ?", (session_id,)) if session_id else ("", ())
-        rows = self._conn.execute(f"SELECT * FROM picks {where} ORDER BY wall_time, row_id", args)
-        return [record_from_row(row, with_trace=with_trace) for row in rows]
+        out = []
+        for row in self._rows(f"SELECT * FROM picks {where} ORDER BY wall_time, row_id", args):
+            try:
+                out.append(record_from_row(row, with_trace=with_trace))
+            except _DAMAGED:
+                self.skipped += 1
+        return out
 
     def pick(self, pick_id: str, attempt: int | None = None) -> PickRecord:
         """One attempt with its trace; the last attempt of ``pick_id`` if ``attempt`` is None."""
-        row = self._conn.execute(
+        rows = self._rows(
             "SELECT * FROM picks WHERE pick_id = ? AND (? IS NULL OR attempt = ?) "
             "ORDER BY attempt DESC LIMIT 1",
             (pick_id, attempt, attempt),
-        ).fetchone()
-        if row is None:
+        )
+        if not rows:
             raise PickLogError(f"{self.path}: no pick {pick_id!r}")
-        return record_from_row(row, with_trace=True)
+        try:
+            return record_from_row(rows[0], with_trace=True)
+        except _DAMAGED as exc:
+            raise PickLogError(f"{self.path}: pick {pick_id!r}: its row is damaged: {exc}") from exc
 
     def sessions(self) -> list[SessionRecord]:
-        rows = self._conn.execute(
+        """Every session, oldest first; a damaged row is passed over and counted."""
+        out = []
+        for row in self._rows(
             f"SELECT {', '.join(_SESSION_COLUMNS)} FROM sessions ORDER BY wall_time"
-        )
-        return [SessionRecord(**dict(row)) for row in rows]
+        ):
+            try:
+                out.append(SessionRecord(**dict(row)))
+            except _DAMAGED:
+                self.skipped += 1
+        return out
+
+    def _rows(self, query: str, args: tuple[Any, ...] = ()) -> list[sqlite3.Row]:
+        """The rows of ``query``; a file damaged under them is ``PickLogError``."""
+        try:
+            return list(self._conn.execute(query, args))
+        except sqlite3.DatabaseError as exc:
+            raise PickLogError(f"{self.path}: the pick log is damaged: {exc}") from exc
 
     def close(self) -> None:
         self._conn.close()

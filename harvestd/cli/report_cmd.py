@@ -67,6 +67,7 @@ def _report(args: argparse.Namespace) -> int:
                 return _trace(log, args)
             records = log.picks(args.session)
             sessions = len(log.sessions())
+            skipped = log.skipped
     except PickLogError as exc:
         return _fail(str(exc))
     if args.session and not records:
@@ -81,9 +82,11 @@ def _report(args: argparse.Namespace) -> int:
         except OSError as exc:
             return _unwritable(args.plot, exc)
     if args.json:
-        print_json({"db": str(path), **to_json(report)})
+        print_json({"db": str(path), "skipped_rows": skipped, **to_json(report)})
     else:
         print(f"{path}")
+        if skipped:
+            print(f"{skipped} damaged rows passed over")
         print(format_text(report))
         if args.plot:
             print(f"figure: {args.plot}")

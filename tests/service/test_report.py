@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import sqlite3
 import subprocess
 import sys
+from contextlib import closing
 from pathlib import Path
 
 import pytest
@@ -273,3 +276,45 @@ def test_sim_summary_is_the_report_in_its_compact_shape() -> None:
     # A refused target's reason is an outcome's, not a fault's.
     assert compact["faults"] == ["LinkLost: servo board"]
     assert report.faults == {"LinkLost: servo board": 1}
+
+
+def test_a_damaged_row_is_passed_over_and_counted(
+    known_db: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with closing(sqlite3.connect(known_db, isolation_level=None)) as conn:
+        conn.execute("UPDATE picks SET phases_other = '{not json' WHERE row_id = 1")
+    code, out, _ = run_cli(["report", "--db", str(known_db), "--json"], capsys)
+    report = json.loads(out)
+    assert (code, report["skipped_rows"]) == (0, 1)
+    assert report["picks_attempted"] == len(known_records()) - 1
+
+
+def test_a_damaged_trace_is_exit_2_naming_the_pick(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = tmp_path / "picks.db"
+    with PickLog(db) as log:
+        log.write_pick(make_record("p1"))
+    with closing(sqlite3.connect(db, isolation_level=None)) as conn:
+        conn.execute("UPDATE picks SET trace = x'00ff00ff'")
+    code, _, err = run_cli(["report", "--db", str(db), "--trace", "p1"], capsys)
+    assert code == 2
+    assert "pick 'p1': its row is damaged" in err
+
+
+def test_a_log_damaged_in_the_middle_is_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = tmp_path / "picks.db"
+    with PickLog(db) as log:
+        for i in range(400):
+            log.write_pick(make_record(f"p{i}", fault="x" * 200))
+    with closing(sqlite3.connect(db, isolation_level=None)) as conn:
+        conn.execute("PRAGMA journal_mode = DELETE")  # everything in the main file
+    size = db.stat().st_size
+    with db.open("r+b") as f:
+        f.seek(size // 2)
+        f.write(os.urandom(8192))
+    code, _, err = run_cli(["report", "--db", str(db)], capsys)
+    assert code == 2
+    assert "damaged" in err or "not a pick log" in err, err
