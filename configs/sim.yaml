@@ -498,6 +498,10 @@ daemon:
   request_max_bytes: 4096
   # concurrent control connections; as many again are let in for stop and e-stop only, which no limit refuses (>= 1, <= 1024)
   max_clients: 16
+  # requests a second one connection is served at (a burst of as many); faster ones wait their turn. Stop and e-stop are never paced (> 0.0, <= 10000.0)
+  client_rate_hz: 50.0
+  # requests a second all connections together are served at: what the socket may take of the event loop the control loop runs on (> 0.0, <= 100000.0)
+  total_rate_hz: 400.0
   # a connection with no request in flight, not watching events, is closed after this long (> 0.0, <= 3600.0)
   idle_timeout_s: 30.0
   # unsent replies and events per client before a slow client is dropped (>= 10, <= 100000)

@@ -48,6 +48,7 @@ class PickCycle:
         self.s = session
         self._failed_at: list[tuple[float, float, float]] = []  # apples that failed a pick
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
+        self.loop_timing: dict[str, float] = {}  # the control loop's, over the last move
 
     # -- homing and reset -----------------------------------------------------------------------
 
@@ -202,9 +203,13 @@ class PickCycle:
         finally:
             record.phases_s[phase] = record.phases_s.get(phase, 0.0) + loop.time() - t0
 
-    def _move_arm(self, target: Point, *, trace: bool = False) -> Coroutine[Any, Any, MotionResult]:
+    async def _move_arm(self, target: Point, *, trace: bool = False) -> MotionResult:
         s = self.s
-        return move_to(s.config, s.robot, s.feedback, s.carriage, target, record_trace=trace)
+        motion = await move_to(
+            s.config, s.robot, s.feedback, s.carriage, target, record_trace=trace
+        )
+        self.loop_timing = motion.timing
+        return motion
 
     async def _attempts(self, point: Point, record: PickRecord) -> None:
         s = self.s

@@ -114,6 +114,8 @@ class Service:
         self.outcomes: Counter[str] = Counter()
         self._loop = asyncio.get_running_loop()
         self._started_s = self._loop.time()
+        self._status: dict[str, Any] | None = None
+        self._status_at = -math.inf
         self._handling = 0
         self._idle = asyncio.Event()
         self._idle.set()
@@ -197,6 +199,13 @@ class Service:
         return {"state": s.state, "homed": s.homed, "reference_lost": lost}
 
     def status(self) -> dict[str, Any]:
+        """What ``status`` answers; built at most once a control period, however many ask."""
+        now = self._loop.time()
+        if self._status is None or now - self._status_at >= self.config.control.period_s:
+            self._status, self._status_at = self._build_status(), now
+        return self._status
+
+    def _build_status(self) -> dict[str, Any]:
         s = self.session
         last = s.records[-1] if s.records else None
         q = s.feedback.joints
@@ -225,6 +234,7 @@ class Service:
             },
             "last_record": pick_to_dict(last, include_trace=False) if last is not None else None,
             "unlogged": len(s.unlogged),  # records the pick log has not taken yet
+            "control_loop": s.cycle.loop_timing,  # tick timing over the last move, ms
             "joints": joints,
             "feedback": {
                 "ok": s.supervisor.seeing(),
@@ -413,6 +423,8 @@ class Daemon:
                 max_clients=config.daemon.max_clients,
                 client_queue_max=config.daemon.client_queue_max,
                 idle_timeout_s=config.daemon.idle_timeout_s,
+                client_rate_hz=config.daemon.client_rate_hz,
+                total_rate_hz=config.daemon.total_rate_hz,
             )
             service.server = await stack.enter_async_context(server)
             watchdog = Watchdog.from_env(

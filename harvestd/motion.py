@@ -36,6 +36,7 @@ class MotionResult:
     duration_s: float
     settled: bool
     trace: Trace | None
+    timing: dict[str, float]  # the control loop's tick timing over the move (LoopStats.summary)
 
 
 def reference_for(
@@ -153,4 +154,5 @@ async def move_to(
         duration_s=loop.time() - t0,
         settled=settled,
         trace=trace,
+        timing=ticker.stats.summary(),
     )

@@ -58,6 +58,26 @@ class Handler(Protocol):
     async def handle(self, request: Request) -> Mapping[str, Any]: ...
 
 
+class _Bucket:
+    """A token bucket: ``rate_hz`` requests a second on average, ``burst`` at once."""
+
+    def __init__(self, rate_hz: float, burst: float) -> None:
+        self.rate_hz, self.burst = rate_hz, burst
+        self._tokens, self._at = burst, -math.inf
+
+    def wait_s(self, now_s: float) -> float:
+        """Take a token; how long to wait before using it (tokens owed are paid in time)."""
+        self._tokens = min(self.burst, self._tokens + (now_s - self._at) * self.rate_hz)
+        self._at = now_s
+        self._tokens -= 1.0
+        return max(0.0, -self._tokens / self.rate_hz)
+
+
+def _looks_like_a_halt(line: bytes) -> bool:
+    """Whether a line may be a stop or an e-stop (cheap: only those are parsed past a limit)."""
+    return b"stop" in line
+
+
 class _Client:
     """One connection: its reader, its writer task, its requests. Owned by the server."""
 
@@ -81,6 +101,7 @@ class _Client:
         self.watching = False
         self.streaming = 0
         self.requests: set[asyncio.Task[None]] = set()
+        self.bucket = _Bucket(server.client_rate_hz, server.client_rate_hz)
         self.halting: set[asyncio.Task[None]] = set()  # the stops and e-stops among them
         self.dropped = False
 
@@ -143,6 +164,11 @@ class _Client:
             return
         if not item.strip():
             return  # blank lines are allowed between requests
+        at_limit = len(self.requests) - len(self.halting) >= _MAX_IN_FLIGHT
+        if at_limit and not _looks_like_a_halt(item):  # refused unparsed: a flood costs little
+            busy = ApiError(ReplyCode.BUSY, f"{_MAX_IN_FLIGHT} requests already in flight")
+            self._refuse(busy)
+            return
         parsed = parse_request(item, self.server.max_request_bytes)
         if isinstance(parsed, tuple):
             self._refuse(*parsed)
@@ -169,6 +195,9 @@ class _Client:
         self.send(encode(error_reply(error, request_id)))
 
     async def _run(self, request: Request) -> None:
+        # Paced: this client's rate, and every client's together (no yield when not due).
+        if not request.halts and (wait_s := self.server.pace(self.bucket)) > 0.0:
+            await asyncio.sleep(wait_s)
         if request.streams_events:
             self.streaming += 1
         try:
@@ -296,6 +325,8 @@ class ControlServer:
         max_clients: int = 16,
         client_queue_max: int = 1000,
         idle_timeout_s: float = 30.0,
+        client_rate_hz: float = 50.0,
+        total_rate_hz: float = 400.0,
     ) -> None:
         self.path = Path(path)
         self.handler = handler
@@ -305,6 +336,8 @@ class ControlServer:
         self.error_counts: Counter[ReplyCode] = Counter()
         self._server: asyncio.AbstractServer | None = None
         self.idle_timeout_s = idle_timeout_s
+        self.client_rate_hz = client_rate_hz
+        self._total = _Bucket(total_rate_hz, total_rate_hz / 4)
         self._clients: dict[_Client, asyncio.Task[None]] = {}
         self._tasks: set[asyncio.Task[None]] = set()  # every connection's, refused ones too
         self._last_refusal_log_s = -math.inf
@@ -362,6 +395,11 @@ class ControlServer:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
         return task
+
+    def pace(self, client: _Bucket) -> float:
+        """How long a request must wait for its turn: its client's bucket and the total's."""
+        now = asyncio.get_running_loop().time()
+        return max(client.wait_s(now), self._total.wait_s(now))
 
     def refused(self, error: ApiError, event: str, **fields: object) -> None:
         """Count a refusal; log it, at most one line every ``_REFUSAL_LOG_S`` (a flood of them

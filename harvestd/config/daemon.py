@@ -47,6 +47,20 @@ class DaemonConfig(Section):
         description="concurrent control connections; as many again are let in for stop and "
         "e-stop only, which no limit refuses",
     )
+    client_rate_hz: float = Field(
+        50.0,
+        gt=0.0,
+        le=10_000.0,
+        description="requests a second one connection is served at (a burst of as many); "
+        "faster ones wait their turn. Stop and e-stop are never paced",
+    )
+    total_rate_hz: float = Field(
+        400.0,
+        gt=0.0,
+        le=100_000.0,
+        description="requests a second all connections together are served at: what the "
+        "socket may take of the event loop the control loop runs on",
+    )
     idle_timeout_s: float = Field(
         30.0,
         gt=0.0,

@@ -558,3 +558,29 @@ async def test_client_reports_an_absent_or_dead_daemon(tmp_path: Path) -> None:
     dead.close()
     with pytest.raises(DaemonUnreachable, match="nobody listening"):
         await ControlClient.connect(tmp_path / "dead.sock")
+
+
+async def test_requests_are_paced_and_a_halt_is_not(tmp_path: Path) -> None:
+    """Past its burst a connection is served at its rate (here 20 a second), so a poller cannot
+    take the event loop from the control loop; an e-stop sent behind its requests is answered
+    before them."""
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, client_rate_hz=20.0) as server:
+        desk.server = server
+        reader, writer = await raw(server.path)
+        loop = asyncio.get_running_loop()
+        try:
+            t0 = loop.time()
+            for i in range(3):  # three rounds of eight: the burst, then the rate
+                writer.write(b"".join(b'{"request": "status", "id": %d}\n' % (8 * i + k)
+                                      for k in range(8)))  # fmt: skip
+                if i == 2:
+                    writer.write(b'{"request": "estop", "id": "halt"}\n')
+                await writer.drain()
+                order = [(await read_json(reader)).get("id") for _ in range(8 + (i == 2))]
+            took_s = loop.time() - t0
+        finally:
+            await close(writer)
+    assert took_s >= (24 - 20) / 20.0  # past the burst of 20, at 20 a second
+    # The last round: four statuses within the burst, four paced; the halt passes the paced.
+    assert order.index("halt") < order.index(23)
