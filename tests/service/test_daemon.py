@@ -95,10 +95,11 @@ class DaemonProcess:
         config: str,
         env: dict[str, str] | None = None,
         socket: Path | None = None,
+        db: Path | None = None,
     ) -> None:
         self.home = home
         self.socket = socket or home / "h.sock"
-        self.db = home / "h.db"
+        self.db = db or home / "h.db"
         self.log_path = home / "daemon.log"
         self.config = home / "harvestd.yaml"
         self.config.write_text(config)

@@ -7,6 +7,7 @@ it) and a new daemon after it."""
 from __future__ import annotations
 
 import itertools
+import os
 import socket
 import time
 from collections.abc import Iterator
@@ -25,7 +26,6 @@ from .test_daemon import (
     cli,
     cli_json,
     state_is,
-    wait_committed,
 )
 
 # Fixed 2 s trajectories: an approach long enough to be interrupted in its middle.
@@ -229,10 +229,7 @@ def test_kill_9_loses_no_logged_pick_and_a_new_daemon_takes_over(tmp_path: Path)
         d.wait_listening()
         with Conn(d.socket) as conn:
             done = conn.request({"request": "pick", "at": list(REACHABLE)})
-            assert done["ok"], done
-            # The reply can outrun the commit by a few milliseconds (the log writes on its own
-            # thread): a kill -9 loses what is not yet committed, so wait for the commit.
-            wait_committed(d.db, attempts=1)
+            assert done["ok"], done  # replied only once committed: no wait for the row
             conn.send({"request": "pick", "at": list(REACHABLE)})
             conn.until(state_is("approaching"))
             helpers = descendants(d.proc.pid)  # the forkserver and the perception workers
@@ -332,3 +329,48 @@ def test_sigterm_at_any_moment_of_bring_up_exits_0_with_nothing_pending(
     assert code == 0, tail
     assert "was destroyed but it is pending" not in tail
     assert "Traceback" not in tail
+
+
+KILL_RUNS = int(os.environ.get("HARVESTD_KILL_RUNS", "5"))  # 50 for the full campaign
+
+
+def test_kill_9_the_instant_a_pick_is_replied_loses_no_replied_pick(tmp_path: Path) -> None:
+    """The reply to a pick goes out only after its row is committed: killed the moment the reply
+    is read, the daemon has logged every pick it replied to (``HARVESTD_KILL_RUNS`` lives)."""
+    replied: list[str] = []
+    for run in range(KILL_RUNS):
+        home = tmp_path / f"run{run}"
+        home.mkdir()
+        d = DaemonProcess(home, CONFIG, socket=tmp_path / f"s{run}.sock")
+        try:
+            d.wait_listening()
+            with Conn(d.socket) as conn:
+                reply = conn.request({"request": "pick", "at": list(REACHABLE)})
+                d.proc.kill()  # the instant the reply is read
+            assert reply["ok"], reply
+            replied.append(reply["records"][-1]["pick_id"])
+            d.wait_exit()
+        finally:
+            d.close()
+        with PickLog(d.db, readonly=True) as picklog:
+            assert replied[-1] in {r.pick_id for r in picklog.picks()}, f"run {run}"
+
+
+def test_a_second_daemon_on_the_same_pick_log_is_refused_with_exit_2(tmp_path: Path) -> None:
+    first = DaemonProcess(tmp_path, CONFIG)
+    try:
+        first.wait_listening()
+        second_home = tmp_path / "second"
+        second_home.mkdir()
+        again = DaemonProcess(second_home, CONFIG, socket=tmp_path / "again.sock", db=first.db)
+        try:
+            code = again.wait_exit()
+            events = [r["event"] for r in again.log()]
+            refusal = next(r for r in again.log() if r["event"] == "cannot start")
+        finally:
+            again.close()
+    finally:
+        first.close()
+    assert code == 2
+    assert "another harvestd writes to this pick log" in refusal["error"]
+    assert "ready" not in events
