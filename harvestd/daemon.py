@@ -74,8 +74,9 @@ from harvestd.fsm import ACTIVE_STATES
 from harvestd.logs import get_logger
 from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
+from harvestd.ports import Locator, PickLogWriter
 from harvestd.records import OUTCOMES, pick_to_dict
-from harvestd.session import Locator, PickLogWriter, PickSession
+from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
 
 log = get_logger("harvestd.daemon")

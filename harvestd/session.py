@@ -24,7 +24,7 @@ import uuid
 from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
 from types import TracebackType
-from typing import Any, Protocol, Self, TypeVar
+from typing import Any, Self, TypeVar
 
 import structlog
 from transitions import MachineError
@@ -33,7 +33,7 @@ from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Point
 from harvestd.cycle import HarvestSummary, PickCycle
-from harvestd.drivers import Frame, Robot
+from harvestd.drivers import Robot
 from harvestd.errors import (
     Busy,
     Fault,
@@ -53,27 +53,13 @@ from harvestd.fsm import (
     attach_machine,
     destination,
 )
-from harvestd.planner import Sighting
+from harvestd.ports import Locator, PickLogWriter
 from harvestd.records import Outcome, PickRecord, SessionRecord
 from harvestd.safety import make_safe
 from harvestd.supervisor import Supervisor
 
 log = structlog.get_logger(__name__)
 T = TypeVar("T")
-
-
-class Locator(Protocol):
-    """Frame -> sighted apples (base and camera frames); runs perception off the event loop."""
-
-    async def __call__(self, frame: Frame) -> list[Sighting]: ...
-
-
-class PickLogWriter(Protocol):
-    async def commit_pick(self, record: PickRecord) -> None:
-        """Return once the record's row is committed; ``PickLogError`` if it cannot be."""
-        ...
-
-    def write_session(self, record: SessionRecord) -> None: ...
 
 
 class PickSession:
@@ -510,4 +496,4 @@ class PickSession:
             task.exception()  # retrieved here: its requester may be gone
 
 
-__all__ = ["Locator", "PickLogWriter", "PickSession"]
+__all__ = ["PickSession"]
