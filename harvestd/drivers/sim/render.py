@@ -23,10 +23,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import ndimage
 
 from harvestd.config.camera import CameraConfig, RenderConfig
 from harvestd.drivers.interfaces import Intrinsics
+from harvestd.drivers.sim.foliage import (
+    Leaf,
+    branch_segments,
+    canopy_box,
+    edge_band,
+    leaves,
+    smooth_noise,
+)
 from harvestd.drivers.sim.geometry import CameraGeometry
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene
 
@@ -40,7 +47,6 @@ DRAWN_STATES = frozenset({AppleState.ON_TREE, AppleState.HELD})
 # Towards the sun, optical frame (x right, y down, z forward): above, left, behind the camera.
 _SUN = np.array([-0.35, -0.75, -0.55]) / np.linalg.norm([-0.35, -0.75, -0.55])
 _NOISE_PAD = 97  # noise banks are this much larger than the frame; windows start at random
-_EDGE_REL = 0.04  # a depth step larger than this fraction of the nearer depth is an edge
 _APPLE_GROUND_RGB = np.array([205.0, 185.0, 85.0])  # the yellow-green under the blush
 _APPLE_BLUSH_RGB = np.array([165.0, 28.0, 36.0])  # the red of the stripes
 
@@ -198,7 +204,7 @@ class Renderer:
                 min(u1 + pad, w),
                 min(v1 + pad, h),
             )
-            band = _edge_band(layer.depth[ev0:ev1, eu0:eu1], self._cfg.edge_hole_px)
+            band = edge_band(layer.depth[ev0:ev1, eu0:eu1], self._cfg.edge_hole_px)
             layer.holes[v0:v1, u0:u1] = band[v0 - ev0 : v1 - ev0, u0 - eu0 : u1 - eu0]
         layer.rgb.flags.writeable = False
         layer.depth.flags.writeable = False
@@ -349,12 +355,12 @@ class Renderer:
     def _build_static(self, scene: Scene) -> _Layer:
         rng = np.random.default_rng([self._seed, 3])
         layer = self._background(rng)
-        lo, hi = _canopy_box(scene)
-        for segment in _branch_segments(rng, lo, hi, self._cfg):
+        lo, hi = canopy_box(scene)
+        for segment in branch_segments(rng, lo, hi, self._cfg):
             self._draw_capsule(layer, *segment)
-        for leaf in _leaves(rng, scene, lo, hi, self._cfg):
+        for leaf in leaves(rng, scene, lo, hi, self._cfg):
             self._draw_leaf(layer, leaf)
-        layer.holes = _edge_band(layer.depth, self._cfg.edge_hole_px)
+        layer.holes = edge_band(layer.depth, self._cfg.edge_hole_px)
         return layer
 
     def _background(self, rng: np.random.Generator) -> _Layer:
@@ -371,7 +377,7 @@ class Renderer:
             t_wall = np.where(dx > 1e-6, (cfg.far_canopy_x_m - origin[0]) / dx, np.inf)
         wall_z = origin[2] + t_wall * dz
         t_wall = np.where(wall_z <= cfg.far_canopy_top_z_m, t_wall, np.inf)
-        relief = _smooth_noise(rng, (h, w), 40.0)
+        relief = smooth_noise(rng, (h, w), 40.0)
         t_wall = t_wall + 0.15 * relief
         wall = t_wall < t_ground
         depth = np.where(wall, t_wall, t_ground)
@@ -382,7 +388,7 @@ class Renderer:
         rgb[:] = (
             np.array([120.0, 170.0, 230.0]) * (1 - rows) + np.array([210.0, 225.0, 240.0]) * rows
         )
-        n1, n2, n3 = (_smooth_noise(rng, (h, w), s) for s in (24.0, 6.0, 2.0))
+        n1, n2, n3 = (smooth_noise(rng, (h, w), s) for s in (24.0, 6.0, 2.0))
         foliage = (
             np.array([55.0, 85.0, 35.0])[None, None, :]
             * (0.75 + 0.18 * n1 + 0.12 * n2 + 0.06 * n3)[..., None]
@@ -440,7 +446,7 @@ class Renderer:
         zbuf[wins] = z[wins]
         layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
 
-    def _draw_leaf(self, layer: _Layer, leaf: _Leaf) -> None:
+    def _draw_leaf(self, layer: _Layer, leaf: Leaf) -> None:
         k = self.intrinsics
         c = self.geometry.to_optical(leaf.centre_m)
         if c[2] < 0.1:
@@ -470,118 +476,3 @@ class Renderer:
         rgb = np.clip(leaf.colour * shade[..., None], 0, 255).astype(np.uint8)
         zbuf[wins] = z[wins]
         layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
-
-
-@dataclass(frozen=True, slots=True)
-class _Leaf:
-    centre_m: F64  # base frame
-    length_m: float
-    width_ratio: float
-    angle_rad: float  # of the midrib in the image
-    tilt: float  # depth change along the midrib, per half-length
-    shade: float
-    colour: F64
-
-
-_LEAF_GREENS = np.array(
-    [[70.0, 120.0, 40.0], [90.0, 140.0, 50.0], [60.0, 100.0, 35.0], [110.0, 150.0, 60.0]]
-)
-
-
-def _canopy_box(scene: Scene) -> tuple[F64, F64]:
-    """Where foliage goes: around the apples' rest positions (base frame, metres)."""
-    if scene.apples:
-        rest = np.array([a.rest_m for a in scene.apples])
-        lo, hi = rest.min(axis=0), rest.max(axis=0)
-    else:
-        lo, hi = np.array([0.9, -0.3, -0.3]), np.array([1.3, 0.45, 0.4])
-    return lo + np.array([-0.12, -0.3, -0.3]), hi + np.array([0.12, 0.3, 0.3])
-
-
-def _leaves(
-    rng: np.random.Generator, scene: Scene, lo: F64, hi: F64, cfg: RenderConfig
-) -> list[_Leaf]:
-    centres = [lo + (hi - lo) * rng.random(3) for _ in range(cfg.leaves)]
-    for apple in scene.apples:
-        for _ in range(cfg.leaves_per_apple):
-            angle = rng.uniform(0.0, 2.0 * math.pi)
-            reach = apple.radius_m * rng.uniform(1.1, 2.4)
-            offset = np.array(
-                [
-                    rng.uniform(-1.6, 0.5) * apple.radius_m,
-                    reach * math.cos(angle),
-                    reach * math.sin(angle),
-                ]
-            )
-            centres.append(apple.rest_m + offset)
-    leaves = []
-    for centre in centres:
-        yellow = rng.random() < 0.08
-        colour = np.array([150.0, 155.0, 60.0]) if yellow else _LEAF_GREENS[rng.integers(4)]
-        leaves.append(
-            _Leaf(
-                centre_m=np.asarray(centre, dtype=np.float64),
-                length_m=float(rng.uniform(cfg.leaf_length_min_m, cfg.leaf_length_max_m)),
-                width_ratio=float(rng.uniform(0.2, 0.45)),
-                angle_rad=float(rng.uniform(0.0, 2.0 * math.pi)),
-                tilt=float(rng.uniform(-0.6, 0.6)),
-                shade=float(rng.uniform(0.55, 1.15)),
-                colour=colour * rng.uniform(0.9, 1.1, 3),
-            )
-        )
-    return leaves
-
-
-def _branch_segments(
-    rng: np.random.Generator, lo: F64, hi: F64, cfg: RenderConfig
-) -> list[tuple[F64, F64, float, float, F64]]:
-    """Capsules (p0, p1, r0, r1, colour) of a trunk behind the apples and limbs off it."""
-    bark = np.array([105.0, 85.0, 62.0])
-    segments: list[tuple[F64, F64, float, float, F64]] = []
-    trunk_x = hi[0] + 0.05
-    trunk_y = float(rng.uniform(lo[1] + 0.3, hi[1] - 0.3))
-    if cfg.branches:
-        foot = np.array([trunk_x, trunk_y, cfg.ground_z_m])
-        top = np.array([trunk_x, trunk_y + rng.uniform(-0.1, 0.1), hi[2] + 0.4])
-        segments.append((foot, top, 0.045, 0.03, bark))
-    for _ in range(cfg.branches):
-        z = float(rng.uniform(lo[2], hi[2]))
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        point = np.array([trunk_x, trunk_y, z])
-        radius = float(rng.uniform(0.012, 0.02))
-        heading = np.array([rng.uniform(-0.5, 0.1), side, rng.uniform(-0.1, 0.35)])
-        for _ in range(6):
-            heading = heading + rng.normal(0.0, 0.15, 3)
-            heading[2] -= 0.05  # droop
-            step = heading / np.linalg.norm(heading) * rng.uniform(0.08, 0.14)
-            nxt = point + step
-            nxt[0] = min(nxt[0], trunk_x)
-            segments.append((point, nxt, radius, radius * 0.85, bark * rng.uniform(0.85, 1.1)))
-            point, radius = nxt, radius * 0.85
-    return segments
-
-
-def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> F64:
-    """Unit-variance noise with features about ``scale_px`` wide."""
-    h, w = shape
-    small = rng.standard_normal((math.ceil(h / scale_px) + 2, math.ceil(w / scale_px) + 2))
-    big = ndimage.zoom(small, scale_px, order=1)[:h, :w]
-    out: F64 = (big - big.mean()) / (big.std() + 1e-9)
-    return out
-
-
-def _edge_band(depth: F32, band_px: int) -> Bool:
-    """Pixels within ``band_px`` of a depth discontinuity (0 counts as far)."""
-    out = np.zeros(depth.shape, dtype=np.bool_)
-    if band_px == 0:
-        return out
-    z = np.where(depth > 0.0, depth, np.float32(1e4))
-    step_x = np.abs(np.diff(z, axis=1)) > _EDGE_REL * np.minimum(z[:, 1:], z[:, :-1])
-    step_y = np.abs(np.diff(z, axis=0)) > _EDGE_REL * np.minimum(z[1:, :], z[:-1, :])
-    out[:, 1:] |= step_x
-    out[:, :-1] |= step_x
-    out[1:, :] |= step_y
-    out[:-1, :] |= step_y
-    if band_px > 1:
-        out = ndimage.binary_dilation(out, iterations=band_px - 1)
-    return out
