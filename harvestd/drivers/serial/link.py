@@ -1,8 +1,10 @@
 """One serial link to one board: open, handshake, request/reply, streams, watchdog feed, reconnect.
 
 The link owns two background tasks, both named and cancelled on ``close()``: the supervisor
-(re-arms or reconnects with back-off after a loss) and the heartbeat (a PING whenever nothing was
-sent for ``heartbeat_ms``, so an idle but healthy host keeps the board's watchdog fed).
+(re-arms or reconnects with back-off after a loss) and the heartbeat (the shared ``KeepAlive`` of
+``harvestd.drivers.linkpolicy``: a PING whenever nothing was sent for ``heartbeat_ms``, so an idle
+but healthy host keeps the board's watchdog fed). Its reply budget is ``ReplyBudget``, the one the
+simulated devices wait out under a link-loss fault.
 
 One request is in flight at a time. A timed-out request is resent with the same seq; the board
 answers a repeated (seq, type) from its cache without running it again, so a retry never
@@ -24,6 +26,7 @@ import structlog
 
 from harvestd.config.drivers import LinkConfig, PortConfig
 from harvestd.drivers import wire
+from harvestd.drivers.linkpolicy import KeepAlive, ReplyBudget
 from harvestd.errors import DeviceTimeout, DriverError, LinkLost, WrongDevice
 from harvestd.tasks import stop_tasks
 
@@ -153,7 +156,8 @@ class SerialLink:
         self._up_event = asyncio.Event()
         self._wake = asyncio.Event()
         self._reopen = False
-        self._last_tx_s = 0.0
+        self._budget = ReplyBudget.of(config)
+        self._keepalive = KeepAlive.of(name, config, self._ping, lambda: self._state == "up")
         self._up_since = 0.0
         self._stream_seq: int | None = None
         self._sample_handlers: list[SampleHandler] = []
@@ -204,7 +208,7 @@ class SerialLink:
         loop = asyncio.get_running_loop()
         self._tasks = [
             loop.create_task(self._supervise(), name=f"serial:{self.name}:supervisor"),
-            loop.create_task(self._heartbeat(), name=f"serial:{self.name}:heartbeat"),
+            loop.create_task(self._keepalive.run(), name=f"serial:{self.name}:heartbeat"),
         ]
 
     async def close(self) -> None:
@@ -233,7 +237,7 @@ class SerialLink:
         or the board stays silent through every retry; ``BoardRefused`` on an ERROR reply."""
         if self._state != "up":
             raise LinkLost(f"{self.name}: link is down ({self._reason})")
-        return await self._exchange(message, reply, self.config.retries + 1, connecting=False)
+        return await self._exchange(message, reply, self._budget.attempts, connecting=False)
 
     # ------------------------------------------------------------ connecting
 
@@ -244,8 +248,7 @@ class SerialLink:
             if self.port.wait_ready:
                 await self._wait_ready()
         self._write_raw(b"\x00")  # flush any partial frame in the board's buffer
-        budget_ms = self.config.handshake_timeout_s * 1000.0
-        attempts = max(1, round(budget_ms / self.config.reply_timeout_ms))
+        attempts = self._budget.attempts_within(self.config.handshake_timeout_s)
         try:
             hello = await self._exchange(wire.Hello(), wire.HelloReply, attempts, connecting=True)
         except LinkLost as exc:
@@ -373,18 +376,8 @@ class SerialLink:
                     await asyncio.sleep(delay)
                     delay = min(delay * self.config.backoff_factor, self.config.backoff_max_s)
 
-    async def _heartbeat(self) -> None:
-        loop = asyncio.get_running_loop()
-        period = self.config.heartbeat_ms / 1000.0
-        while True:
-            idle = loop.time() - self._last_tx_s
-            if idle < period or self._state != "up":
-                await asyncio.sleep(max(period - idle, period / 4))
-                continue
-            try:
-                await self.request(wire.Ping(), wire.Ack)
-            except DriverError as exc:
-                log.debug("serial.heartbeat_failed", link=self.name, error=str(exc))
+    async def _ping(self) -> None:
+        await self.request(wire.Ping(), wire.Ack)
 
     def _fail_pending(self, exc: Exception) -> None:
         if self._pending is not None:
@@ -403,7 +396,7 @@ class SerialLink:
     ) -> R:
         """``connecting``: the handshake's own requests, the only ones allowed before up."""
         loop = asyncio.get_running_loop()
-        timeout_s = self.config.reply_timeout_ms / 1000.0
+        timeout_s = self._budget.timeout_s
         async with self._lock:
             allowed = "connecting" if connecting else "up"
             if self._state != allowed or self._transport is None:
@@ -460,7 +453,7 @@ class SerialLink:
         if transport is None or transport.is_closing():
             return
         transport.write(data)
-        self._last_tx_s = asyncio.get_running_loop().time()
+        self._keepalive.sent(asyncio.get_running_loop().time())
 
     # ------------------------------------------------------------ receiving
 
