@@ -136,9 +136,7 @@ class RealSenseCamera(Camera):
             raise DriverError("camera: intrinsics before open()")
         return self._intrinsics
 
-    async def open(self) -> None:
-        if self._pipeline is not None:
-            return
+    async def _open(self) -> None:
         rs = self._rs = load_sdk()
         loop = asyncio.get_running_loop()
         # Every SDK call here blocks (USB enumeration, the streams starting): in the executor.
@@ -200,7 +198,7 @@ class RealSenseCamera(Camera):
             raise
         return pipeline, intrinsics, depth_scale
 
-    async def close(self) -> None:
+    async def _close(self) -> None:
         pipeline, thread = self._pipeline, self._thread
         self._pipeline = None
         self._thread = None
@@ -215,8 +213,8 @@ class RealSenseCamera(Camera):
         with self._lock:
             self._newest = None
 
-    async def capture(self) -> Frame:
-        if self._pipeline is None or self._arrived is None:
+    async def _capture(self) -> Frame:
+        if self._arrived is None:
             raise DriverError("camera: capture() before open()")
         timeout_s = self._config.capture_timeout_s
         deadline = asyncio.get_running_loop().time() + timeout_s

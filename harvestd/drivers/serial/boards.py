@@ -1,9 +1,9 @@
 """The devices on the two boards' links: servos, carriage valve and vacuum on the pulse board
 (the Uno), the pulse counter on the counter board (the Teensy).
 
-The devices do the unit conversions (rad/s to steps/s with ``counts_per_rad``, metres and kPa to
-and from the millivolts on the wire) and clamp every command to the configured limits
-(``harvestd.drivers.limits``) before it is sent. They do not open or close the links: the
+The interfaces' public methods check and clamp every command and convert joint units to steps
+(``harvestd.drivers.interfaces``); the hooks here turn what they are given into frames (metres
+and kPa to and from the millivolts on the wire). They do not open or close the links: the
 backend does, around them.
 """
 
@@ -25,7 +25,7 @@ from harvestd.drivers.interfaces import (
     Vacuum,
 )
 from harvestd.drivers.serial.link import SerialLink
-from harvestd.errors import DriverError, NotFitted, SensorFault, WrongDevice
+from harvestd.errors import DriverError, SensorFault, WrongDevice
 
 _ENABLE_BOTH = 0b11
 
@@ -140,8 +140,8 @@ class SerialServos(RevoluteServos):
     """Pan and tilt step pulses from the pulse board."""
 
     def __init__(self, link: SerialLink, config: HarvestdConfig, counter: SerialCounter) -> None:
+        super().__init__(config.arm)
         self._link = link
-        self._arm = config.arm
         self._counter = counter
         self._enabled = False
         link.on_restore(self._restore)
@@ -154,7 +154,7 @@ class SerialServos(RevoluteServos):
         ack = await self._link.request(message, wire.Ack)
         check_status(self._link.name, ack.status)
 
-    async def open(self) -> None:
+    async def _open(self) -> None:
         require_features(self._link, wire.Features.STEP_PULSES, "the servos")
         hello = self._link.hello
         if hello is not None and hello.max_step_rate_sps < self._arm.max_step_rate_hz:
@@ -166,7 +166,7 @@ class SerialServos(RevoluteServos):
         await self._command(wire.Enable(_ENABLE_BOTH))
         self._enabled = True
 
-    async def close(self) -> None:
+    async def _close(self) -> None:
         if not self._enabled:
             return
         self._enabled = False
@@ -175,23 +175,17 @@ class SerialServos(RevoluteServos):
             await self._link.request(wire.SetRates(0, 0), wire.Ack)
             await self._link.request(wire.Enable(0), wire.Ack)
 
-    async def set_velocity(self, pan_rad_s: float, tilt_rad_s: float) -> None:
-        arm = self._arm
-        pan = limits.steps_per_s(pan_rad_s, arm.pan, arm.max_step_rate_hz)
-        tilt = limits.steps_per_s(tilt_rad_s, arm.tilt, arm.max_step_rate_hz)
-        await self._command(wire.SetRates(pan, tilt))
+    async def _set_velocity(self, pan_steps_s: int, tilt_steps_s: int) -> None:
+        await self._command(wire.SetRates(pan_steps_s, tilt_steps_s))
 
-    async def stop(self) -> None:
+    async def _stop(self) -> None:
         await self._command(wire.SetRates(0, 0))
 
-    async def move_to(self, pan_rad: float, tilt_rad: float) -> None:
-        arm = self._arm
-        pan = limits.joint_counts(pan_rad, arm.pan)
-        tilt = limits.joint_counts(tilt_rad, arm.tilt)
+    async def _move_to(self, pan_counts: int, tilt_counts: int) -> None:
         # The board steps to its own position register: align it with the counter's first.
         now = await self._counter.read()
         await self._command(wire.SetPosition(now.pan_counts, now.tilt_counts))
-        await self._command(wire.MoveTo(pan, tilt, limits.move_rate_sps(arm)))
+        await self._command(wire.MoveTo(pan_counts, tilt_counts, limits.move_rate_sps(self._arm)))
 
 
 class SerialCounter(PulseCounter):
@@ -201,14 +195,14 @@ class SerialCounter(PulseCounter):
         self._link = link
         self._stream = _Stream(link, wire.CountsSample, stream_hz)
 
-    async def open(self) -> None:
+    async def _open(self) -> None:
         # The stream was started by the restore hook when the link came up.
         require_features(self._link, wire.Features.COUNTS, "the pulse counter")
 
-    async def close(self) -> None:
+    async def _close(self) -> None:
         await self._stream.stop()
 
-    async def read(self) -> CounterReading:
+    async def _read(self) -> CounterReading:
         sample = self._stream.get(_now())
         if sample is not None and isinstance(sample.message, wire.Counts):
             counts, stamp = sample.message, sample.stamp_s
@@ -217,7 +211,7 @@ class SerialCounter(PulseCounter):
             stamp = _now()
         return CounterReading(counts.pan_counts, counts.tilt_counts, stamp)
 
-    async def zero(self) -> None:
+    async def _zero(self) -> None:
         await self._link.request(wire.ZeroCounts(), wire.Ack)
         # Samples received up to the ACK predate the zero (the line keeps order).
         self._stream.clear()
@@ -227,49 +221,37 @@ class SerialPrismatic(PrismaticAxis):
     """The S2 valve command and the BTL6 reading, through the pulse board."""
 
     def __init__(self, inputs: PulseBoardInputs, config: HarvestdConfig) -> None:
+        super().__init__(config.arm.prismatic)
         self._inputs = inputs
         self._link = inputs.link
-        self._axis = config.arm.prismatic
         self._scale = config.drivers.transducer
-        self._open = False
-
-    @property
-    def has_transducer(self) -> bool:
-        return self._axis.transducer_fitted
 
     async def _command(self, message: wire.Message) -> None:
         await self._link.request(message, wire.Ack)
 
-    async def open(self) -> None:
+    async def _open(self) -> None:
         needed = wire.Features.VALVE
         if self.has_transducer:
             needed |= wire.Features.TRANSDUCER
         require_features(self._link, needed, "the carriage")
         await self._command(wire.ValveHold())
-        self._open = True
         self._inputs.acquire()
 
-    async def close(self) -> None:
-        if self._open:
-            self._open = False
-            with contextlib.suppress(DriverError):
-                await self._command(wire.ValveHold())
-            await self._inputs.release()
+    async def _close(self) -> None:
+        with contextlib.suppress(DriverError):
+            await self._command(wire.ValveHold())
+        await self._inputs.release()
 
-    async def set_target(self, position_m: float) -> None:
-        target = limits.carriage_target_m(position_m, self._axis)
-        await self._command(wire.ValveSetpoint(round(self._scale.millivolts(target))))
+    async def _set_target(self, position_m: float) -> None:
+        await self._command(wire.ValveSetpoint(round(self._scale.millivolts(position_m))))
 
-    async def set_valve(self, volts: float) -> None:
-        command = limits.valve_volts(volts, self._axis.pi)
-        await self._command(wire.ValveVolts(round(command * 1000.0)))
+    async def _set_valve(self, volts: float) -> None:
+        await self._command(wire.ValveVolts(round(volts * 1000.0)))
 
-    async def hold(self) -> None:
+    async def _hold(self) -> None:
         await self._command(wire.ValveHold())
 
-    async def read_position(self) -> PositionReading:
-        if not self.has_transducer:
-            raise NotFitted("prismatic: arm.prismatic.transducer_fitted is false")
+    async def _read_position(self) -> PositionReading:
         analog, stamp = await self._inputs.read()
         mv = analog.transducer_mv
         if not self._scale.in_range(mv):
@@ -284,38 +266,28 @@ class SerialVacuum(Vacuum):
     """The vacuum relay and the pressure sensor, through the pulse board."""
 
     def __init__(self, inputs: PulseBoardInputs, config: HarvestdConfig) -> None:
+        super().__init__(config.pick.vacuum)
         self._inputs = inputs
         self._link = inputs.link
-        self._config = config.pick.vacuum
         self._scale = config.drivers.pressure_sensor
-        self._open = False
 
-    @property
-    def has_pressure_sensor(self) -> bool:
-        return self._config.pressure_sensor_fitted
-
-    async def open(self) -> None:
+    async def _open(self) -> None:
         needed = wire.Features.VACUUM
         if self.has_pressure_sensor:
             needed |= wire.Features.PRESSURE
         require_features(self._link, needed, "the vacuum")
-        await self.set(self._config.safe_state == "on")
-        self._open = True
+        await self._set(self.safe_on)
         self._inputs.acquire()
 
-    async def close(self) -> None:
-        if self._open:
-            self._open = False
-            with contextlib.suppress(DriverError):
-                await self.set(self._config.safe_state == "on")
-            await self._inputs.release()
+    async def _close(self) -> None:
+        with contextlib.suppress(DriverError):
+            await self._set(self.safe_on)
+        await self._inputs.release()
 
-    async def set(self, on: bool) -> None:
+    async def _set(self, on: bool) -> None:
         await self._link.request(wire.SetVacuum(int(on)), wire.Ack)
 
-    async def read_pressure(self) -> PressureReading:
-        if not self.has_pressure_sensor:
-            raise NotFitted("vacuum: pick.vacuum.pressure_sensor_fitted is false")
+    async def _read_pressure(self) -> PressureReading:
         analog, stamp = await self._inputs.read()
         mv = analog.pressure_mv
         if not self._scale.in_range(mv):

@@ -17,7 +17,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import Camera, Frame, Intrinsics
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
 from harvestd.drivers.sim.scene import Scene
-from harvestd.errors import DeviceTimeout, DriverError
+from harvestd.errors import DeviceTimeout
 
 
 class FaultSwitches(Protocol):
@@ -46,7 +46,6 @@ class SimCamera(Camera):
         self._world = world
         self._timeout_s = config.camera.capture_timeout_s
         self._renderer = Renderer(config.camera, world.rng_for("camera"))
-        self._open = False
         self.last_rendering: Rendering | None = None
 
     @property
@@ -57,15 +56,13 @@ class SimCamera(Camera):
     def last_truth(self) -> tuple[AppleTruth, ...]:
         return self.last_rendering.truth if self.last_rendering is not None else ()
 
-    async def open(self) -> None:
-        self._open = True
+    async def _open(self) -> None:
+        pass
 
-    async def close(self) -> None:
-        self._open = False
+    async def _close(self) -> None:
+        pass
 
-    async def capture(self) -> Frame:
-        if not self._open:
-            raise DriverError("camera: capture() before open()")
+    async def _capture(self) -> Frame:
         if self._world.faults.active("camera-timeout"):
             await asyncio.sleep(self._timeout_s)
             raise DeviceTimeout(f"camera: no frame within {self._timeout_s:.3f} s")
