@@ -6,10 +6,13 @@ the simulator never imports pyserial or pyrealsense2.
 
 from __future__ import annotations
 
+import asyncio
 import importlib
 from collections.abc import AsyncIterator, Callable
 from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass
+
+import looptime
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import (
@@ -63,6 +66,19 @@ async def open_devices(stack: AsyncExitStack, robot: Robot) -> Robot:
     for device in robot.devices():
         await stack.enter_async_context(device)
     return robot
+
+
+def require_wall_clock(kind: str) -> None:
+    """``ConfigError`` if the running loop is on virtual time: a backend whose bytes move on the
+    wall clock (a serial port, a pseudo-tty) would see every reply time out on it."""
+    loop = asyncio.get_running_loop()
+    if isinstance(loop, looptime.LoopTimeEventLoop) and loop.looptime_on:
+        raise ConfigError(
+            [
+                f"drivers.kind: {kind} needs the wall clock (sim.realtime: true or --realtime): "
+                "its bytes arrive in real time and a virtual clock times every reply out"
+            ]
+        )
 
 
 def load_backend(kind: str) -> Backend:

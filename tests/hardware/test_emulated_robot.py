@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import asyncio
 import math
+import pathlib
 
 import pytest
 
-from harvestd.drivers import wire
+from harvestd.drivers import open_robot, wire
 from harvestd.drivers.limits import steps_per_s
 from harvestd.drivers.robot import load_backend
 from harvestd.drivers.sim.emulated import EmulatedRobot, open_emulated_robot
@@ -261,18 +262,25 @@ async def test_streamed_counts_are_fresh_and_follow_the_plant() -> None:
         await robot.servos.stop()
 
 
-async def test_emulated_on_virtual_time_is_refused_with_a_reason() -> None:
+@pytest.mark.parametrize("kind", ["emulated", "serial"])
+async def test_serial_backends_on_virtual_time_are_refused_before_any_port_opens(
+    kind: str, tmp_path: pathlib.Path
+) -> None:
     import looptime
 
+    # The serial backend's ports are paths that do not exist: it must refuse before opening.
+    config = emulated_config(
+        f"drivers: {{kind: {kind}, pulse_board: {{path: '{tmp_path}/none-p'}}, "
+        f"counter_board: {{path: '{tmp_path}/none-c'}}}}"
+    )
     loop = asyncio.get_running_loop()
     assert isinstance(loop, looptime.LoopTimeEventLoop)  # the plugin patches every test loop
-    with loop.looptime_enabled(), pytest.raises(ConfigError, match="wall clock"):
-        async with open_emulated_robot(emulated_config()):
+    with loop.looptime_enabled(), pytest.raises(ConfigError, match=f"{kind} needs the wall clock"):
+        async with open_robot(config):
             pass
 
 
 def test_bytes_on_the_line_per_message_match_the_document() -> None:
-    import pathlib
 
     text = pathlib.Path("docs/protocol.md").read_text(encoding="utf-8")
     for cls in wire.MESSAGES.values():

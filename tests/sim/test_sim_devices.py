@@ -14,7 +14,7 @@ from harvestd.drivers.limits import joint_counts, steps_per_s
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.devices import SimCounter, SimPrismatic, SimVacuum
 from harvestd.drivers.sim.world import World
-from harvestd.errors import DriverError, NotFitted, SensorFault
+from harvestd.errors import ConfigError, DriverError, NotFitted, SensorFault
 
 
 def test_closing_the_robot_leaves_the_plant_safe_and_close_is_idempotent() -> None:
@@ -181,3 +181,15 @@ def test_the_platform_moves_on_to_a_new_tree() -> None:
             assert not (before & after)
 
     clock.run(main(), realtime=False)
+
+
+def test_the_sim_backend_refuses_a_camera_it_cannot_drive() -> None:
+    config = make_config("camera: {kind: realsense}\n")
+
+    async def main() -> None:
+        async with open_robot(config):
+            pass
+
+    with pytest.raises(ConfigError, match=r"camera\.kind: 'realsense' cannot be used") as caught:
+        clock.run(main(), realtime=False)
+    assert len(caught.value.errors) == 1

@@ -3,7 +3,8 @@
 ``open_serial_robot(config)`` opens the counter board's link, then the pulse board's (the Uno
 waits out its reset-on-open), then every device in the ``Robot`` order, all on one
 ``AsyncExitStack``: if anything fails, what is already open is closed in reverse, and a
-refused port (``WrongDevice``) has been sent nothing but HELLO.
+refused port (``WrongDevice``) has been sent nothing but HELLO. It needs the wall clock: on
+virtual time it refuses with ``ConfigError`` before opening anything.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import TYPE_CHECKING
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
 from harvestd.drivers.interfaces import Camera
-from harvestd.drivers.robot import Robot, open_devices
+from harvestd.drivers.robot import Robot, open_devices, require_wall_clock
 from harvestd.drivers.serial.boards import (
     PulseBoardInputs,
     SerialCounter,
@@ -109,17 +110,20 @@ async def open_links(stack: AsyncExitStack, links: Links) -> None:
 
 @asynccontextmanager
 async def open_serial_robot(config: HarvestdConfig) -> AsyncIterator[Robot]:
-    """The robot on the boards named in ``drivers``, every device open; closed on exit."""
+    """The robot on the boards named in ``drivers``, every device open; closed on exit.
+    ``ConfigError`` on virtual time, before any port is opened."""
+    require_wall_clock("serial")
     async with AsyncExitStack() as stack:
         links = make_links(config)
         devices = make_devices(config, links)
+        camera = make_camera(config)  # before the links: a simulated camera's set-up blocks
         await open_links(stack, links)
         robot = Robot(
             servos=devices.servos,
             counter=devices.counter,
             prismatic=devices.prismatic,
             vacuum=devices.vacuum,
-            camera=make_camera(config),
+            camera=camera,
         )
         await open_devices(stack, robot)
         yield robot

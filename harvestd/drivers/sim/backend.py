@@ -4,6 +4,10 @@
 plus ``world``, the plant behind them (ground truth, the firmware API, faults) for tests,
 benchmarks and the ``harvestd sim`` command. The world starts at the loop's time when the
 robot is opened, so the same code runs on virtual time and on the wall clock.
+
+Its camera is the simulated one, rendering this world: ``camera.kind: realsense`` is refused with
+a ``ConfigError`` (a real camera would not see the simulated tree; ``kind: emulated`` or
+``serial`` drive a RealSense).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from harvestd.drivers.sim.devices import (
     SimVacuum,
 )
 from harvestd.drivers.sim.world import World
+from harvestd.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,8 +39,22 @@ class SimRobot(Robot):
     world: World = field(kw_only=True)
 
 
+def check_sim_config(config: HarvestdConfig) -> None:
+    """``ConfigError`` for the settings this backend cannot honour."""
+    if config.camera.kind != "sim":
+        raise ConfigError(
+            [
+                f"camera.kind: {config.camera.kind!r} cannot be used with drivers.kind: sim "
+                "(its camera renders the simulated tree); use camera.kind: sim, or drivers.kind: "
+                "serial or emulated"
+            ]
+        )
+
+
 def build_sim_robot(config: HarvestdConfig, world: World) -> SimRobot:
-    """The devices on ``world``, not yet open."""
+    """The devices on ``world``, not yet open; ``ConfigError`` for a setting the simulated
+    robot cannot honour."""
+    check_sim_config(config)
     line = HostLink(world, config)  # servos, carriage and vacuum share the pulse board's line
     return SimRobot(
         servos=SimServos(world, config, line),

@@ -31,12 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-import looptime
 import structlog
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
-from harvestd.drivers.robot import open_devices
+from harvestd.drivers.robot import open_devices, require_wall_clock
 from harvestd.drivers.serial.backend import (
     Links,
     make_camera,
@@ -53,7 +52,6 @@ from harvestd.drivers.sim.firmware import (
     garbage,
 )
 from harvestd.drivers.sim.world import World
-from harvestd.errors import ConfigError
 from harvestd.tasks import owned
 
 log = structlog.get_logger(__name__)
@@ -295,17 +293,6 @@ async def _run_boards(world: World, boards: tuple[EmulatedBoard, ...], tick_s: f
         await asyncio.sleep(tick_s)
 
 
-def _check_realtime() -> None:
-    loop = asyncio.get_running_loop()
-    if isinstance(loop, looptime.LoopTimeEventLoop) and loop.looptime_on:
-        raise ConfigError(
-            [
-                "drivers.kind: emulated needs the wall clock (sim.realtime: true or --realtime): "
-                "pseudo-tty bytes arrive in real time and a virtual clock times every reply out"
-            ]
-        )
-
-
 @asynccontextmanager
 async def open_emulated_boards(
     config: HarvestdConfig, world: World
@@ -349,8 +336,11 @@ async def open_emulated_boards(
 async def open_emulated_robot(config: HarvestdConfig) -> AsyncIterator[EmulatedRobot]:
     """A world starting now, both boards emulated on it, and the serial backend's devices
     opened against their pseudo-ttys (plus the simulated camera and platform)."""
-    _check_realtime()
+    require_wall_clock("emulated")
     world = World(config, start_s=asyncio.get_running_loop().time())
+    # Made before the boards run: the simulated camera's set-up holds the loop ~0.1 s, as long
+    # as the boards' watchdog, which would trip between a link coming up and its first command.
+    camera = make_camera(config, world)
     async with AsyncExitStack() as stack:
         pulse, counter = await stack.enter_async_context(open_emulated_boards(config, world))
         links = make_links(config, pulse_path=str(pulse.path), counter_path=str(counter.path))
@@ -361,7 +351,7 @@ async def open_emulated_robot(config: HarvestdConfig) -> AsyncIterator[EmulatedR
             counter=devices.counter,
             prismatic=devices.prismatic,
             vacuum=devices.vacuum,
-            camera=make_camera(config, world),
+            camera=camera,
             platform=SimPlatform(world, config),
             world=world,
             pulse_board=pulse,
