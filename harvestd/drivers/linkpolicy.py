@@ -55,7 +55,7 @@ class ReplyBudget:
 
 
 class KeepAlive:
-    """Calls ``ping`` whenever nothing was written for ``period_s`` while ``ready()`` holds.
+    """Calls ``ping`` whenever nothing was written for ``heartbeat_ms`` while ``ready()`` holds.
 
     The owner calls ``sent(now)`` on every write (the PING's own included) and runs ``run()``
     as a task. A PING that fails (``DriverError``) is logged and counts as written: the next
@@ -65,25 +65,15 @@ class KeepAlive:
     def __init__(
         self,
         name: str,
-        period_s: float,
+        config: LinkConfig,
         ping: Callable[[], Awaitable[None]],
         ready: Callable[[], bool] = lambda: True,
     ) -> None:
         self.name = name
-        self.period_s = period_s
+        self.period_s = config.heartbeat_ms / 1000.0
         self.last_sent_s = -math.inf
         self._ping = ping
         self._ready = ready
-
-    @classmethod
-    def of(
-        cls,
-        name: str,
-        config: LinkConfig,
-        ping: Callable[[], Awaitable[None]],
-        ready: Callable[[], bool] = lambda: True,
-    ) -> KeepAlive:
-        return cls(name, config.heartbeat_ms / 1000.0, ping, ready)
 
     def sent(self, now_s: float) -> None:
         """Something was written at ``now_s``."""

@@ -157,7 +157,7 @@ class SerialLink:
         self._wake = asyncio.Event()
         self._reopen = False
         self._budget = ReplyBudget.of(config)
-        self._keepalive = KeepAlive.of(name, config, self._ping, lambda: self._state == "up")
+        self._keepalive = KeepAlive(name, config, self._ping, lambda: self._state == "up")
         self._up_since = 0.0
         self._stream_seq: int | None = None
         self._sample_handlers: list[SampleHandler] = []

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable
+from typing import TypeVar
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import (
@@ -36,6 +37,8 @@ from harvestd.drivers.linkpolicy import KeepAlive, ReplyBudget
 from harvestd.drivers.sim.world import World
 from harvestd.tasks import stop_tasks
 
+T = TypeVar("T")
+
 
 class HostLink:
     """The host's side of the serial line to the pulse board, shared by the devices on it:
@@ -44,7 +47,7 @@ class HostLink:
     def __init__(self, world: World, config: HarvestdConfig) -> None:
         self._world = world
         self._latency_s = config.sim.link.command_latency_s
-        self.keepalive = KeepAlive.of("sim pulse board", config.drivers.link, self._ping)
+        self.keepalive = KeepAlive("sim pulse board", config.drivers.link, self._ping)
         self._users = 0
         self._task: asyncio.Task[None] | None = None
 
@@ -111,10 +114,13 @@ class _SimPort:
         now = await self.link()
         self.host.send(now, action)
 
-    async def reply(self) -> None:
-        """The reply's trip back to the host."""
+    async def sample(self, read: Callable[[], T]) -> tuple[T, float]:
+        """``read()`` from the board now, and its stamp, after the reply's trip back."""
+        stamp = await self.link()
+        value = read()
         if self.read_latency_s > 0.0:
             await asyncio.sleep(self.read_latency_s)
+        return value, stamp
 
     async def open(self, keepalive: bool) -> None:
         await self.link()
@@ -130,15 +136,22 @@ class _SimPort:
             await self.host.release()
 
 
+def _pulse_port(
+    device: str, world: World, config: HarvestdConfig, link: HostLink | None
+) -> _SimPort:
+    """A port on the pulse board's line: ``link`` if it is shared, else a line of its own."""
+    return _SimPort(
+        device, "pulse", world, config, link if link is not None else HostLink(world, config)
+    )
+
+
 class SimServos(RevoluteServos):
     """Pan and tilt: step pulses/s and counts to the pulse board."""
 
     def __init__(self, world: World, config: HarvestdConfig, link: HostLink | None = None) -> None:
         super().__init__(config.arm)
         self._world = world
-        self._port = _SimPort(
-            self.name, "pulse", world, config, link if link is not None else HostLink(world, config)
-        )
+        self._port = _pulse_port(self.name, world, config, link)
 
     async def _open(self) -> None:
         await self._port.open(keepalive=True)
@@ -180,9 +193,7 @@ class SimCounter(PulseCounter):
         await self._port.close(None, keepalive=False)
 
     async def _read(self) -> CounterReading:
-        stamp = await self._port.link()
-        pan, tilt = self._world.counter_board.read_counts()
-        await self._port.reply()
+        (pan, tilt), stamp = await self._port.sample(self._world.counter_board.read_counts)
         return CounterReading(pan, tilt, stamp)
 
     async def _zero(self) -> None:
@@ -199,9 +210,7 @@ class SimPrismatic(PrismaticAxis):
     def __init__(self, world: World, config: HarvestdConfig, link: HostLink | None = None) -> None:
         super().__init__(config.arm.prismatic)
         self._world = world
-        self._port = _SimPort(
-            self.name, "pulse", world, config, link if link is not None else HostLink(world, config)
-        )
+        self._port = _pulse_port(self.name, world, config, link)
 
     async def _open(self) -> None:
         await self._port.open(keepalive=True)
@@ -221,9 +230,7 @@ class SimPrismatic(PrismaticAxis):
         await self._port.send(self._world.pulse_board.valve_hold)
 
     async def _read_position(self) -> PositionReading:
-        stamp = await self._port.link()
-        position = self._world.pulse_board.read_transducer_m()
-        await self._port.reply()
+        position, stamp = await self._port.sample(self._world.pulse_board.read_transducer_m)
         return PositionReading(position, stamp)
 
 
@@ -233,9 +240,7 @@ class SimVacuum(Vacuum):
     def __init__(self, world: World, config: HarvestdConfig, link: HostLink | None = None) -> None:
         super().__init__(config.pick.vacuum)
         self._world = world
-        self._port = _SimPort(
-            self.name, "pulse", world, config, link if link is not None else HostLink(world, config)
-        )
+        self._port = _pulse_port(self.name, world, config, link)
 
     async def _open(self) -> None:
         await self._port.open(keepalive=True)
@@ -249,9 +254,7 @@ class SimVacuum(Vacuum):
         await self._port.send(lambda: board.set_vacuum(on))
 
     async def _read_pressure(self) -> PressureReading:
-        stamp = await self._port.link()
-        kpa = self._world.pulse_board.read_vacuum_kpa()
-        await self._port.reply()
+        kpa, stamp = await self._port.sample(self._world.pulse_board.read_vacuum_kpa)
         return PressureReading(kpa, stamp)
 
 
