@@ -1,20 +1,18 @@
-"""The serial devices over the emulated boards: commands move the simulated plant as asked
-(read from the world's truth), an unplug mid-motion raises LinkLost and the board ends with its
-pulses stopped, a replug and a board reset are recovered."""
+"""The serial backend over the emulated boards, what only it has: the BTL6's millivolt range,
+an unplug mid-motion raises LinkLost and the board ends with its pulses stopped, a replug, a
+watchdog trip and a board reset are recovered, the streams. What every backend does (clamping,
+not-fitted sensors, refused arguments, stop, hold, vacuum, counter) is in test_contract.py."""
 
 from __future__ import annotations
 
 import asyncio
-import math
 import pathlib
 
 import pytest
 
 from harvestd.drivers import open_robot, wire
-from harvestd.drivers.limits import steps_per_s
-from harvestd.drivers.robot import load_backend
-from harvestd.drivers.sim.emulated import EmulatedRobot, open_emulated_robot
-from harvestd.errors import ConfigError, LinkLost, NotFitted, SensorFault
+from harvestd.drivers.sim.emulated import open_emulated_robot
+from harvestd.errors import ConfigError, LinkLost, SensorFault
 from tests.hardware.emulated_rig import (
     call_until_link_lost,
     emulated_config,
@@ -22,106 +20,6 @@ from tests.hardware.emulated_rig import (
     unplug_when,
     wait_for,
 )
-
-
-async def test_the_registry_reaches_the_emulated_backend() -> None:
-    config = emulated_config()
-    async with load_backend("emulated")(config) as robot:
-        assert isinstance(robot, EmulatedRobot)
-        reading = await robot.counter.read()
-        assert (reading.pan_counts, reading.tilt_counts) == (0, 0)
-
-
-async def test_velocity_commands_move_the_joints_as_commanded() -> None:
-    config = emulated_config()
-    arm = config.arm
-    async with open_emulated_robot(config) as robot:
-        await robot.counter.zero()
-        start = robot.world.joint_truth()
-        pan_rad_s, tilt_rad_s = 0.20, -0.12
-        pan_sps = steps_per_s(pan_rad_s, arm.pan, arm.max_step_rate_hz)
-        tilt_sps = steps_per_s(tilt_rad_s, arm.tilt, arm.max_step_rate_hz)
-        await robot.servos.set_velocity(pan_rad_s, tilt_rad_s)
-        t0 = asyncio.get_running_loop().time()
-        await asyncio.sleep(0.4)
-        # The board received exactly the step rates the conversion gives.
-        assert robot.pulse_board.firmware.rates == (pan_sps, tilt_sps)
-        assert (robot.world.pan.commanded_hz, robot.world.tilt.commanded_hz) == (
-            pan_sps,
-            tilt_sps,
-        )
-        await robot.servos.stop()
-        t1 = asyncio.get_running_loop().time()
-        await asyncio.sleep(0.1)
-        truth = robot.world.joint_truth()
-        moved_pan = truth.pan_rad - start.pan_rad
-        moved_tilt = truth.tilt_rad - start.tilt_rad
-        span = t1 - t0
-        # The joints went the commanded way, by the commanded rate x time (the host's timing
-        # of start and stop is known to a few ms; backlash and lag cost a little more).
-        assert moved_pan == pytest.approx(pan_rad_s * span, abs=0.01)
-        assert moved_tilt == pytest.approx(tilt_rad_s * span, abs=0.01)
-        reading = await robot.counter.read()
-        assert reading.pan_counts / arm.pan.counts_per_rad == pytest.approx(
-            pan_sps / arm.pan.counts_per_rad * span, abs=0.01
-        )
-        assert reading.pan_counts == robot.world.pan.counted
-        assert reading.tilt_counts == robot.world.tilt.counted
-        assert math.copysign(1, reading.tilt_counts) == math.copysign(1, tilt_sps)
-
-
-async def test_velocity_is_clamped_to_the_joint_limit() -> None:
-    config = emulated_config()
-    async with open_emulated_robot(config) as robot:
-        await robot.servos.set_velocity(100.0, -100.0)
-        limit = config.arm.pan.max_velocity_rad_s * config.arm.pan.counts_per_rad
-        assert robot.world.pan.commanded_hz == pytest.approx(round(limit))
-        await robot.servos.stop()
-
-
-async def test_position_mode_reaches_the_target_from_the_counter_zero() -> None:
-    config = emulated_config()
-    async with open_emulated_robot(config) as robot:
-        await robot.servos.set_velocity(0.1, 0.1)
-        await asyncio.sleep(0.1)
-        await robot.servos.stop()
-        await asyncio.sleep(0.05)
-        await robot.counter.zero()  # the zero is here, not where the board's register is
-        here = robot.world.joint_truth()
-        await robot.servos.move_to(0.05, -0.04)
-        world = robot.world
-        await wait_for(lambda: world.pan.is_idle() and world.tilt.is_idle(), 3.0, "the move")
-        reading = await robot.counter.read()
-        assert reading.pan_counts == round(0.05 * config.arm.pan.counts_per_rad)
-        assert reading.tilt_counts == round(-0.04 * config.arm.tilt.counts_per_rad)
-        truth = robot.world.joint_truth()
-        assert truth.pan_rad - here.pan_rad == pytest.approx(0.05, abs=0.001)
-        # Tilt reversed (it came up, now goes down): the gearbox's backlash is taken up first.
-        backlash = math.radians(config.sim.servos.tilt_backlash_deg)
-        assert truth.tilt_rad - here.tilt_rad == pytest.approx(-0.04 + backlash, abs=0.001)
-
-
-async def test_carriage_and_vacuum_through_the_pulse_board() -> None:
-    config = emulated_config()
-    async with open_emulated_robot(config) as robot:
-        await robot.prismatic.set_target(0.30)
-        await wait_for(
-            lambda: abs(robot.world.carriage.position_m - 0.30) < 0.01, 3.0, "the carriage"
-        )
-        await asyncio.sleep(0.05)
-        position = await robot.prismatic.read_position()
-        assert position.position_m == pytest.approx(robot.world.carriage.position_m, abs=0.002)
-        await robot.prismatic.hold()
-        assert robot.prismatic.has_transducer
-        assert robot.vacuum.has_pressure_sensor
-        await robot.vacuum.set(True)
-        await asyncio.sleep(0.3)
-        assert robot.world.vacuum.on
-        pressure = await robot.vacuum.read_pressure()
-        assert pressure.vacuum_kpa == pytest.approx(robot.world.vacuum.read_kpa(), abs=0.3)
-        assert pressure.vacuum_kpa > 0.0
-        await robot.vacuum.set(False)
-        assert not robot.world.vacuum.on
 
 
 async def test_a_faulted_transducer_reading_is_a_sensor_fault() -> None:
@@ -133,18 +31,6 @@ async def test_a_faulted_transducer_reading_is_a_sensor_fault() -> None:
         await asyncio.sleep(0.03)
         with pytest.raises(SensorFault, match="BTL6 reads"):
             await robot.prismatic.read_position()
-
-
-async def test_sensors_not_fitted_are_refused() -> None:
-    config = emulated_config(
-        "arm: {prismatic: {transducer_fitted: false}}\n"
-        "pick: {vacuum: {pressure_sensor_fitted: false}}"
-    )
-    async with open_emulated_robot(config) as robot:
-        with pytest.raises(NotFitted):
-            await robot.prismatic.read_position()
-        with pytest.raises(NotFitted):
-            await robot.vacuum.read_pressure()
 
 
 async def test_unplug_mid_motion_raises_link_lost_and_the_board_stops_the_pulses() -> None:

@@ -135,28 +135,3 @@ def test_step_rates_are_capped_and_tiny_rates_make_no_pulses() -> None:
     assert world.trace[-1].pan_pulse_hz == CFG.sim.servos.max_rate_hz
     assert world.trace[-1].tilt_pulse_hz == 0.0
     assert world.tilt.counted == 0
-
-
-def test_position_mode_puts_the_count_on_target_within_joint_limits() -> None:
-    async def main() -> World:
-        loop = asyncio.get_running_loop()
-        world = World(CFG, start_s=loop.time())
-        async with SimServos(world, CFG) as servos, SimCounter(world, CFG) as counter:
-            await servos.set_velocity(0.1, 0.1)
-            await asyncio.sleep(0.3)
-            await servos.stop()
-            await asyncio.sleep(0.1)
-            await counter.zero()
-            await servos.move_to(0.2, -0.1)
-            await asyncio.sleep(2.0)
-            reading = await counter.read()
-            assert (reading.pan_counts, reading.tilt_counts) == (
-                round(0.2 * CPR_PAN),
-                round(-0.1 * CPR_TILT),
-            )
-        return world
-
-    world = clock.run(main(), realtime=False)
-    peak_pan = max(abs(s.pan_pulse_hz) for s in world.trace)
-    assert peak_pan <= CFG.arm.pan.max_velocity_rad_s * CPR_PAN * 1.02
-    assert all(math.isnan(s.pan_cmd_steps_s) for s in list(world.trace)[-100:])
