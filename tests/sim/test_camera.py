@@ -4,17 +4,19 @@ from __future__ import annotations
 
 import asyncio
 import math
-from dataclasses import dataclass, field
+import re
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
 
 from harvestd.config import HarvestdConfig
 from harvestd.config.camera import CameraConfig, RenderConfig
+from harvestd.drivers.interfaces import check_frame
 from harvestd.drivers.sim.camera import SimCamera
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
-from harvestd.errors import DeviceTimeout, DriverError
+from harvestd.errors import DeviceTimeout, DriverError, SensorFault
 
 CFG = HarvestdConfig()
 BARE = CFG.camera.model_copy(
@@ -250,3 +252,20 @@ async def test_sim_camera_times_out_under_the_fault_and_refuses_when_closed() ->
         assert loop.time() - start >= 0.05
         world.faults.on.clear()
         assert (await camera.capture()).rgb.shape == (720, 1280, 3)
+
+
+async def test_a_frame_that_does_not_match_its_intrinsics_is_a_sensor_fault() -> None:
+    world = StubWorld(_scene())
+    async with SimCamera(world, CFG) as camera:
+        good = await camera.capture()
+        check_frame("camera", good)  # what the simulated camera renders passes
+        cases = {
+            "rgb is uint8 (720, 1279, 3)": replace(good, rgb=good.rgb[:, :-1]),
+            "depth_m is float64": replace(good, depth_m=good.depth_m.astype(np.float64)),
+            "rgb is float32": replace(good, rgb=good.rgb.astype(np.float32)),  # type: ignore[arg-type]
+        }
+        for problem, frame in cases.items():
+            with pytest.raises(
+                SensorFault, match=rf"camera: malformed frame: .*{re.escape(problem)}"
+            ):
+                check_frame("camera", frame)
