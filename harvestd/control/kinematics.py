@@ -59,6 +59,7 @@ class ArmModel:
     tilt: JointLimits
     prismatic_lower_m: float
     prismatic_upper_m: float
+    home: Joints  # where the arm waits between picks; pan/tilt counts are zero there
 
     @classmethod
     def from_config(cls, arm: ArmConfig) -> ArmModel:
@@ -73,6 +74,11 @@ class ArmModel:
             tilt=revolute(arm.tilt),
             prismatic_lower_m=arm.prismatic.min_m,
             prismatic_upper_m=arm.prismatic.max_m,
+            home=Joints(
+                math.radians(arm.home.pan_deg),
+                math.radians(arm.home.tilt_deg),
+                arm.home.prismatic_m,
+            ),
         )
 
 
@@ -84,6 +90,12 @@ def forward(links: Links, q: Joints) -> Point:
         y_m=links.d3_m * math.sin(q.pan_rad) + links.d2_m,
         z_m=-links.d3_m * math.sin(q.tilt_rad) * c_pan + links.d1_m,
     )
+
+
+def tube_axis(q: Joints) -> tuple[float, float, float]:
+    """Unit vector along the tube, out of the mouth, base frame (d/d3 of eq. 1)."""
+    c_pan = math.cos(q.pan_rad)
+    return (math.cos(q.tilt_rad) * c_pan, math.sin(q.pan_rad), -math.sin(q.tilt_rad) * c_pan)
 
 
 def forward_yz(links: Links, pan_rad: float, tilt_rad: float) -> tuple[float, float]:

@@ -11,13 +11,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harvestd import feedback
+from harvestd.carriage import CARRIAGE_STILL_M, CARRIAGE_STILL_WINDOW_S
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
+from harvestd.control.kinematics import ArmModel, Joints, Point, forward, solve
 from harvestd.control.laws import tracking_error
-from harvestd.control.trajectory import QuinticYZ, fastest_duration
+from harvestd.control.trajectory import QuinticYZ
 from harvestd.drivers.sim.world import World
-from harvestd.fsm import Event
-from harvestd.motion import CARRIAGE_STILL_M, CARRIAGE_STILL_WINDOW_S
+from harvestd.events import Event, PhaseEvent
+from harvestd.motion import reference_for
 from tests.faults.specs import FaultSpec
 
 _MOTION_PHASES = ("home", "approach", "return")
@@ -35,12 +37,8 @@ class Mark:
 
 
 def counted_joints(config: HarvestdConfig, counts: tuple[int, int]) -> tuple[float, float]:
-    """pan, tilt (rad) the host computes from counter counts (home angle + counts / cpr)."""
-    arm = config.arm
-    return (
-        math.radians(arm.home.pan_deg) + counts[0] / arm.pan.counts_per_rad,
-        math.radians(arm.home.tilt_deg) + counts[1] / arm.tilt.counts_per_rad,
-    )
+    """pan, tilt (rad) the host computes from counter counts: the product's own rule."""
+    return feedback.counted_joints(config.arm, *counts)
 
 
 def pose_error_m(config: HarvestdConfig, mark: Mark) -> float:
@@ -69,9 +67,7 @@ def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) 
     """The approach and return motions of the run, from the phase marks. ``targets`` are the
     approach targets in the order of the approaches."""
     model = ArmModel.from_config(config.arm)
-    home = config.arm.home
-    home_q = Joints(math.radians(home.pan_deg), math.radians(home.tilt_deg), home.prismatic_m)
-    release = forward(model.links, home_q)
+    release = forward(model.links, model.home)
     out: list[Motion] = []
     opened: Mark | None = None
     target = release
@@ -82,10 +78,11 @@ def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) 
             or is_phase(mark, ("approach", "return"), "end")
         ):
             continue
-        if mark.event["status"] == "start":
+        assert isinstance(mark.event, PhaseEvent)
+        if mark.event.status == "start":
             if opened is not None:
                 out.append(_motion(opened, None, target, model))
-            if mark.event["phase"] == "approach":
+            if mark.event.phase == "approach":
                 target = targets[min(approaches, len(targets) - 1)]
                 approaches += 1
             else:
@@ -101,8 +98,9 @@ def motions_of(config: HarvestdConfig, marks: list[Mark], targets: list[Point]) 
 
 
 def _motion(mark: Mark, end_s: float | None, target: Point, model: ArmModel) -> Motion:
+    assert isinstance(mark.event, PhaseEvent)
     return Motion(
-        str(mark.event["phase"]),
+        mark.event.phase,
         mark.t_s,
         end_s,
         mark.counts,
@@ -112,17 +110,10 @@ def _motion(mark: Mark, end_s: float | None, target: Point, model: ArmModel) -> 
 
 
 def _reference(config: HarvestdConfig, motion: Motion) -> QuinticYZ:
-    """The quintic the motion tracked, rebuilt as ``move_to`` builds it."""
+    """The quintic the motion tracked, as ``move_to`` builds it (``reference_for``)."""
     model = ArmModel.from_config(config.arm)
     pan, tilt = counted_joints(config, motion.start_counts)
-    y0, z0 = forward_yz(model.links, pan, tilt)
-    ty, tz = motion.target.y_m, motion.target.z_m
-    duration = config.control.trajectory.duration_s
-    if duration == "fastest":
-        duration = fastest_duration(
-            model, y0, z0, ty, tz, floor_s=config.control.trajectory.min_duration_s
-        )
-    return QuinticYZ(y0, z0, ty, tz, duration)
+    return reference_for(config, model, pan, tilt, motion.target)
 
 
 def _first_motion_at_or_after(motions: list[Motion], t_s: float) -> Motion | None:
@@ -157,25 +148,19 @@ def detectable_s(
     if spec.kind == "stop" or spec.key == "e-stop":
         return inject_s
     if spec.key == "link-loss(counter)":
-        # In a motion, the next tick's read (within a period) may take at most the staleness
-        # bound; otherwise the supervisor's next read gives up after the reply budget (or its
-        # own feedback timeout).
-        if _in_motion(motions, inject_s):
-            return inject_s + period + config.control.feedback_timeout_periods * period
-        return inject_s + supervisor_period + min(budget, config.supervisor.feedback_timeout_s)
+        # One staleness bound for every reader of the counter (``Feedback``): a read that does
+        # not come within ``feedback_timeout_periods`` control periods is stale, and one whose
+        # link fails sooner (the reply budget) is lost. In a motion the next tick reads within
+        # a period; otherwise the supervisor's next round does.
+        stale_s = config.control.feedback_timeout_periods * period
+        next_read_s = period if _in_motion(motions, inject_s) else supervisor_period
+        return inject_s + next_read_s + min(budget, stale_s)
     if spec.key == "link-loss(pulse)":
         # Only the board can act on its own link's loss: its watchdog, from the last frame.
         last = world.pulse_board.last_frame_s
         return None if last is None else last + link.watchdog_ms / 1000.0
     if spec.key == "camera-timeout":
-        starts = [
-            m.t_s
-            for m in marks
-            if m.event.get("event") == "phase"
-            and m.event.get("phase") == "detect"
-            and m.event.get("status") == "start"
-            and m.t_s >= inject_s
-        ]
+        starts = [m.t_s for m in marks if is_phase(m, ("detect",), "start") and m.t_s >= inject_s]
         return starts[0] + config.camera.capture_timeout_s if starts else None
     if spec.key == "counter-stall":
         return _stall_seen_s(config, inject_s, inject_counts, motions)
@@ -297,7 +282,7 @@ def _hold_intervals(marks: list[Mark]) -> list[tuple[float, float | None]]:
 
 def is_phase(mark: Mark, phases: tuple[str, ...], status: str) -> bool:
     ev = mark.event
-    return ev.get("event") == "phase" and ev.get("phase") in phases and ev.get("status") == status
+    return isinstance(ev, PhaseEvent) and ev.phase in phases and ev.status == status
 
 
 def _carriage_at(world: World, t_s: float) -> float | None:

@@ -15,14 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import structlog
 
 from harvestd.api import (
-    ApiError,
     ControlClient,
     ControlServer,
-    ControlSocketError,
-    DaemonUnreachable,
-    ErrorCode,
     EstopRequest,
     HomeRequest,
     PickRequest,
@@ -30,7 +27,14 @@ from harvestd.api import (
     StatusRequest,
     WatchRequest,
 )
-from harvestd.errors import UnreachableError
+from harvestd.errors import (
+    ApiError,
+    ControlSocketError,
+    DaemonUnreachable,
+    ReplyCode,
+    UnreachableError,
+)
+from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 
 MOTION_S = 0.2
 
@@ -56,7 +60,7 @@ class ArmDesk:
     def _set(self, state: str) -> None:
         self.state = state
         assert self.server is not None
-        self.server.publish({"event": "state", "state": state})
+        self.server.publish(StateEvent(state))
 
     async def handle(self, request: Request) -> Mapping[str, Any]:
         if isinstance(request, WatchRequest):
@@ -72,9 +76,9 @@ class ArmDesk:
             return {"state": self.state}
         if isinstance(request, PickRequest | HomeRequest):
             if self.motion is not None:
-                raise ApiError(ErrorCode.BUSY, f"a motion is running ({self.state})")
+                raise ApiError(ReplyCode.BUSY, f"a motion is running ({self.state})")
             if self.state == "faulted":
-                raise ApiError(ErrorCode.NOT_READY, "faulted: reset first")
+                raise ApiError(ReplyCode.NOT_READY, "faulted: reset first")
             at = request.at if isinstance(request, PickRequest) else None
             if at is not None and at[0] > 1.2:
                 raise UnreachableError("prismatic", at[0] - 0.7, "[0, 0.61] m", unit="m")
@@ -84,7 +88,7 @@ class ArmDesk:
                 return await asyncio.shield(self.motion)
             except asyncio.CancelledError:
                 if self.motion.cancelled():
-                    raise ApiError(ErrorCode.FAULT, "e-stop during the motion") from None
+                    raise ApiError(ReplyCode.FAULT, "e-stop during the motion") from None
                 raise
             finally:
                 self.motion = None
@@ -92,19 +96,19 @@ class ArmDesk:
         if request.request == "reset":
             self._set("idle")
             return {"state": self.state}
-        raise ApiError(ErrorCode.NOT_READY, f"{request.request} not supported here")
+        raise ApiError(ReplyCode.NOT_READY, f"{request.request} not supported here")
 
     async def _move(self, at: tuple[float, float, float] | None) -> dict[str, Any]:
         assert self.server is not None
         for phase in ("approach", "detach"):
             self._set(phase + "ing")
-            self.server.publish({"event": "phase", "phase": phase, "status": "start"})
+            self.server.publish(PhaseEvent(phase, "start"))
             await asyncio.sleep(MOTION_S / 2)
-            self.server.publish({"event": "phase", "phase": phase, "status": "end"})
+            self.server.publish(PhaseEvent(phase, "end"))
         self.moves += 1
         self._set("idle")
         record = {"pick_id": f"p{self.moves}", "outcome": "picked", "at": at}
-        self.server.publish({"event": "record", **record})
+        self.server.publish(RecordEvent(f"p{self.moves}", "picked"))
         return {"records": [record]}
 
 
@@ -172,9 +176,9 @@ async def test_malformed_and_oversized_requests_get_errors_and_the_connection_st
     finally:
         await close(writer)
     assert server.error_counts == {
-        ErrorCode.BAD_REQUEST: 1,
-        ErrorCode.UNKNOWN_REQUEST: 1,
-        ErrorCode.TOO_LARGE: 1,
+        ReplyCode.BAD_REQUEST: 1,
+        ReplyCode.UNKNOWN_REQUEST: 1,
+        ReplyCode.TOO_LARGE: 1,
     }
     async with await ControlClient.connect(server.path) as client:  # and the server too
         assert (await client.status())["state"] == "idle"
@@ -210,10 +214,10 @@ async def test_a_second_motion_is_busy_while_the_first_runs(
     served: tuple[ControlServer, ArmDesk],
 ) -> None:
     server, desk = served
-    events: list[dict[str, Any]] = []
+    events: list[Event] = []
     started = asyncio.Event()
 
-    def on_event(event: dict[str, Any]) -> None:
+    def on_event(event: Event) -> None:
         events.append(event)
         started.set()
 
@@ -225,16 +229,16 @@ async def test_a_second_motion_is_busy_while_the_first_runs(
         await asyncio.wait_for(started.wait(), 2.0)
         with pytest.raises(ApiError) as busy:
             await second.pick()
-        assert busy.value.code == ErrorCode.BUSY
+        assert busy.value.code == ReplyCode.BUSY
         with pytest.raises(ApiError) as busy_home:
             await second.home()
-        assert busy_home.value.code == ErrorCode.BUSY
+        assert busy_home.value.code == ReplyCode.BUSY
         assert (await second.status())["busy"] is True  # other requests still served
         reply = await picking
     assert reply == {"records": [{"pick_id": "p1", "outcome": "picked", "at": [0.9, 0.1, 0.2]}]}
     assert desk.moves == 1
     # The picking client saw the motion's events before its reply.
-    assert [e["event"] for e in events] == [
+    assert [e.kind for e in events] == [
         "state", "phase", "phase", "state", "phase", "phase", "state", "record",
     ]  # fmt: skip
 
@@ -242,14 +246,14 @@ async def test_a_second_motion_is_busy_while_the_first_runs(
 async def test_events_reach_every_watcher(served: tuple[ControlServer, ArmDesk]) -> None:
     server, desk = served
 
-    async def watch(client: ControlClient, seen: list[dict[str, Any]]) -> None:
+    async def watch(client: ControlClient, seen: list[Event]) -> None:
         async for event in client.watch():
             seen.append(event)
-            if event["event"] == "record":
+            if isinstance(event, RecordEvent):
                 return
 
-    seen_a: list[dict[str, Any]] = []
-    seen_b: list[dict[str, Any]] = []
+    seen_a: list[Event] = []
+    seen_b: list[Event] = []
     async with (
         await ControlClient.connect(server.path) as a,
         await ControlClient.connect(server.path) as b,
@@ -263,7 +267,7 @@ async def test_events_reach_every_watcher(served: tuple[ControlServer, ArmDesk])
         await picker.pick()
         await asyncio.wait_for(asyncio.gather(*watchers), 2.0)
     assert seen_a == seen_b
-    assert [(e["event"], e.get("state") or e.get("phase")) for e in seen_a] == [
+    assert [(e.kind, getattr(e, "state", None) or getattr(e, "phase", None)) for e in seen_a] == [
         ("state", "approaching"),
         ("phase", "approach"),
         ("phase", "approach"),
@@ -294,7 +298,7 @@ async def test_unreachable_fault_and_internal_errors_are_typed(
     async with await ControlClient.connect(server.path) as client:
         with pytest.raises(ApiError) as unreachable:
             await client.pick((1.5, 0.0, 0.2))
-        assert unreachable.value.code == ErrorCode.UNREACHABLE
+        assert unreachable.value.code == ReplyCode.UNREACHABLE
         assert "prismatic needs 0.800 m" in unreachable.value.message
         assert desk.moves == 0
 
@@ -304,20 +308,20 @@ async def test_unreachable_fault_and_internal_errors_are_typed(
             assert await operator.estop("hand in the tree") == {"state": "faulted"}
         with pytest.raises(ApiError) as fault:
             await picking
-        assert fault.value.code == ErrorCode.FAULT
+        assert fault.value.code == ReplyCode.FAULT
 
         with pytest.raises(ApiError) as not_ready:
             await client.pick()
-        assert not_ready.value.code == ErrorCode.NOT_READY
+        assert not_ready.value.code == ReplyCode.NOT_READY
 
         desk.handle = _broken  # type: ignore[method-assign]
         with pytest.raises(ApiError) as internal:
             await client.status()
-        assert internal.value.code == ErrorCode.INTERNAL
+        assert internal.value.code == ReplyCode.INTERNAL
         assert "ZeroDivisionError" in internal.value.message
         del desk.handle  # the desk's own method again: the same connection is still served
         assert (await client.status())["state"] == "faulted"
-    assert server.error_counts[ErrorCode.INTERNAL] == 1
+    assert server.error_counts[ReplyCode.INTERNAL] == 1
 
 
 async def _broken(request: Request) -> Mapping[str, Any]:
@@ -363,18 +367,104 @@ async def test_a_half_closed_client_still_gets_its_reply(
     assert json.loads(data) == {"ok": True, "state": "idle", "busy": False}
 
 
-async def test_too_many_clients_are_refused_with_busy(tmp_path: Path) -> None:
+async def test_stop_and_estop_get_through_when_every_slot_is_taken(tmp_path: Path) -> None:
+    """Idle clients holding every slot do not lock out a halt: a connection past
+    ``max_clients`` may stop or e-stop, and is told ``busy`` for anything else; past twice
+    that, a connection is told ``busy`` before the close, and can read it (no reset)."""
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, max_clients=3) as server:
+        desk.server = server
+        idle = [await raw(server.path) for _ in range(3)]  # connect, send nothing
+        try:
+            async with await ControlClient.connect(server.path) as operator:
+                assert (await operator.estop("hand in the tree"))["state"] == "faulted"
+                with pytest.raises(ApiError) as busy:
+                    await operator.status()
+            assert busy.value.code == ReplyCode.BUSY
+            assert "only stop and estop" in busy.value.message
+            late = [await raw(server.path) for _ in range(3)]  # the halt-only places
+            reader, writer = await raw(server.path)  # past twice max_clients
+            try:
+                writer.write(b'{"request": "status"}\n' * 100)  # it talks before it reads
+                await writer.drain()
+                assert (await read_json(reader))["error"]["code"] == "busy"
+                assert await asyncio.wait_for(reader.read(), 2.0) == b""  # closed, not reset
+            finally:
+                await close(writer)
+            for _, w in late:
+                await close(w)
+        finally:
+            for _, w in idle:
+                await close(w)
+    assert desk.moves == 0
+
+
+async def test_a_client_refused_past_every_limit_is_told_busy_not_unreachable(
+    tmp_path: Path,
+) -> None:
     desk = ArmDesk()
     async with ControlServer(tmp_path / "c.sock", desk, max_clients=1) as server:
         desk.server = server
-        async with await ControlClient.connect(server.path) as first:
-            assert (await first.status())["state"] == "idle"
-            reader, writer = await raw(server.path)
-            try:
+        held = [await raw(server.path) for _ in range(2)]
+        try:
+            async with await ControlClient.connect(server.path) as refused:
+                with pytest.raises(ApiError) as busy:
+                    await refused.status()
+            assert busy.value.code == ReplyCode.BUSY
+        finally:
+            for _, w in held:
+                await close(w)
+
+
+async def test_a_stop_is_not_refused_behind_pipelined_requests(
+    served: tuple[ControlServer, ArmDesk],
+) -> None:
+    server, _ = served
+    reader, writer = await raw(server.path)
+    try:
+        writer.write(b'{"request": "pick", "id": 1}\n')
+        writer.write(b'{"request": "status"}\n' * 12)  # past the in-flight limit
+        writer.write(b'{"request": "estop", "id": "halt"}\n')
+        await writer.drain()
+        replies = [await read_json(reader) for _ in range(14)]
+    finally:
+        await close(writer)
+    halt = next(r for r in replies if r.get("id") == "halt")
+    assert halt == {"ok": True, "id": "halt", "state": "faulted"}
+    assert any(r.get("error", {}).get("code") == "busy" for r in replies)  # the statuses were
+
+
+async def test_an_idle_connection_is_closed_after_the_timeout(tmp_path: Path) -> None:
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, idle_timeout_s=0.2) as server:
+        desk.server = server
+        idle_reader, idle_writer = await raw(server.path)
+        async with await ControlClient.connect(server.path) as watcher:
+            watching = asyncio.create_task(anext(aiter(watcher.watch())), name="test-watch")
+            await desk.watchers_at(1)
+            assert await asyncio.wait_for(idle_reader.read(), 2.0) == b""  # the idle one went
+            await asyncio.sleep(0.4)
+            assert server.clients == 1  # the watcher stays: it wants events
+            watching.cancel()
+            await asyncio.gather(watching, return_exceptions=True)
+        await close(idle_writer)
+
+
+async def test_a_flood_of_refusals_is_counted_and_logged_sparingly(tmp_path: Path) -> None:
+    desk = ArmDesk()
+    async with ControlServer(tmp_path / "c.sock", desk, max_clients=1) as server:
+        desk.server = server
+        held = [await raw(server.path) for _ in range(2)]
+        with structlog.testing.capture_logs() as logs:
+            for _ in range(50):
+                reader, writer = await raw(server.path)
                 assert (await read_json(reader))["error"]["code"] == "busy"
-                assert await reader.read() == b""  # and closed
-            finally:
                 await close(writer)
+        for _, w in held:
+            await close(w)
+    assert server.error_counts[ReplyCode.BUSY] == 50
+    lines = [e for e in logs if e["event"] == "control client refused: too many clients"]
+    assert len(lines) == 1  # and the next one, ten seconds on, says how many went unlogged
 
 
 async def test_a_stale_socket_is_replaced(tmp_path: Path) -> None:
@@ -431,7 +521,7 @@ async def test_close_cancels_every_connection_and_removes_the_socket(tmp_path: P
     await server.start()
     watcher = await ControlClient.connect(server.path)
     picker = await ControlClient.connect(server.path)
-    events: list[dict[str, Any]] = []
+    events: list[Event] = []
 
     async def watch() -> None:
         async for event in watcher.watch():

@@ -21,7 +21,8 @@ The firmware's API (what the board emulators and the sim devices call; ``boards.
     ``read_counts() -> (pan, tilt)``, ``zero_counts()``.
 
 Ground truth for tests: ``scene`` (apple centres current: sway, held apples at the mouth),
-``joint_truth()``, ``tube_mouth_m()``, ``trace`` (one ``TraceSample`` per substep, bounded),
+``joint_truth()``, ``tube_mouth_m()`` and ``tube_axis()`` (the plant's own geometry,
+``geometry.ArmChain``), ``trace`` (one ``TraceSample`` per substep, bounded),
 ``vacuum.seal`` and ``vacuum.events`` (the latest 1000), ``next_tree()``. ``rng_for(name)``
 gives each subsystem its own generator, derived from ``sim.seed`` and the name only.
 """
@@ -39,13 +40,13 @@ from typing import NamedTuple
 import numpy as np
 
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import Joints, Links, Point, forward
 from harvestd.drivers.sim.boards import CounterBoard, PulseBoard
 from harvestd.drivers.sim.carriage import SETPOINT, VOLTS, Carriage
 from harvestd.drivers.sim.faults import FaultSet
+from harvestd.drivers.sim.geometry import XYZ, ArmChain, JointTruth, Position
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
 from harvestd.drivers.sim.servo import VELOCITY, ServoAxis
-from harvestd.drivers.sim.vacuum import XYZ, VacuumPlant, tube_axis
+from harvestd.drivers.sim.vacuum import VacuumPlant
 
 _NAN = math.nan
 _EPS = 1e-9
@@ -73,6 +74,15 @@ class TraceSample(NamedTuple):
     vacuum_kpa: float
 
 
+class _Candidates(NamedTuple):
+    """On-tree apples near the mouth, listed at the joints ``joints`` (pan, tilt, carriage)."""
+
+    valid_k: int  # the last substep the list may serve
+    joints: XYZ
+    apples: list[Apple]
+    clearance_m: float  # how far the mouth must move before it can seal on any of them
+
+
 class World:
     """The plant of the simulated robot. ``start_s`` is the loop time it starts at."""
 
@@ -84,7 +94,7 @@ class World:
         self.start_s = float(start_s)
         self._k = 0  # substeps done
         self._rngs: dict[str, np.random.Generator] = {}
-        self.links = Links(arm.d1_m, arm.d2_m, arm.d3_m)
+        self.arm = ArmChain.from_config(arm)  # the plant's own geometry (geometry.py)
 
         def axis(name: str) -> ServoAxis:
             joint = arm.pan if name == "pan" else arm.tilt
@@ -109,19 +119,13 @@ class World:
             sim.carriage, arm.prismatic.min_m, arm.prismatic.max_m, self.rng_for("carriage")
         )
         self.carriage.position_m = arm.home.prismatic_m
-        home = forward(
-            self.links,
-            Joints(
-                math.radians(arm.home.pan_deg),
-                math.radians(arm.home.tilt_deg),
-                arm.home.prismatic_m,
-            ),
+        self.home_mouth: XYZ = self.arm.mouth(
+            math.radians(arm.home.pan_deg), math.radians(arm.home.tilt_deg), arm.home.prismatic_m
         )
-        self.home_mouth: XYZ = (home.x_m, home.y_m, home.z_m)
-        self.vacuum = VacuumPlant(sim.vacuum, self.links, self.home_mouth, self.rng_for("vacuum"))
+        self.vacuum = VacuumPlant(sim.vacuum, self.home_mouth, self.rng_for("vacuum"))
         self._scene = generate_scene(sim.scene, self.rng_for("scene"))
         self._scene_k = -1
-        self._candidate_cache: tuple[int, XYZ, list[Apple]] | None = None
+        self._candidate_cache: _Candidates | None = None
         self._sway_fault: tuple[float, float] | None = None  # amplitude m, Hz
         self.pulse_board = PulseBoard(
             self, config.drivers.link.watchdog_ms, config.pick.vacuum.safe_state == "on"
@@ -226,6 +230,7 @@ class World:
             else (float(getattr(sway, "amplitude_m", 0.0)), float(getattr(sway, "hz", 0.0)))
         )
         self._scene_k = -1
+        self._candidate_cache = None  # the sway may have changed
         edge = faults.next_change_after(self.elapsed_s)
         self._fault_k = math.inf if edge == math.inf else self._k_at(self.start_s + edge)
 
@@ -255,7 +260,12 @@ class World:
         vacuum_on = vacuum.on
         if vacuum.active():
             kpas: list[float] = vacuum.run(
-                n, dt, times, pans, tilts, xs, self._candidates(n * dt), self.apple_position
+                n,
+                dt,
+                times,
+                lambda: self.arm.along_path(pans, tilts, xs),
+                lambda: self._candidates(n * dt, pans, tilts, xs),
+                self.apple_position,
             )
         else:
             kpas = [vacuum.pressure_kpa] * n
@@ -284,31 +294,55 @@ class World:
                 )
             )
 
-    def _candidates(self, span_s: float) -> list[Apple]:
-        """On-tree apples the mouth could reach within ``span_s`` seconds (a superset, kept
-        for up to ``_CANDIDATES_S`` while the mouth stays near where it was computed)."""
-        mouth = self._mouth()
+    def _candidates(
+        self, span_s: float, pans: list[float], tilts: list[float], xs: list[float]
+    ) -> list[Apple]:
+        """On-tree apples the mouth could seal on along a run of ``span_s`` seconds through
+        these joints (ending at the present ones): a superset, or none when it cannot come
+        close enough to any. The list is kept for up to ``_CANDIDATES_S`` while the mouth stays
+        within 5 cm of where it was made."""
+        d3 = self.arm.d3_m
+
+        def moved(since: XYZ) -> float:
+            # The mouth is d3 from both revolute axes: it moves at most d3 per radian of
+            # either, and as far as the carriage. No need to know where it is.
+            pan, tilt, x = since
+            return max(
+                d3 * (abs(p - pan) + abs(t - tilt)) + abs(c - x)
+                for p, t, c in zip(pans, tilts, xs, strict=True)
+            )
+
         cached = self._candidate_cache
-        if (
-            cached is not None
-            and span_s <= _CANDIDATES_S
-            and self._k <= cached[0]
-            and math.dist(mouth, cached[1]) < 0.05
-        ):
-            return cached[2]
+        fresh = cached is not None and span_s <= _CANDIDATES_S and self._k <= cached.valid_k
+        travel = moved(cached.joints) if cached is not None and fresh else math.inf
+        if cached is None or travel >= 0.05:
+            cached = self._list_candidates(span_s)
+            travel = moved(cached.joints)
+        return [] if travel < cached.clearance_m else cached.apples
+
+    def _list_candidates(self, span_s: float) -> _Candidates:
+        joints = (self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
+        mouth = self.arm.mouth(*joints)
         # Reach: the mouth's travel (at most ~3 m/s) over the list's life and the tolerance
         # above, an apple's radius and the capture distance, and its sway.
-        reach = 0.06 + 3.0 * max(span_s, _CANDIDATES_S) + 0.1 + self.config.sim.vacuum.capture_m
+        capture = self.config.sim.vacuum.capture_m
+        reach = 0.06 + 3.0 * max(span_s, _CANDIDATES_S) + 0.1 + capture
         fault_sway = self._sway_fault[0] if self._sway_fault is not None else 0.0
-        out = []
+        apples = []
+        clearance = math.inf
         for apple in self._scene.apples:
             if apple.state is AppleState.ON_TREE:
                 c = apple.rest_m
                 sway = float(np.abs(apple.sway_amplitude_m).sum()) + fault_sway
-                if math.dist(mouth, (float(c[0]), float(c[1]), float(c[2]))) < reach + sway:
-                    out.append(apple)
-        self._candidate_cache = (self._k + round(_CANDIDATES_S / self.dt_s), mouth, out)
-        return out
+                distance = math.dist(mouth, (float(c[0]), float(c[1]), float(c[2])))
+                if distance < reach + sway:
+                    apples.append(apple)
+                    # A mouth more than radius + capture from the centre cannot seal on it.
+                    clearance = min(clearance, distance - sway - apple.radius_m - capture)
+        self._candidate_cache = _Candidates(
+            self._k + round(_CANDIDATES_S / self.dt_s), joints, apples, clearance
+        )
+        return self._candidate_cache
 
     def apple_position(self, apple: Apple, t_s: float) -> XYZ:
         """Where an apple hanging on the tree is at loop time ``t_s`` (sway), metres."""
@@ -327,17 +361,20 @@ class World:
 
     # --- ground truth --------------------------------------------------------------------
 
-    def joint_truth(self) -> Joints:
+    def joint_truth(self) -> JointTruth:
         """The true tube-side joints: pan, tilt (rad) and carriage (m)."""
-        return Joints(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
+        return JointTruth(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
 
-    def tube_mouth_m(self) -> Point:
-        """The tube mouth in the base frame (FK of the true joints), metres."""
-        return forward(self.links, self.joint_truth())
+    def tube_mouth_m(self) -> Position:
+        """The tube mouth in the base frame (the plant's chain at the true joints), metres."""
+        return Position(*self._mouth())
+
+    def tube_axis(self) -> XYZ:
+        """Unit vector along the tube, out of the mouth, base frame (at the true joints)."""
+        return self.arm.axis(self.pan.joint_rad, self.tilt.joint_rad)
 
     def _mouth(self) -> XYZ:
-        p = self.tube_mouth_m()
-        return p.x_m, p.y_m, p.z_m
+        return self.arm.mouth(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
 
     @property
     def scene(self) -> Scene:
@@ -349,10 +386,11 @@ class World:
     def _refresh_scene(self) -> None:
         seal = self.vacuum.seal
         now = self.now_s
-        mouth = self._mouth()
-        axis = tube_axis(self.pan.joint_rad, self.tilt.joint_rad)
         for apple in self._scene.apples:
             if seal is not None and seal.apple is apple:
+                mouth, axis = self.arm.pose(
+                    self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m
+                )
                 r = apple.radius_m  # seated in the mouth, centre one radius ahead of it
                 apple.centre_m = np.array([mouth[i] + r * axis[i] for i in range(3)])
             elif apple.state is AppleState.ON_TREE:
