@@ -15,7 +15,8 @@ HarvestdError
   DaemonUnreachable    no daemon answers on the control socket (exit 5)
   ApiError             a request failed; ``code`` is the reply's error code
   DriverError          a device did not do what it was asked
-    LinkLost, DeviceTimeout, WrongDevice, SensorFault, NotFitted, CameraUnavailable, BoardRefused
+    LinkLost, DeviceTimeout, WrongDevice, SensorFault, NotFitted, InvalidCommand,
+    CameraUnavailable, BoardRefused
   DecodeError          a board's frame that is not a valid message (counted, never raised far)
     FramingError, CrcError, UnknownType, BadBody
   EncodeError          a message field that does not fit its wire type (the host's mistake)
@@ -292,6 +293,28 @@ class BadBody(DecodeError):
 
 class EncodeError(HarvestdError, ValueError):
     """A message field does not fit its wire type (the host's own mistake, never the line's)."""
+
+
+class InvalidCommand(DriverError, ValueError):
+    """A command's argument is not a finite number (or not of its type): nothing was sent."""
+
+
+class BoardRefused(DriverError):
+    """A board answered a request with ERROR: ``code`` (its error code) and ``status`` (its
+    status flags) say why; ``reason`` is the code's name."""
+
+    def __init__(self, board: str, request: str, code: int, status: int, reason: str) -> None:
+        super().__init__(f"{board}: {request} refused: {reason} (status {status:#06x})")
+        self.code = code
+        self.status = status
+
+
+class CameraUnavailable(DriverError):
+    """The RealSense cannot be used; ``cause`` names why (``no_device``, ``sdk``, ...)."""
+
+    def __init__(self, cause: str, message: str) -> None:
+        super().__init__(f"camera: {message}")
+        self.cause = cause
 
 
 def fault_of(exc: BaseException) -> Fault:

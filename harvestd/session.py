@@ -314,6 +314,8 @@ class PickSession:
             record.set_fault(held)
             if not any(kept is record for kept in self.unlogged):  # not written already
                 await self.write(record)
+            if held is not exc:  # another fault got there first: the work ended with that one
+                raise held from exc
             raise
         finally:
             self._working -= 1
@@ -468,19 +470,17 @@ class PickSession:
         """Cancel the running motion now (its work ends faulted); ``estop`` also faults idle."""
         self._cancel(Fault(FaultKind.ESTOP, reason))
 
-    async def exclusive(
-        self, name: str, work: Callable[[], Coroutine[Any, Any, T]], *, sources: str = ""
-    ) -> T:
-        """Run ``work`` as the command ``name``, admitted if no other command runs and the
-        state is one the table lets the command start from (``COMMAND_SOURCES[sources or
-        name]``). Shielded: the caller's cancellation does not cut it short."""
+    async def exclusive(self, name: str, work: Callable[[], Coroutine[Any, Any, T]]) -> T:
+        """Run ``work`` as the command ``name``, admitted if no other command runs and the state
+        is one the table lets it start from (``COMMAND_SOURCES``). Shielded: the caller's
+        cancellation does not cut it short."""
         if self.closed is not None:
             raise NotReady(f"harvestd is stopping ({self.closed})")
         if not self.supervisor.running:  # never entered, or broken: nothing moves unwatched
             raise NotReady("the supervisor is not running (see the log): restart harvestd")
         if self.work_under_way:
             raise Busy(f"a {self.command_name} is running (state {self.state}); one at a time")
-        if self.state not in COMMAND_SOURCES[sources or name]:
+        if self.state not in COMMAND_SOURCES[name]:
             if self.state == "faulted" and self.fault is not None:
                 raise NotReady(f"faulted ({self.fault.reason}): reset first", self.fault)
             raise NotReady(f"state is {self.state}: reset or home first")

@@ -36,14 +36,10 @@ import numpy.typing as npt
 from harvestd.config.arm import ArmConfig, PrismaticConfig
 from harvestd.config.pick import VacuumConfig
 from harvestd.drivers import limits
-from harvestd.errors import DriverError, NotFitted, SensorFault
+from harvestd.errors import DriverError, InvalidCommand, NotFitted, SensorFault
 
 # A transducer reading this far outside the stroke is a sensor fault, not a position.
 TRANSDUCER_MARGIN_M = 0.01
-
-
-class InvalidCommand(DriverError, ValueError):
-    """A command's argument is not a finite number (or not of its type): nothing was sent."""
 
 
 def _finite(device: str, argument: str, value: float) -> float:

@@ -31,19 +31,11 @@ import structlog
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import Camera, Frame, Intrinsics
-from harvestd.errors import DeviceTimeout, DriverError
+from harvestd.errors import CameraUnavailable, DeviceTimeout, DriverError
 
 log = structlog.get_logger(__name__)
 
 Cause = Literal["no-sdk", "no-libusb", "no-camera", "start-failed"]
-
-
-class CameraUnavailable(DriverError):
-    """The RealSense cannot be used; ``cause`` names why."""
-
-    def __init__(self, cause: Cause, message: str) -> None:
-        super().__init__(f"camera: {message}")
-        self.cause = cause
 
 
 def sdk_error(exc: ImportError) -> CameraUnavailable:

@@ -17,10 +17,10 @@ from contextlib import asynccontextmanager
 import pytest
 
 from harvestd.config import HarvestdConfig
-from harvestd.drivers import InvalidCommand, open_robot
+from harvestd.drivers import open_robot
 from harvestd.drivers.limits import joint_counts, steps_per_s
 from harvestd.drivers.sim.backend import SimRobot
-from harvestd.errors import DriverError, LinkLost, NotFitted, SensorFault
+from harvestd.errors import DriverError, InvalidCommand, LinkLost, NotFitted, SensorFault
 from tests.hardware.emulated_rig import emulated_config, pulses_stopped_since
 
 BACKENDS = [pytest.param("sim", marks=pytest.mark.looptime), "emulated"]

@@ -12,11 +12,11 @@ from hypothesis import strategies as st
 
 from harvestd.drivers import wire
 from harvestd.drivers.serial.backend import make_links, open_links
-from harvestd.drivers.serial.link import BoardRefused, SerialLink
+from harvestd.drivers.serial.link import SerialLink
 from harvestd.drivers.sim.emulated import open_emulated_boards
 from harvestd.drivers.sim.firmware import CounterBoardFirmware, PulseBoardFirmware
 from harvestd.drivers.sim.world import World
-from harvestd.errors import DeviceTimeout, LinkLost, WrongDevice
+from harvestd.errors import BoardRefused, DeviceTimeout, LinkLost, WrongDevice
 from tests.hardware.emulated_rig import (
     arm_and_move,
     emulated_config,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from harvestd.config import parse_config
-from harvestd.drivers.realsense import CameraUnavailable, RealSenseCamera, _ClockMap, sdk_error
-from harvestd.errors import DeviceTimeout
+from harvestd.drivers.realsense import RealSenseCamera, _ClockMap, sdk_error
+from harvestd.errors import CameraUnavailable, DeviceTimeout
 from harvestd.perception.geometry import deproject
 from tests.hardware import realsense_rig as rig
 

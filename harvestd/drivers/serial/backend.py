@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True, slots=True)
-class Links:
+class BoardLinks:
     """The host ends of the two boards' ports."""
 
     pulse: SerialLink
@@ -42,7 +42,7 @@ class Links:
 
 def make_links(
     config: HarvestdConfig, pulse_path: str | None = None, counter_path: str | None = None
-) -> Links:
+) -> BoardLinks:
     """The two links, not yet open; ``*_path`` overrides the YAML's port path."""
     drivers = config.drivers
     configure = wire.Configure(
@@ -56,7 +56,7 @@ def make_links(
         pulse_port = pulse_port.model_copy(update={"path": pulse_path})
     if counter_path is not None:
         counter_port = counter_port.model_copy(update={"path": counter_path})
-    return Links(
+    return BoardLinks(
         pulse=SerialLink("pulse board", pulse_port, drivers.link, wire.BoardKind.PULSE, configure),
         counter=SerialLink(
             "counter board", counter_port, drivers.link, wire.BoardKind.COUNTER, configure
@@ -72,7 +72,7 @@ class SerialDevices:
     vacuum: SerialVacuum
 
 
-def make_devices(config: HarvestdConfig, links: Links) -> SerialDevices:
+def make_devices(config: HarvestdConfig, links: BoardLinks) -> SerialDevices:
     """The devices on the links (not yet open)."""
     drivers = config.drivers
     counter = SerialCounter(links.counter, drivers.counter_board.stream_hz)
@@ -100,7 +100,7 @@ def make_camera(config: HarvestdConfig, sim_world: World | None = None) -> Camer
     return SimCamera(sim_world, config)
 
 
-async def open_links(stack: AsyncExitStack, links: Links) -> None:
+async def open_links(stack: AsyncExitStack, links: BoardLinks) -> None:
     """Open both links on ``stack``, the counter board first (it answers at once, while the
     Uno boots for about 2 s); they close in reverse when the stack unwinds."""
     for link in (links.counter, links.pulse):

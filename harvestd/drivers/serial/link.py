@@ -17,7 +17,7 @@ import asyncio
 import functools
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Literal, TypeVar
 
 import serial
@@ -27,7 +27,8 @@ import structlog
 from harvestd.config.drivers import LinkConfig, PortConfig
 from harvestd.drivers import wire
 from harvestd.drivers.linkpolicy import KeepAlive, ReplyBudget
-from harvestd.errors import DeviceTimeout, DriverError, LinkLost, WrongDevice
+from harvestd.drivers.serial.diagnostics import LinkStats, RingEntry
+from harvestd.errors import BoardRefused, DeviceTimeout, DriverError, LinkLost, WrongDevice
 from harvestd.tasks import stop_tasks
 
 log = structlog.get_logger(__name__)
@@ -37,65 +38,15 @@ SampleHandler = Callable[[wire.Message, float], None]
 RestoreHook = Callable[[], list[wire.Message]]
 
 
-class BoardRefused(DriverError):
-    """The board answered a request with ERROR; ``code`` says why."""
-
-    def __init__(self, board: str, request: str, code: int, status: int) -> None:
-        try:
-            reason = wire.ErrorCode(code).name
-        except ValueError:
-            reason = f"code {code}"
-        super().__init__(f"{board}: {request} refused: {reason} (status {wire.Status(status)!r})")
-        self.code = code
-        self.status = status
-
-
-@dataclass
-class LinkStats:
-    """What the link counted since it was created."""
-
-    frames_tx: int = 0
-    frames_rx: int = 0
-    crc_errors: int = 0
-    framing_errors: int = 0
-    garbage_bytes: int = 0
-    timeouts: int = 0
-    retries: int = 0
-    stale_replies: int = 0
-    samples: int = 0
-    samples_missed: int = 0
-    connects: int = 0
-    losses: int = 0
-    board_resets: int = 0
-    watchdog_trips: int = 0
-
-
-@dataclass(frozen=True, slots=True)
-class RingEntry:
-    """One frame seen on the link, for the fault log: ``frame`` is its bytes between the
-    delimiters, ``raw`` the same in hex."""
-
-    t_s: float
-    direction: Literal["tx", "rx", "bad"]
-    seq: int
-    what: str
-    frame: bytes
-
-    @property
-    def raw(self) -> str:
-        return self.frame.hex()
-
-    def as_log(self) -> dict[str, object]:
-        return {
-            "t_s": self.t_s,
-            "direction": self.direction,
-            "seq": self.seq,
-            "what": self.what,
-            "raw": self.raw,
-        }
-
-
 State = Literal["closed", "connecting", "up", "lost"]
+
+
+def _reason(code: int) -> str:
+    """A board's error code by its name (``code N`` for one this host does not know)."""
+    try:
+        return wire.ErrorCode(code).name
+    except ValueError:
+        return f"code {code}"
 
 
 class _Transport(serial_asyncio_fast.SerialTransport):
@@ -433,7 +384,9 @@ class SerialLink:
                     self.stats.watchdog_trips += 1
                 if self._state == "up":
                     self._lost(f"board {wire.ErrorCode(answer.code).name.lower()}", reopen=False)
-            raise BoardRefused(self.name, request.NAME, answer.code, answer.status)
+            raise BoardRefused(
+                self.name, request.NAME, answer.code, answer.status, _reason(answer.code)
+            )
         if not isinstance(answer, reply):
             raise DriverError(f"{self.name}: {request.NAME} answered by {answer.NAME}")
         status = getattr(answer, "status", None)

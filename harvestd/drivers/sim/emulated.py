@@ -37,7 +37,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
 from harvestd.drivers.robot import open_devices, require_wall_clock
 from harvestd.drivers.serial.backend import (
-    Links,
+    BoardLinks,
     make_camera,
     make_devices,
     make_links,
@@ -277,7 +277,7 @@ class EmulatedRobot(SimRobot):
 
     pulse_board: EmulatedBoard = field(kw_only=True)
     counter_board: EmulatedBoard = field(kw_only=True)
-    links: Links = field(kw_only=True)
+    links: BoardLinks = field(kw_only=True)
 
     def board(self, name: BoardName) -> EmulatedBoard:
         return self.pulse_board if name == "pulse" else self.counter_board
