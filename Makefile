@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: test sim lint typecheck pytest bench clean system-deps
+.PHONY: test sim lint typecheck pytest bench clean system-deps firmware firmware-check
 
 # pyrealsense2 loads libusb-1.0 at import; a clean machine lacks it. Installed with apt-get
 # when ldconfig does not know it (as root, or through sudo); elsewhere a warning.
@@ -17,6 +17,36 @@ system-deps:
 	      $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null; }; \
 	  else echo "warning: libusb-1.0 is missing and apt-get is not available:" \
 	    "the RealSense tests will fail; install libusb-1.0 with your package manager"; fi; }
+
+# The firmware's toolchains and simulator (docs/firmware.md): avr-gcc and avr-libc build the
+# Uno's image, simavr runs it in the tests, arm-none-eabi-gcc compiles the Teensy's layer.
+# Installed with apt-get when dpkg lacks one (apt-get update first if a package is unknown);
+# quiet, but apt-get's errors are shown.
+FIRMWARE_DEBS := gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc-arm-none-eabi \
+                 libnewlib-arm-none-eabi
+system-deps: firmware-deps
+.PHONY: firmware-deps
+firmware-deps:
+	@missing=$$(for p in $(FIRMWARE_DEBS); do \
+	  dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if command -v apt-get >/dev/null 2>&1; then \
+	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	    echo "installing $$missing"; \
+	    export DEBIAN_FRONTEND=noninteractive; \
+	    $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null 2>/tmp/harvestd-apt.err || \
+	    { $$SUDO apt-get update -qq >/dev/null && \
+	      $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null; } || \
+	    { cat /tmp/harvestd-apt.err >&2; exit 1; }; \
+	  else echo "error: missing $$missing and apt-get is not available" >&2; exit 1; fi; fi
+
+# The Uno's .hex (flash and RAM against the ATmega328P's budget), the core and the Teensy layer
+# for the Cortex-M4F, the core's host unit tests and the simavr harness (firmware/Makefile).
+firmware: firmware-deps
+	$(MAKE) --no-print-directory -C firmware all
+
+firmware-check: firmware
+	$(MAKE) --no-print-directory -C firmware check
 
 # Tested on pip, not python: a venv made where ensurepip was missing (Debian's python3-venv)
 # has no pip, and is made again once it is there.
@@ -33,13 +63,13 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-pytest: $(STAMP) system-deps
+pytest: $(STAMP) system-deps firmware
 	$(BIN)/pytest
 
-test: lint typecheck pytest
+test: lint typecheck firmware-check pytest
 
 sim: $(STAMP)
 	$(BIN)/harvestd sim
 
 clean:
-	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache build *.egg-info
+	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache build *.egg-info firmware/build
