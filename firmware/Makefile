@@ -72,7 +72,11 @@ teensy-sketch: | $(BUILD)
 	cp core/protocol.* core/board.* core/counter_board.* $(BUILD)/counter_board/
 	@echo "open $(BUILD)/counter_board/counter_board.ino in the Arduino IDE with Teensyduino"
 
-harness:
+# The firmware-in-the-loop harness: simavr running the .elf, and the counter core for the host.
+harness: $(BUILD)/avr_harness
+
+$(BUILD)/avr_harness: sim/harness.cpp $(COUNTER) $(HEADERS) | $(BUILD)
+	$(HOST_CXX) $(HOST_FLAGS) -O2 sim/harness.cpp $(COUNTER) -lsimavr -lsimavrparts -lutil -o $@
 
 $(BUILD):
 	mkdir -p $@

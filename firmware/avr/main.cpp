@@ -8,6 +8,7 @@
 // register; the period is the timer's, so the rate does not drift with interrupt latency.
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <avr/sleep.h>
 #include <avr/wdt.h>
 
 #include "../core/pulse_board.h"
@@ -33,8 +34,15 @@ namespace {
 // ---------------------------------------------------------------- clock
 
 volatile uint32_t g_ms = 0;
+volatile uint8_t g_adc_channel = 0;
 
-ISR(TIMER0_COMPA_vect) { g_ms = g_ms + 1; }
+// The millisecond tick; it also starts the next conversion, alternating the two analog
+// channels, so each is sampled every 2 ms without the CPU waiting on the ADC.
+ISR(TIMER0_COMPA_vect) {
+  g_ms = g_ms + 1;
+  ADMUX = _BV(REFS0) | g_adc_channel;  // AVcc reference
+  ADCSRA |= _BV(ADSC);
+}
 
 uint32_t now_us() {
   const uint8_t sreg = SREG;
@@ -96,20 +104,16 @@ void uart_put(uint8_t byte) {
 // ---------------------------------------------------------------- ADC
 
 volatile uint16_t g_adc[2] = {0, 0};
-volatile uint8_t g_adc_channel = 0;
 
 ISR(ADC_vect) {
   g_adc[g_adc_channel] = ADC;
   g_adc_channel ^= 1;
-  ADMUX = _BV(REFS0) | g_adc_channel;  // AVcc reference
-  ADCSRA |= _BV(ADSC);
 }
 
 void adc_init() {
   DIDR0 = _BV(ADC0D) | _BV(ADC1D);
   ADMUX = _BV(REFS0) | BTL6_ADC;
-  ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);  // 125 kHz
-  ADCSRA |= _BV(ADSC);
+  ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);  // 125 kHz, 104 us
 }
 
 uint16_t adc_read(uint8_t channel) {
@@ -405,6 +409,8 @@ int main() {
   // watchdog needs the loop); the reset makes every output safe.
   wdt_enable(WDTO_250MS);
   g_board.boot();
+  set_sleep_mode(SLEEP_MODE_IDLE);
+  uint32_t polled_ms = 0;
   for (;;) {
     wdt_reset();
     while (g_rx_tail != g_rx_head) {
@@ -412,6 +418,22 @@ int main() {
       g_rx_tail = (g_rx_tail + 1) & (kRxSize - 1);
       g_board.receive(byte);
     }
-    g_board.poll();
+    cli();
+    const uint32_t ms = g_ms;
+    sei();
+    if (ms != polled_ms) {  // once per millisecond tick: watchdog, streams, ramps, inputs
+      polled_ms = ms;
+      g_board.poll();
+    }
+    // Idle until the next interrupt (a byte, the tick, a step), unless one came meanwhile:
+    // sei's next instruction is the sleep, so no wake-up is lost between the test and it.
+    cli();
+    if (g_rx_tail == g_rx_head && g_ms == polled_ms) {
+      sleep_enable();
+      sei();
+      sleep_cpu();
+      sleep_disable();
+    }
+    sei();
   }
 }
