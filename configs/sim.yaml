@@ -358,6 +358,16 @@ drivers:
     tick_s: 0.001
     # pulse rate the emulated Uno reports and accepts (>= 1, <= 500000)
     max_step_rate_hz: 50000
+  # ``kind: firmware``: the Uno's own image on simavr, the counter core built for the host.
+  firmware:
+    # Uno image
+    elf: firmware/build/pulse_board.elf
+    # the simavr harness binary
+    harness: firmware/build/avr_harness
+    # reset-on-open until the firmware starts (a Uno: ~2 s) (>= 0.0, <= 10.0)
+    boot_s: 0.3
+    # how often the plant takes the AVR's pulses (> 0.0, <= 0.1)
+    tick_s: 0.001
 # Seed, pacing and the plant models of the simulated robot.
 sim:
   # (>= 0, <= 4294967295)

@@ -213,6 +213,20 @@ void set_dir_pin(uint8_t axis, bool forward) {
 
 void axis_run(uint8_t axis, int32_t rate, bool stop_at, int32_t target) {
   Axis& a = g_axis[axis];
+  // The timer's set-up first, with interrupts on: the divisions take hundreds of cycles, and
+  // a step interrupt held off that long would come late.
+  const int8_t dir = rate > 0 ? 1 : -1;
+  const uint32_t magnitude = static_cast<uint32_t>(rate > 0 ? rate : -rate);
+  uint8_t index = 0;
+  uint16_t top = 0;
+  uint16_t post = 1;
+  if (rate != 0) {
+    if (axis == fw::kPan) {
+      plan(magnitude, kT1Div, 5, 65536, index, top, post);
+    } else {
+      plan(magnitude, kT2Div, 7, 256, index, top, post);
+    }
+  }
   const uint8_t sreg = SREG;
   cli();
   a.stop_at = stop_at;
@@ -223,17 +237,12 @@ void axis_run(uint8_t axis, int32_t rate, bool stop_at, int32_t target) {
     SREG = sreg;
     return;
   }
-  const int8_t dir = rate > 0 ? 1 : -1;
-  const uint32_t magnitude = static_cast<uint32_t>(rate > 0 ? rate : -rate);
-  uint8_t index = 0;
-  uint16_t top = 0;
-  uint16_t post = 1;
-  if (axis == fw::kPan) {
-    plan(magnitude, kT1Div, 5, 65536, index, top, post);
-  } else {
-    plan(magnitude, kT2Div, 7, 256, index, top, post);
-  }
   const uint8_t cs = axis == fw::kPan ? kT1Cs[index] : kT2Cs[index];
+  if (a.running && dir == a.dir && cs == a.clock_bits && top == a.top && post == a.post) {
+    a.rate = rate;  // the timer makes this rate already: leave it be
+    SREG = sreg;
+    return;
+  }
   // A new direction, or a new prescaler: restart the period from 0, so the first step comes
   // a whole period (>= 20 us at the ceiling) after the direction line has settled.
   const bool restart = !a.running || dir != a.dir || cs != a.clock_bits;
@@ -249,8 +258,11 @@ void axis_run(uint8_t axis, int32_t rate, bool stop_at, int32_t target) {
       TIFR1 = _BV(OCF1A);
       TCCR1B = _BV(WGM12) | cs;
     } else {
+      // CTC's TOP is not buffered: a TOP below the count would run the counter through
+      // 0xFFFF. Near or past the new TOP, start the period again (the margin covers the
+      // cycles between this read and the write of OCR1A).
+      if (static_cast<uint16_t>(TCNT1 + 32) >= top) TCNT1 = 0;
       OCR1A = top;
-      if (TCNT1 >= top) TCNT1 = 0;  // CTC's TOP is not buffered: never let it run past
     }
   } else {
     a.post = post;
@@ -262,8 +274,8 @@ void axis_run(uint8_t axis, int32_t rate, bool stop_at, int32_t target) {
       a.post_left = post;
       TCCR2B = cs;
     } else {
+      if (static_cast<uint16_t>(TCNT2 + 4) >= top) TCNT2 = 0;  // as Timer1's, in ticks
       OCR2A = static_cast<uint8_t>(top);
-      if (TCNT2 >= top) TCNT2 = 0;
       if (a.post_left > post) a.post_left = post;
     }
   }

@@ -157,14 +157,34 @@ class EmulatorConfig(Section):
     )
 
 
+class FirmwareSimConfig(Section):
+    """``kind: firmware``: the Uno's own image on simavr, the counter core built for the host.
+
+    Each board behind a pseudo-tty (``firmware/``, docs/firmware.md). Relative paths are from
+    the working directory, else from the source tree."""
+
+    elf: str = Field("firmware/build/pulse_board.elf", min_length=1, description="Uno image")
+    harness: str = Field(
+        "firmware/build/avr_harness", min_length=1, description="the simavr harness binary"
+    )
+    boot_s: float = Field(
+        0.3, ge=0.0, le=10.0, description="reset-on-open until the firmware starts (a Uno: ~2 s)"
+    )
+    tick_s: float = Field(
+        0.001, gt=0.0, le=0.1, description="how often the plant takes the AVR's pulses"
+    )
+
+
 class DriversConfig(Section):
     """``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial
-    code against emulated boards over pseudo-ttys."""
+    code against emulated boards over pseudo-ttys; ``firmware``: the serial code against the
+    real firmware (the Uno's on simavr)."""
 
-    kind: Literal["sim", "serial", "emulated"] = Field("sim")
+    kind: Literal["sim", "serial", "emulated", "firmware"] = Field("sim")
     pulse_board: PulseBoardPortConfig = PulseBoardPortConfig()
     counter_board: CounterBoardPortConfig = CounterBoardPortConfig()
     link: LinkConfig = LinkConfig()
     transducer: TransducerConfig = TransducerConfig()
     pressure_sensor: PressureSensorConfig = PressureSensorConfig()
     emulator: EmulatorConfig = EmulatorConfig()
+    firmware: FirmwareSimConfig = FirmwareSimConfig()

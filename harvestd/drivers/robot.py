@@ -31,6 +31,7 @@ BACKENDS: dict[str, str] = {
     "sim": "harvestd.drivers.sim.backend:open_sim_robot",
     "serial": "harvestd.drivers.serial.backend:open_serial_robot",
     "emulated": "harvestd.drivers.sim.emulated:open_emulated_robot",
+    "firmware": "harvestd.drivers.sim.avr:open_firmware_robot",
 }
 
 
