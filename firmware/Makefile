@@ -27,7 +27,7 @@ ARM_OBJS  := $(patsubst %.cpp,$(BUILD)/arm/%.o,$(COUNTER) core/pulse_board.cpp t
 HOST_CXX   ?= g++
 HOST_FLAGS := -std=c++17 -O1 -g $(WARN)
 
-.PHONY: all check hex arm harness clean teensy-sketch
+.PHONY: all check hex arm harness clean teensy-sketch bench-elfs
 
 all: hex arm $(BUILD)/test_core harness
 
@@ -36,6 +36,18 @@ hex: $(BUILD)/pulse_board.hex $(BUILD)/pulse_board.size
 
 $(BUILD)/pulse_board.elf: $(PULSE) avr/main.cpp $(HEADERS) | $(BUILD)
 	$(AVR_CXX) $(AVR_FLAGS) -Wl,--gc-sections $(PULSE) avr/main.cpp -o $@
+
+# For bench/firmware.py: the image at 115200 baud, and one whose ceiling is raised to find
+# the highest clean step rate.
+bench-elfs: $(BUILD)/bench/pulse_board_115200.elf $(BUILD)/bench/pulse_board_unlimited.elf
+
+$(BUILD)/bench/pulse_board_115200.elf: $(PULSE) avr/main.cpp $(HEADERS)
+	@mkdir -p $(dir $@)
+	$(AVR_CXX) $(subst -DBAUD=$(BAUD)UL,-DBAUD=115200UL,$(AVR_FLAGS)) -Wl,--gc-sections $(PULSE) avr/main.cpp -o $@
+
+$(BUILD)/bench/pulse_board_unlimited.elf: $(PULSE) avr/main.cpp $(HEADERS)
+	@mkdir -p $(dir $@)
+	$(AVR_CXX) $(AVR_FLAGS) -DMAX_STEP_RATE=1000000UL -Wl,--gc-sections $(PULSE) avr/main.cpp -o $@
 
 $(BUILD)/pulse_board.hex: $(BUILD)/pulse_board.elf
 	avr-objcopy -O ihex -R .eeprom $< $@

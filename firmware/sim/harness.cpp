@@ -9,7 +9,9 @@
 //   out:  ready <pulse-pty> <counter-pty>
 //         s <t_us> <pan_steps> <tilt_steps> <pan_en> <tilt_en> <valve_mv> <vacuum>  every 1 ms
 //         m <axis> <edges> <first_cycle> <last_cycle> <min_period> <max_period> <min_high> <max_high>
-//         c <cycles> <masked_cycles>          (cycles run, and of them with interrupts off)
+//         c <cycles> <masked_cycles> <uart_in> <uart_out>
+//                                             (cycles run, of them with interrupts off, and the
+//                                             bytes into and out of the AVR's UART)
 //         t <cycles>                          (the last request's round trip, see below)
 //   in:   a <btl6_mv> <pressure_mv>           the analog inputs, mV at the connectors
 //         f <axis> <0|1>                      that ClearPath's fault (HLFB deasserted)
@@ -263,9 +265,13 @@ uint64_t g_rt_start = 0;
 uint64_t g_rt_last = 0;
 bool g_rt_open = false;
 
+uint64_t g_uart_in = 0;
+uint64_t g_uart_out = 0;
+
 void on_uart_out(avr_irq_t*, uint32_t value, void*) {
   const uint8_t byte = static_cast<uint8_t>(value);
   if (g_booting) return;
+  g_uart_out++;
   g_pulse_pty.send(&byte, 1);
   if (byte == 0 && g_rt_open) {
     g_rt_last = g_avr->cycle - g_rt_start;
@@ -283,6 +289,7 @@ void feed_avr() {
       g_rt_open = true;
     }
     avr_raise_irq(input, g_to_avr[g_to_avr_tail]);
+    g_uart_in++;
     g_to_avr_tail = (g_to_avr_tail + 1) % sizeof g_to_avr;
   }
 }
@@ -363,10 +370,14 @@ bool command(const char* line) {
       }
       break;
     case 'c':
-      ctl_printf("c %llu %llu\n", static_cast<unsigned long long>(g_avr->cycle - g_counted_from),
-                 static_cast<unsigned long long>(g_masked));
+      ctl_printf("c %llu %llu %llu %llu\n",
+                 static_cast<unsigned long long>(g_avr->cycle - g_counted_from),
+                 static_cast<unsigned long long>(g_masked),
+                 static_cast<unsigned long long>(g_uart_in),
+                 static_cast<unsigned long long>(g_uart_out));
       g_counted_from = g_avr->cycle;
       g_masked = 0;
+      g_uart_in = g_uart_out = 0;
       break;
     case 't':
       ctl_printf("t %llu\n", static_cast<unsigned long long>(g_rt_last));

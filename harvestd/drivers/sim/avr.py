@@ -147,10 +147,11 @@ class AvrHarness:
             out.append(StepStats(*values))
         return out[0], out[1]
 
-    async def cpu(self) -> tuple[int, int]:
-        """AVR cycles since the last call, and of them those run with interrupts disabled."""
+    async def cpu(self) -> tuple[int, int, int, int]:
+        """Since the last call: AVR cycles, of them those run with interrupts disabled (in an
+        interrupt or a critical section), and the bytes into and out of its UART."""
         fields = (await self._ask("c", 1))[0].split()
-        return int(fields[1]), int(fields[2])
+        return int(fields[1]), int(fields[2]), int(fields[3]), int(fields[4])
 
     async def round_trip_cycles(self) -> int:
         """The last request's round trip on the AVR's UART, cycles."""
