@@ -33,6 +33,12 @@ _ANY_STATE = (
     wire.ValveHold,
 )
 _MIN_STREAM_PERIOD_US = 500
+# As the real firmware (firmware/core/pulse_board.h): MOVE_TO's trapezoid and its slowest
+# rate, and the valve command's range (the DAC stage's -10 V to +10 V).
+MOVE_ACCEL_SPS2 = 200_000
+MOVE_MIN_SPS = 200
+VALVE_MIN_MV = -10_000
+VALVE_MAX_MV = 10_000
 
 
 class BoardState(enum.Enum):
@@ -350,7 +356,12 @@ class PulseBoardFirmware(BoardFirmware):
             case wire.MoveTo(pan_counts=pan, tilt_counts=tilt, max_sps=max_sps):
                 if not 0 < max_sps <= ceiling:
                     raise Refused(wire.ErrorCode.OUT_OF_RANGE)
-                # The plant ramps at its own configured move rate; a disabled axis stays.
+                # The firmware's ramp: up to max_sps at its own acceleration; a disabled axis
+                # stays.
+                for axis in (self.world.pan, self.world.tilt):
+                    axis.move_rate_hz = min(float(max_sps), axis.cap_hz)
+                    axis.move_accel_hz_s = float(MOVE_ACCEL_SPS2)
+                    axis.move_min_hz = float(min(MOVE_MIN_SPS, max_sps))
                 here_pan, here_tilt = board.position_counts()
                 self.rates = (0, 0)
                 board.move_to_counts(
@@ -363,8 +374,12 @@ class PulseBoardFirmware(BoardFirmware):
                 here_pan, here_tilt = board.position_counts()
                 self.offset = (pan - here_pan, tilt - here_tilt)
             case wire.ValveSetpoint(transducer_mv=mv):
+                if mv > VALVE_MAX_MV:
+                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_valve_setpoint(self._transducer.position_m(mv))
             case wire.ValveVolts(command_mv=mv):
+                if not VALVE_MIN_MV <= mv <= VALVE_MAX_MV:
+                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_valve_volts(mv / 1000.0)
             case wire.ValveHold():
                 board.valve_hold()
