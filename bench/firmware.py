@@ -224,8 +224,8 @@ async def clean() -> list[dict[str, Any]]:
 async def round_trips(samples: int) -> dict[str, Any]:
     out: dict[str, Any] = {}
     images = {
-        1_000_000: BUILD / "pulse_board.elf",
-        115200: BUILD / "bench" / "pulse_board_115200.elf",
+        115200: BUILD / "pulse_board.elf",
+        1_000_000: BUILD / "bench" / "pulse_board_1000000.elf",
     }
     for baud, elf in images.items():
         async with open_harness(config(elf)) as harness:

@@ -12,7 +12,7 @@ drivers:
 
   pulse_board:                      # the simulated Uno (the path is replaced by its pty)
     path: firmware-pulse-board      # unused: each run makes its own pty and symlink
-    baud: 1000000                   # the firmware's UART runs at this (make firmware BAUD=...)
+    baud: 115200                    # the image's UART runs at this (make firmware BAUD=...)
     wait_ready: true                # the simulated Uno resets on open, as a real one does
     ready_timeout_s: 2.5            # longest wait for its READY
     stream_hz: 100.0                # BTL6 + pressure samples pushed per second

@@ -10,8 +10,9 @@ HEADERS := $(wildcard core/*.h avr/*.h host/*.h)
 WARN    := -Wall -Wextra -Werror
 CXXSTD  := -std=c++17 -fno-exceptions -fno-rtti -fno-threadsafe-statics
 
-# The Uno. BAUD is the line rate the image runs at (drivers.pulse_board.baud).
-BAUD          ?= 1000000
+# The Uno. BAUD is the line rate the image runs at: drivers.pulse_board.baud must match
+# (configs/robot.yaml: 115200; `make firmware BAUD=1000000` for 1,000,000).
+BAUD          ?= 115200
 AVR_CXX       := avr-g++
 AVR_FLAGS     := -mmcu=atmega328p -DF_CPU=16000000UL -DBAUD=$(BAUD)UL -Os $(CXXSTD) $(WARN) \
                  -ffunction-sections -fdata-sections
@@ -37,13 +38,13 @@ hex: $(BUILD)/pulse_board.hex $(BUILD)/pulse_board.size
 $(BUILD)/pulse_board.elf: $(PULSE) avr/main.cpp $(HEADERS) | $(BUILD)
 	$(AVR_CXX) $(AVR_FLAGS) -Wl,--gc-sections $(PULSE) avr/main.cpp -o $@
 
-# For bench/firmware.py: the image at 115200 baud, and one whose ceiling is raised to find
+# For bench/firmware.py: the image at 1,000,000 baud, and one whose ceiling is raised to find
 # the highest clean step rate.
-bench-elfs: $(BUILD)/bench/pulse_board_115200.elf $(BUILD)/bench/pulse_board_unlimited.elf
+bench-elfs: $(BUILD)/bench/pulse_board_1000000.elf $(BUILD)/bench/pulse_board_unlimited.elf
 
-$(BUILD)/bench/pulse_board_115200.elf: $(PULSE) avr/main.cpp $(HEADERS)
+$(BUILD)/bench/pulse_board_1000000.elf: $(PULSE) avr/main.cpp $(HEADERS)
 	@mkdir -p $(dir $@)
-	$(AVR_CXX) $(subst -DBAUD=$(BAUD)UL,-DBAUD=115200UL,$(AVR_FLAGS)) -Wl,--gc-sections $(PULSE) avr/main.cpp -o $@
+	$(AVR_CXX) $(subst -DBAUD=$(BAUD)UL,-DBAUD=1000000UL,$(AVR_FLAGS)) -Wl,--gc-sections $(PULSE) avr/main.cpp -o $@
 
 $(BUILD)/bench/pulse_board_unlimited.elf: $(PULSE) avr/main.cpp $(HEADERS)
 	@mkdir -p $(dir $@)

@@ -15,7 +15,7 @@
 #include "pins.h"
 
 #ifndef BAUD
-#define BAUD 1000000UL
+#define BAUD 115200UL
 #endif
 
 // The fastest rate the board accepts, steps/s per axis (docs/firmware.md: measured under
