@@ -18,10 +18,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import os
 import subprocess
 import sys
-import tty
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +30,7 @@ from _common import save, table
 from harvestd import clock
 from harvestd.config import HarvestdConfig, parse_config
 from harvestd.drivers import wire
-from harvestd.drivers.sim.avr import AvrHarness, open_firmware_robot, open_harness
+from harvestd.drivers.sim.avr import AvrHarness, RawPort, open_firmware_robot, open_harness
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "firmware" / "build"
@@ -71,56 +69,9 @@ def producible(rate: int, axis: int) -> float:
     return F_CPU / divs[-1] / (max(ticks, 2) * post)
 
 
-class Port:
-    """A bare client on the pulse board's pty."""
-
-    def __init__(self, path: Path) -> None:
-        self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        tty.setraw(self.fd)
-        self.reader = wire.FrameReader()
-        self.seq = 0
-
-    async def request(self, message: wire.Message) -> wire.Message:
-        self.seq = (self.seq + 1) & 0xFF
-        os.write(self.fd, wire.encode(message, self.seq))
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + 1.0
-        while loop.time() < deadline:
-            try:
-                data = os.read(self.fd, 4096)
-            except BlockingIOError:
-                await asyncio.sleep(0.0002)
-                continue
-            for item in self.reader.feed(data):
-                if (
-                    isinstance(item, wire.Packet)
-                    and item.seq == self.seq
-                    and wire.is_reply(item.message.TYPE)
-                ):
-                    return item.message
-        raise TimeoutError(message.NAME)
-
-    async def ready(self) -> None:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + 5.0
-        while loop.time() < deadline:
-            try:
-                data = os.read(self.fd, 4096)
-            except BlockingIOError:
-                await asyncio.sleep(0.005)
-                continue
-            for item in self.reader.feed(data):
-                if isinstance(item, wire.Packet) and isinstance(item.message, wire.Ready):
-                    return
-        raise TimeoutError("READY")
-
-    def close(self) -> None:
-        os.close(self.fd)
-
-
-async def _armed(harness: AvrHarness) -> Port:
-    port = Port(harness.pulse_path)
-    await port.ready()
+async def _armed(harness: AvrHarness) -> RawPort:
+    port = RawPort(harness.pulse_path)
+    await port.wait_ready()
     await port.request(wire.Hello())
     await port.request(wire.Configure(10000, 0, 0))
     await port.request(wire.Enable(0b11))
@@ -164,7 +115,7 @@ async def rates() -> list[dict[str, Any]]:
 
 
 async def _clean_case(
-    harness: AvrHarness, port: Port, pan_sps: int, tilt_sps: int, label: str
+    harness: AvrHarness, port: RawPort, pan_sps: int, tilt_sps: int, label: str
 ) -> list[dict[str, Any]]:
     """One setting of the rates; [] when the board stopped answering (its CPU saturated)."""
     try:

@@ -18,6 +18,7 @@ import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
+from typing import Any
 
 from harvestd.config import HarvestdConfig, parse_config
 from harvestd.drivers import wire
@@ -43,13 +44,10 @@ sim:
 """
 
 
-def emulated_config(extra: str = "") -> HarvestdConfig:
-    """The emulated robot on the wall clock, booting in 50 ms; ``extra`` YAML is merged over
-    the top-level sections given (a section in ``extra`` replaces the one here)."""
-    import yaml
-
-    data = yaml.safe_load(BASE_YAML)
-    for key, value in (yaml.safe_load(extra) or {}).items():
+def merge_sections(data: dict[str, Any], overlay: dict[str, Any]) -> None:
+    """``overlay`` over ``data`` in place, two levels deep (a section's sub-sections merge, the
+    values in them are replaced)."""
+    for key, value in overlay.items():
         if isinstance(value, dict) and isinstance(data.get(key), dict):
             merged = dict(data[key])
             for sub, subvalue in value.items():
@@ -60,6 +58,15 @@ def emulated_config(extra: str = "") -> HarvestdConfig:
             data[key] = merged
         else:
             data[key] = value
+
+
+def emulated_config(extra: str = "") -> HarvestdConfig:
+    """The emulated robot on the wall clock, booting in 50 ms; ``extra`` YAML is merged over
+    the top-level sections given (a section in ``extra`` replaces the one here)."""
+    import yaml
+
+    data = yaml.safe_load(BASE_YAML)
+    merge_sections(data, yaml.safe_load(extra) or {})
     return parse_config(yaml.safe_dump(data), "<test>")
 
 

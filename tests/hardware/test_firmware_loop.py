@@ -12,17 +12,24 @@ import math
 import random
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 import pytest
 
 from harvestd.drivers import wire
 from harvestd.drivers.robot import load_backend
-from harvestd.drivers.sim.avr import AvrHarness, FirmwareRobot, open_firmware_robot, open_harness
+from harvestd.drivers.sim.avr import (
+    AvrHarness,
+    FirmwareRobot,
+    RawPort,
+    open_firmware_robot,
+    open_harness,
+)
 from harvestd.errors import DriverError
 from harvestd.fsm import Fault, Locator, PickSession
 from harvestd.planner import Sighting
 from tests.hardware.emulated_rig import wait_for
-from tests.hardware.firmware_rig import RawPort, firmware_config
+from tests.hardware.firmware_rig import firmware_config
 from tests.pick.test_harvest import _approach_point
 
 CONFIG = firmware_config()
@@ -181,44 +188,46 @@ async def test_an_hlfb_fault_stops_that_axis_and_the_host_sees_it(axis: int) -> 
         await robot.servos.stop()
 
 
-async def test_an_hlfb_fault_mid_approach_ends_safe_and_named() -> None:
+@asynccontextmanager
+async def _mid_approach() -> AsyncIterator[tuple[FirmwareRobot, PickSession, asyncio.Task[Any]]]:
+    """A pick under way on the firmware robot: the AVR making pan pulses."""
     async with open_firmware_robot(CONFIG) as robot:
         session = PickSession(CONFIG, robot, _no_detection)
         async with session.supervised():
             pick = asyncio.create_task(session.pick_at(_approach_point()))
             state = robot.harness
             await wait_for(lambda: (state.state or _no_state()).steps[0] != 0, 5.0, "motion")
-            robot.harness.servo_fault(1, True)
-            with pytest.raises(Fault, match=r"TILT_FAULT|tilt servo fault line"):
-                await asyncio.wait_for(pick, 10.0)
-            assert session.state == "faulted"
-            assert session.records[-1].outcome == "fault"
-            await robot.harness.step_stats()
-            await asyncio.sleep(0.1)
-            pan, tilt = await robot.harness.step_stats()
-            assert pan.edges == tilt.edges == 0
-            assert not robot.world.vacuum.on or CONFIG.pick.vacuum.safe_state == "on"
+            yield robot, session, pick
+
+
+async def test_an_hlfb_fault_mid_approach_ends_safe_and_named() -> None:
+    async with _mid_approach() as (robot, session, pick):
+        robot.harness.servo_fault(1, True)
+        with pytest.raises(Fault, match=r"TILT_FAULT|tilt servo fault line"):
+            await asyncio.wait_for(pick, 10.0)
+        assert session.state == "faulted"
+        assert session.records[-1].outcome == "fault"
+        await robot.harness.step_stats()
+        await asyncio.sleep(0.1)
+        pan, tilt = await robot.harness.step_stats()
+        assert pan.edges == tilt.edges == 0
+        assert not robot.world.vacuum.on or CONFIG.pick.vacuum.safe_state == "on"
 
 
 async def test_the_estop_input_ends_safe_and_named() -> None:
-    async with open_firmware_robot(CONFIG) as robot:
-        session = PickSession(CONFIG, robot, _no_detection)
-        async with session.supervised():
-            pick = asyncio.create_task(session.pick_at(_approach_point()))
-            state = robot.harness
-            await wait_for(lambda: (state.state or _no_state()).steps[0] != 0, 5.0, "motion")
-            robot.harness.estop(True)
-            await asyncio.sleep(0.01)
-            await robot.harness.step_stats()
-            await asyncio.sleep(0.05)
-            pan, tilt = await robot.harness.step_stats()
-            # The firmware stopped both axes itself (its input is debounced for 2 ms).
-            assert pan.edges == tilt.edges == 0
-            with pytest.raises(Fault, match=r"ESTOP|e-stop open"):
-                await asyncio.wait_for(pick, 10.0)
-            assert session.state == "faulted"
-            assert session.records[-1].outcome == "fault"
-            robot.harness.estop(False)
+    async with _mid_approach() as (robot, session, pick):
+        robot.harness.estop(True)
+        await asyncio.sleep(0.01)
+        await robot.harness.step_stats()
+        await asyncio.sleep(0.05)
+        pan, tilt = await robot.harness.step_stats()
+        # The firmware stopped both axes itself (its input is debounced for 2 ms).
+        assert pan.edges == tilt.edges == 0
+        with pytest.raises(Fault, match=r"ESTOP|e-stop open"):
+            await asyncio.wait_for(pick, 10.0)
+        assert session.state == "faulted"
+        assert session.records[-1].outcome == "fault"
+        robot.harness.estop(False)
 
 
 async def _no_detection(frame: object) -> list[Sighting]:

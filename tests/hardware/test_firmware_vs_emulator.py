@@ -7,10 +7,10 @@ counts) are left out, and so is MOVING (when a move ends depends on the ramp's t
 from __future__ import annotations
 
 from harvestd.drivers import wire
-from harvestd.drivers.sim.avr import open_harness
+from harvestd.drivers.sim.avr import RawPort, open_harness
 from harvestd.drivers.sim.firmware import PulseBoardFirmware
 from harvestd.drivers.sim.world import World
-from tests.hardware.firmware_rig import RawPort, firmware_config
+from tests.hardware.firmware_rig import firmware_config
 
 CONFIG = firmware_config()
 

@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import shutil
 import tempfile
+import tty
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass, field
@@ -30,6 +32,7 @@ import looptime
 import structlog
 
 from harvestd.config import HarvestdConfig
+from harvestd.drivers import wire
 from harvestd.drivers.robot import open_devices
 from harvestd.drivers.serial.backend import Links, make_camera, make_devices, make_links, open_links
 from harvestd.drivers.sim.backend import SimRobot
@@ -316,3 +319,65 @@ async def open_firmware_robot(config: HarvestdConfig) -> AsyncIterator[FirmwareR
         await open_devices(stack, robot)
         log.info("firmware.up", pulse=str(harness.pulse_path), counter=str(harness.counter_path))
         yield robot
+
+
+class RawPort:
+    """A board's port opened by hand, for tests and benchmarks that must own every byte on
+    the line (no retries, no heartbeat, no re-arm behind their back)."""
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.fd)
+        self.reader = wire.FrameReader()
+        self.seq = 0
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+    def write(self, data: bytes) -> None:
+        os.write(self.fd, data)
+
+    async def read_for(self, seconds: float) -> list[wire.Packet]:
+        """Every valid frame that arrives within ``seconds``."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + seconds
+        out: list[wire.Packet] = []
+        while loop.time() < deadline:
+            try:
+                data = os.read(self.fd, 4096)
+            except BlockingIOError:
+                await asyncio.sleep(0.001)
+                continue
+            out += [p for p in self.reader.feed(data) if isinstance(p, wire.Packet)]
+        return out
+
+    async def request(self, message: wire.Message, timeout_s: float = 0.5) -> wire.Message:
+        """Send ``message`` with the next seq; its reply (other frames are dropped)."""
+        self.seq = (self.seq + 1) & 0xFF
+        self.write(wire.encode(message, self.seq))
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while loop.time() < deadline:
+            try:
+                data = os.read(self.fd, 4096)
+            except BlockingIOError:
+                await asyncio.sleep(0.0005)
+                continue
+            for item in self.reader.feed(data):
+                if (
+                    isinstance(item, wire.Packet)
+                    and item.seq == self.seq
+                    and wire.is_reply(item.message.TYPE)
+                ):
+                    return item.message
+        raise TimeoutError(f"no reply to {message.NAME} within {timeout_s} s")
+
+    async def wait_ready(self, timeout_s: float = 3.0) -> wire.Ready:
+        """The READY of a board that has just reset."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while loop.time() < deadline:
+            for packet in await self.read_for(0.01):
+                if isinstance(packet.message, wire.Ready):
+                    return packet.message
+        raise TimeoutError("no READY")
