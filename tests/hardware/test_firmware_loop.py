@@ -316,13 +316,14 @@ async def test_move_to_ramps_on_the_pins_and_lands_exactly() -> None:
         assert 0.5 < (pan.last_cycle - pan.first_cycle) / 16e6 < 0.65
 
 
-# On a loaded two-core machine the host's loop stalls (the camera renders in it, the workers
-# start): the real firmware keeps its own time and its watchdog sees the stall, and the
-# tracking and staleness bounds trip on the host's late ticks (the emulated boards fail the
-# same way here).
-# The harvest allows for both; its final approach errors are still held to 20 mm.
+# On a loaded two-core machine the host's loop stalls (the camera renders in it, perception
+# starts its workers; more than 2 s seen in a full `make test`): the real firmware keeps its own
+# time and its watchdog sees the stall, and the tracking and staleness bounds trip on the
+# host's late ticks (the emulated boards fail the same way here). This harvest allows for both
+# (the watchdog at its 10 s maximum); its final approach errors are still held to 20 mm, and
+# the watchdog's own behaviour is tested above.
 HARVEST = firmware_config(
-    "drivers: {link: {watchdog_ms: 2000, heartbeat_ms: 25}}\n"
+    "drivers: {link: {watchdog_ms: 10000, heartbeat_ms: 25}}\n"
     "control: {tracking_error_limit_m: 0.15, feedback_timeout_periods: 20}"
 )
 
