@@ -6,6 +6,8 @@ counts) are left out, and so is MOVING (when a move ends depends on the ramp's t
 
 from __future__ import annotations
 
+import asyncio
+
 from harvestd.drivers import wire
 from harvestd.drivers.sim.avr import RawPort, open_harness
 from harvestd.drivers.sim.firmware import PulseBoardFirmware
@@ -98,3 +100,48 @@ async def test_the_emulator_answers_as_the_firmware_does() -> None:
         if e != r
     ]
     assert not differences, differences
+
+
+async def test_hlfb_and_estop_answer_alike() -> None:
+    """A servo fault, then the e-stop: the same refusals and status bits from both."""
+    world = World(CONFIG)
+    emulator = PulseBoardFirmware(world, CONFIG)
+
+    def emulated(seq: int, message: wire.Message) -> tuple[object, ...]:
+        packets = wire.FrameReader().feed(emulator.receive(wire.encode(message, seq)))
+        assert len(packets) == 1
+        assert isinstance(packets[0], wire.Packet)
+        return _key(packets[0].message)
+
+    setup: list[wire.Message] = [wire.Hello(), wire.Configure(5000, 0, 0), wire.Enable(0b11)]
+    faulted: list[wire.Message] = [
+        wire.SetRates(100, 100),  # SERVO_FAULT
+        wire.SetRates(0, 0),  # a stop is always taken
+        wire.MoveTo(10, 10, 1000),  # SERVO_FAULT
+        wire.Ping(),
+    ]
+    async with open_harness(CONFIG) as harness:
+        port = RawPort(harness.pulse_path)
+        try:
+            await port.wait_ready()
+            for message in setup:
+                emulated(port.seq + 1, message)
+                await port.request(message)
+            await asyncio.sleep(0.15)  # past the firmware's HLFB grace after ENABLE
+            for what in ("hlfb", "estop"):
+                if what == "hlfb":
+                    harness.servo_fault(1, True)
+                    emulator.servo_fault[1] = True
+                else:
+                    harness.servo_fault(1, False)
+                    emulator.servo_fault[1] = False
+                    harness.estop(True)
+                    emulator.estop_open = True
+                await asyncio.sleep(0.02)  # the firmware's debounce
+                emulator.tick()
+                for message in faulted:
+                    want = emulated(port.seq + 1, message)
+                    got = _key(await port.request(message))
+                    assert got == want, (what, message, got, want)
+        finally:
+            port.close()

@@ -278,6 +278,10 @@ class PulseBoardFirmware(BoardFirmware):
         board = self.world.pulse_board
         self.enabled = 0
         self.rates = (0, 0)
+        # The inputs (for tests): each ClearPath's HLFB deasserted, and the e-stop loop open.
+        self.servo_fault = [False, False]
+        self.estop_open = False
+        self._estop_seen = False
         # The step registers read 0 at boot.
         self.offset = (-self.world.pan.generated, -self.world.tilt.generated)
         board.stop_pulses()
@@ -311,12 +315,42 @@ class PulseBoardFirmware(BoardFirmware):
             for axis in (self.world.pan, self.world.tilt)
         )
 
+    def _faulted(self) -> bool:
+        """As the firmware: the e-stop open, or an enabled axis's HLFB deasserted."""
+        return self.estop_open or any(
+            fault and self.enabled & (1 << axis) for axis, fault in enumerate(self.servo_fault)
+        )
+
+    def tick(self) -> bytes:
+        # The firmware's inputs: an axis whose servo dropped out gets no more pulses; an open
+        # e-stop stops both, holds the valve and puts the vacuum in its safe state.
+        rates = list(self.rates)
+        for index, axis in enumerate((self.world.pan, self.world.tilt)):
+            if self.estop_open or (self.servo_fault[index] and self.enabled & (1 << index)):
+                rates[index] = 0
+                if axis.mode == POSITION:
+                    axis.stop()  # cancels that axis's MOVE_TO
+        if self.estop_open and not self._estop_seen:
+            self.world.pulse_board.valve_hold()
+            self.world.pulse_board.set_vacuum(self.vacuum_safe_on)
+        self._estop_seen = self.estop_open
+        if tuple(rates) != self.rates:
+            self.rates = (rates[0], rates[1])
+            self._apply_rates()
+        return super().tick()
+
     def outputs(self) -> wire.Status:
         flags = wire.Status(0)
         if self.enabled & 1:
             flags |= wire.Status.PAN_ENABLED
+            if self.servo_fault[0]:
+                flags |= wire.Status.PAN_FAULT
         if self.enabled & 2:
             flags |= wire.Status.TILT_ENABLED
+            if self.servo_fault[1]:
+                flags |= wire.Status.TILT_FAULT
+        if self.estop_open:
+            flags |= wire.Status.ESTOP
         if self._moving():
             flags |= wire.Status.MOVING
         if self.world.vacuum.on:
@@ -351,11 +385,15 @@ class PulseBoardFirmware(BoardFirmware):
             case wire.SetRates(pan_sps=pan, tilt_sps=tilt):
                 if abs(pan) > ceiling or abs(tilt) > ceiling:
                     raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                if (pan or tilt) and self._faulted():
+                    raise Refused(wire.ErrorCode.SERVO_FAULT)
                 self.rates = (pan, tilt)
                 self._apply_rates()
             case wire.MoveTo(pan_counts=pan, tilt_counts=tilt, max_sps=max_sps):
                 if not 0 < max_sps <= ceiling:
                     raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                if self._faulted():
+                    raise Refused(wire.ErrorCode.SERVO_FAULT)
                 # The firmware's ramp: up to max_sps at its own acceleration; a disabled axis
                 # stays.
                 for axis in (self.world.pan, self.world.tilt):
