@@ -110,14 +110,15 @@ async def test_watchdog_trips_on_the_pins_and_latches_until_configure() -> None:
         await _arm(port, 50)
         await port.request(wire.Enable(0b11))
         await port.request(wire.SetRates(20000, -20000))
-        await harness.step_stats()  # restart the count
         await asyncio.sleep(0.3)  # silent host: the board trips 50 ms after the last frame
-        pan, tilt = await harness.step_stats()
-        assert pan.edges > 0
-        assert tilt.edges > 0
-        # The last step 50 ms (+1 ms tick) after the first one counted, give or take the
-        # request's own time on the line: at most ~52 ms of pulses at 20 kHz.
-        assert pan.edges <= 20000 * 0.052
+        state = harness.state
+        assert state is not None
+        # Every pulse since the SET_RATES, in the AVR's own time: 50 ms (+ the 1 ms tick) of
+        # 20 kHz, whatever the host's scheduling did meanwhile.
+        assert 950 <= state.steps[0] <= 1040
+        assert -1040 <= state.steps[1] <= -950
+        await harness.step_stats()
+        await asyncio.sleep(0.05)
         assert (await harness.step_stats())[0].edges == 0  # stopped for good
         refused = await port.request(wire.SetRates(100, 100))
         assert isinstance(refused, wire.ErrorReply)
@@ -146,7 +147,7 @@ async def test_the_host_rearms_after_a_trip_and_the_servos_stay_still() -> None:
         for task in link._tasks:  # the host falls silent on the pulse board's port
             if task.get_name().endswith(":heartbeat"):
                 task.cancel()
-        await asyncio.sleep(CONFIG.drivers.link.watchdog_ms / 1000.0 + 0.1)
+        await _until_still(harness)  # the board tripped: its pulses stopped
         await harness.step_stats()
         ack = await link.request(wire.Ping(), wire.Ack)  # sees the trip: re-arm on the same port
         assert isinstance(ack, wire.Ack)
@@ -165,6 +166,22 @@ async def test_the_host_rearms_after_a_trip_and_the_servos_stay_still() -> None:
 
 def _no_state() -> object:
     raise AssertionError("no report from the harness yet")
+
+
+def _steps(harness: AvrHarness) -> tuple[int, int]:
+    return harness.state.steps if harness.state is not None else (0, 0)
+
+
+async def _until_still(harness: AvrHarness, timeout_s: float = 5.0) -> None:
+    """Until the AVR has made no step for 50 ms (of the wall clock it is paced to)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while loop.time() < deadline:
+        before = _steps(harness)
+        await asyncio.sleep(0.05)
+        if _steps(harness) == before:
+            return
+    raise AssertionError("the pulses never stopped")
 
 
 @pytest.mark.parametrize("axis", [0, 1])
@@ -275,7 +292,8 @@ async def test_duplicate_requests_are_answered_from_the_cache() -> None:
         assert len(first) == 1
         assert isinstance(first[0], wire.Ack)
         assert first[0].status & wire.Status.MOVING
-        await asyncio.sleep(0.3)  # arrived, with no request in between
+        await wait_for(lambda: _steps(harness) == (1500, -700), 5.0, "the move's end")
+        await asyncio.sleep(0.02)  # no request in between
         port.write(b"\x00" + frame)  # a late retry: answered from the cache, not executed
         again = [p.message for p in await port.read_for(0.05) if p.seq == 77]
         # Executed again, it would find the axes there and answer without MOVING.

@@ -127,7 +127,6 @@ async def test_hlfb_and_estop_answer_alike() -> None:
             for message in setup:
                 emulated(port.seq + 1, message)
                 await port.request(message)
-            await asyncio.sleep(0.15)  # past the firmware's HLFB grace after ENABLE
             for what in ("hlfb", "estop"):
                 if what == "hlfb":
                     harness.servo_fault(1, True)
@@ -137,7 +136,12 @@ async def test_hlfb_and_estop_answer_alike() -> None:
                     emulator.servo_fault[1] = False
                     harness.estop(True)
                     emulator.estop_open = True
-                await asyncio.sleep(0.02)  # the firmware's debounce
+                flag = wire.Status.TILT_FAULT if what == "hlfb" else wire.Status.ESTOP
+                for _ in range(200):  # the firmware's grace after ENABLE and its debounce
+                    ack = await port.request(wire.Ping())
+                    if isinstance(ack, wire.Ack) and ack.status & flag:
+                        break
+                    await asyncio.sleep(0.01)
                 emulator.tick()
                 for message in faulted:
                     want = emulated(port.seq + 1, message)
