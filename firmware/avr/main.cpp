@@ -37,8 +37,10 @@ volatile uint32_t g_ms = 0;
 volatile uint8_t g_adc_channel = 0;
 
 // The millisecond tick; it also starts the next conversion, alternating the two analog
-// channels, so each is sampled every 2 ms without the CPU waiting on the ADC.
-ISR(TIMER0_COMPA_vect) {
+// channels, so each is sampled every 2 ms without the CPU waiting on the ADC. It and the ADC's
+// interrupt let the step interrupts in (ISR_NOBLOCK: their flags clear on entry), so a step
+// waits for neither.
+ISR(TIMER0_COMPA_vect, ISR_NOBLOCK) {
   g_ms = g_ms + 1;
   ADMUX = _BV(REFS0) | g_adc_channel;  // AVcc reference
   ADCSRA |= _BV(ADSC);
@@ -105,7 +107,7 @@ void uart_put(uint8_t byte) {
 
 volatile uint16_t g_adc[2] = {0, 0};
 
-ISR(ADC_vect) {
+ISR(ADC_vect, ISR_NOBLOCK) {
   g_adc[g_adc_channel] = ADC;
   g_adc_channel ^= 1;
 }
