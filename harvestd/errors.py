@@ -16,7 +16,7 @@ HarvestdError
   ApiError             a request failed; ``code`` is the reply's error code
   DriverError          a device did not do what it was asked
     LinkLost, DeviceTimeout, WrongDevice, SensorFault, NotFitted, InvalidCommand,
-    CameraUnavailable, BoardRefused
+    CameraUnavailable, BoardRefused, ServoFault, EstopInput
   DecodeError          a board's frame that is not a valid message (counted, never raised far)
     FramingError, CrcError, UnknownType, BadBody
   EncodeError          a message field that does not fit its wire type (the host's mistake)
@@ -30,7 +30,7 @@ properties of the kind. The detail text is for people only; no decision reads it
 from __future__ import annotations
 
 from enum import StrEnum, unique
-from typing import ClassVar, Literal
+from typing import Literal
 
 FaultOutcome = Literal["fault", "timeout", "stopped"]
 
@@ -55,6 +55,7 @@ class FaultKind(StrEnum):
     TRACKING_ERROR = "tracking_error"  # (y, z) too far off the reference
     CARRIAGE_STALLED = "carriage_stalled"  # the carriage did not reach its set-point
     VACUUM_FAIL = "vacuum_fail"  # the vacuum is not running when it should
+    SERVO_FAULT = "servo_fault"  # a servo's HLFB line reports a fault (it may not follow)
     OVERRUN = "overrun"  # the control loop missed its deadlines
     UNREACHABLE = "unreachable"  # a target refused inside a motion
     # A device's link or reading.
@@ -107,6 +108,7 @@ _LOSES_REFERENCE = frozenset(
         FaultKind.COUNTER_LOST,
         FaultKind.JOINT_LIMIT,
         FaultKind.TRACKING_ERROR,
+        FaultKind.SERVO_FAULT,
     }
 )
 
@@ -233,7 +235,7 @@ class DriverError(HarvestdError):
     """A device did not do what it was asked, or could not be reached. ``fault_kind``: the
     fault it is when it ends a motion."""
 
-    fault_kind: ClassVar[FaultKind] = FaultKind.DRIVER
+    fault_kind: FaultKind = FaultKind.DRIVER  # a class default; an instance may say more
 
 
 class LinkLost(DriverError):
@@ -301,12 +303,36 @@ class InvalidCommand(DriverError, ValueError):
 
 class BoardRefused(DriverError):
     """A board answered a request with ERROR: ``code`` (its error code) and ``status`` (its
-    status flags) say why; ``reason`` is the code's name."""
+    status flags, ``flags`` their names) say why; ``reason`` is the code's name, ``kind`` the
+    fault it is."""
 
-    def __init__(self, board: str, request: str, code: int, status: int, reason: str) -> None:
-        super().__init__(f"{board}: {request} refused: {reason} (status {status:#06x})")
+    def __init__(
+        self,
+        board: str,
+        request: str,
+        code: int,
+        status: int,
+        reason: str,
+        kind: FaultKind = FaultKind.DRIVER,
+        flags: str = "",
+    ) -> None:
+        super().__init__(f"{board}: {request} refused: {reason} (status {flags or hex(status)})")
         self.code = code
         self.status = status
+        self.fault_kind = kind
+
+
+class ServoFault(DriverError):
+    """A servo's HLFB line reports a fault: the servo is in alarm and may not follow its
+    pulses (the board has stopped them)."""
+
+    fault_kind = FaultKind.SERVO_FAULT
+
+
+class EstopInput(DriverError):
+    """The hardware e-stop input is open (the board has stopped everything)."""
+
+    fault_kind = FaultKind.ESTOP
 
 
 class CameraUnavailable(DriverError):

@@ -25,25 +25,27 @@ from harvestd.drivers.interfaces import (
     Vacuum,
 )
 from harvestd.drivers.serial.link import SerialLink
-from harvestd.errors import DriverError, SensorFault, WrongDevice
+from harvestd.errors import DriverError, EstopInput, SensorFault, ServoFault, WrongDevice
 
 _ENABLE_BOTH = 0b11
 
 
 def check_status(board: str, status: int) -> None:
-    """``DriverError`` naming each fault line the status word reports."""
+    """``EstopInput`` if the status word reports the e-stop open, else ``ServoFault`` naming
+    each servo fault line it reports."""
     flags = wire.Status(status)
+    if flags & wire.Status.ESTOP:
+        raise EstopInput(f"{board}: e-stop open")
     faults = [
         text
         for flag, text in (
             (wire.Status.PAN_FAULT, "pan servo fault line"),
             (wire.Status.TILT_FAULT, "tilt servo fault line"),
-            (wire.Status.ESTOP, "e-stop open"),
         )
         if flags & flag
     ]
     if faults:
-        raise DriverError(f"{board}: {', '.join(faults)}")
+        raise ServoFault(f"{board}: {', '.join(faults)}")
 
 
 def require_features(link: SerialLink, needed: wire.Features, what: str) -> None:

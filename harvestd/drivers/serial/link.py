@@ -28,7 +28,14 @@ from harvestd.config.drivers import LinkConfig, PortConfig
 from harvestd.drivers import wire
 from harvestd.drivers.linkpolicy import KeepAlive, ReplyBudget
 from harvestd.drivers.serial.diagnostics import LinkStats, RingEntry
-from harvestd.errors import BoardRefused, DeviceTimeout, DriverError, LinkLost, WrongDevice
+from harvestd.errors import (
+    BoardRefused,
+    DeviceTimeout,
+    DriverError,
+    FaultKind,
+    LinkLost,
+    WrongDevice,
+)
 from harvestd.tasks import stop_tasks
 
 log = structlog.get_logger(__name__)
@@ -39,6 +46,15 @@ RestoreHook = Callable[[], list[wire.Message]]
 
 
 State = Literal["closed", "connecting", "up", "lost"]
+
+
+def _kind(code: int, status: int) -> FaultKind:
+    """The fault a refusal is: the e-stop open, a servo's fault line, or a driver error."""
+    if wire.Status(status) & wire.Status.ESTOP:
+        return FaultKind.ESTOP
+    if code == wire.ErrorCode.SERVO_FAULT:
+        return FaultKind.SERVO_FAULT
+    return FaultKind.DRIVER
 
 
 def _reason(code: int) -> str:
@@ -385,7 +401,13 @@ class SerialLink:
                 if self._state == "up":
                     self._lost(f"board {wire.ErrorCode(answer.code).name.lower()}", reopen=False)
             raise BoardRefused(
-                self.name, request.NAME, answer.code, answer.status, _reason(answer.code)
+                self.name,
+                request.NAME,
+                answer.code,
+                answer.status,
+                _reason(answer.code),
+                _kind(answer.code, answer.status),
+                repr(wire.Status(answer.status)),
             )
         if not isinstance(answer, reply):
             raise DriverError(f"{self.name}: {request.NAME} answered by {answer.NAME}")

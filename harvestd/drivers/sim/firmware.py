@@ -33,6 +33,12 @@ _ANY_STATE = (
     wire.ValveHold,
 )
 _MIN_STREAM_PERIOD_US = 500
+# As the real firmware (firmware/core/pulse_board.h): MOVE_TO's trapezoid and its slowest
+# rate, and the valve command's range (the DAC stage's -10 V to +10 V).
+MOVE_ACCEL_SPS2 = 200_000
+MOVE_MIN_SPS = 200
+VALVE_MIN_MV = -10_000
+VALVE_MAX_MV = 10_000
 
 
 class BoardState(enum.Enum):
@@ -272,6 +278,10 @@ class PulseBoardFirmware(BoardFirmware):
         board = self.world.pulse_board
         self.enabled = 0
         self.rates = (0, 0)
+        # The inputs (for tests): each ClearPath's HLFB deasserted, and the e-stop loop open.
+        self.servo_fault = [False, False]
+        self.estop_open = False
+        self._estop_seen = False
         # The step registers read 0 at boot.
         self.offset = (-self.world.pan.generated, -self.world.tilt.generated)
         board.stop_pulses()
@@ -305,12 +315,42 @@ class PulseBoardFirmware(BoardFirmware):
             for axis in (self.world.pan, self.world.tilt)
         )
 
+    def _faulted(self) -> bool:
+        """As the firmware: the e-stop open, or an enabled axis's HLFB deasserted."""
+        return self.estop_open or any(
+            fault and self.enabled & (1 << axis) for axis, fault in enumerate(self.servo_fault)
+        )
+
+    def tick(self) -> bytes:
+        # The firmware's inputs: an axis whose servo dropped out gets no more pulses; an open
+        # e-stop stops both, holds the valve and puts the vacuum in its safe state.
+        rates = list(self.rates)
+        for index, axis in enumerate((self.world.pan, self.world.tilt)):
+            if self.estop_open or (self.servo_fault[index] and self.enabled & (1 << index)):
+                rates[index] = 0
+                if axis.mode == POSITION:
+                    axis.stop()  # cancels that axis's MOVE_TO
+        if self.estop_open and not self._estop_seen:
+            self.world.pulse_board.valve_hold()
+            self.world.pulse_board.set_vacuum(self.vacuum_safe_on)
+        self._estop_seen = self.estop_open
+        if tuple(rates) != self.rates:
+            self.rates = (rates[0], rates[1])
+            self._apply_rates()
+        return super().tick()
+
     def outputs(self) -> wire.Status:
         flags = wire.Status(0)
         if self.enabled & 1:
             flags |= wire.Status.PAN_ENABLED
+            if self.servo_fault[0]:
+                flags |= wire.Status.PAN_FAULT
         if self.enabled & 2:
             flags |= wire.Status.TILT_ENABLED
+            if self.servo_fault[1]:
+                flags |= wire.Status.TILT_FAULT
+        if self.estop_open:
+            flags |= wire.Status.ESTOP
         if self._moving():
             flags |= wire.Status.MOVING
         if self.world.vacuum.on:
@@ -345,12 +385,21 @@ class PulseBoardFirmware(BoardFirmware):
             case wire.SetRates(pan_sps=pan, tilt_sps=tilt):
                 if abs(pan) > ceiling or abs(tilt) > ceiling:
                     raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                if (pan or tilt) and self._faulted():
+                    raise Refused(wire.ErrorCode.SERVO_FAULT)
                 self.rates = (pan, tilt)
                 self._apply_rates()
             case wire.MoveTo(pan_counts=pan, tilt_counts=tilt, max_sps=max_sps):
                 if not 0 < max_sps <= ceiling:
                     raise Refused(wire.ErrorCode.OUT_OF_RANGE)
-                # The plant ramps at its own configured move rate; a disabled axis stays.
+                if self._faulted():
+                    raise Refused(wire.ErrorCode.SERVO_FAULT)
+                # The firmware's ramp: up to max_sps at its own acceleration; a disabled axis
+                # stays.
+                for axis in (self.world.pan, self.world.tilt):
+                    axis.move_rate_hz = min(float(max_sps), axis.cap_hz)
+                    axis.move_accel_hz_s = float(MOVE_ACCEL_SPS2)
+                    axis.move_min_hz = float(min(MOVE_MIN_SPS, max_sps))
                 here_pan, here_tilt = board.position_counts()
                 self.rates = (0, 0)
                 board.move_to_counts(
@@ -363,8 +412,12 @@ class PulseBoardFirmware(BoardFirmware):
                 here_pan, here_tilt = board.position_counts()
                 self.offset = (pan - here_pan, tilt - here_tilt)
             case wire.ValveSetpoint(transducer_mv=mv):
+                if mv > VALVE_MAX_MV:
+                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_valve_setpoint(self._transducer.position_m(mv))
             case wire.ValveVolts(command_mv=mv):
+                if not VALVE_MIN_MV <= mv <= VALVE_MAX_MV:
+                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_valve_volts(mv / 1000.0)
             case wire.ValveHold():
                 board.valve_hold()
