@@ -20,6 +20,7 @@ HarvestdError
   DecodeError          a board's frame that is not a valid message (counted, never raised far)
     FramingError, CrcError, UnknownType, BadBody
   EncodeError          a message field that does not fit its wire type (the host's mistake)
+  EmulatedRefusal      inside a board emulator: a request it answers with ERROR
 ```
 
 A fault's identity is its ``FaultKind``: whether home must be declared again, whether the
@@ -320,6 +321,14 @@ class BoardRefused(DriverError):
         self.code = code
         self.status = status
         self.fault_kind = kind
+
+
+class EmulatedRefusal(HarvestdError):
+    """Inside a board emulator: a request it answers with ERROR ``code`` (named ``name``)."""
+
+    def __init__(self, code: int, name: str) -> None:
+        super().__init__(name)
+        self.code = code
 
 
 class ServoFault(DriverError):

@@ -21,6 +21,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
 from harvestd.drivers.sim.servo import POSITION
 from harvestd.drivers.sim.world import World
+from harvestd.errors import EmulatedRefusal
 
 FIRMWARE_VERSION = (1, 0, 0)
 _ANY_STATE = (
@@ -48,12 +49,9 @@ class BoardState(enum.Enum):
     TRIPPED = "tripped"
 
 
-class Refused(Exception):
-    """A handler's refusal, turned into an ERROR reply."""
-
-    def __init__(self, code: wire.ErrorCode) -> None:
-        super().__init__(code.name)
-        self.code = code
+def _refusal(code: wire.ErrorCode) -> EmulatedRefusal:
+    """A handler's refusal, turned into an ERROR reply with ``code``."""
+    return EmulatedRefusal(code, code.name)
 
 
 def _sat16(value: int) -> int:
@@ -171,8 +169,8 @@ class BoardFirmware:
             return self._cache[2]
         try:
             reply = self._dispatch(message)
-        except Refused as refusal:
-            frame = self._error(packet, refusal.code)
+        except EmulatedRefusal as refusal:
+            frame = self._error(packet, wire.ErrorCode(refusal.code))
         else:
             frame = wire.encode(reply, packet.seq)
         self._cache = (packet.seq, message.TYPE, frame)
@@ -188,9 +186,9 @@ class BoardFirmware:
     def _dispatch(self, message: wire.Message) -> wire.Message:
         if not isinstance(message, _ANY_STATE):
             if self.state is BoardState.TRIPPED:
-                raise Refused(wire.ErrorCode.WATCHDOG_TRIPPED)
+                raise _refusal(wire.ErrorCode.WATCHDOG_TRIPPED)
             if self.state is not BoardState.ARMED:
-                raise Refused(wire.ErrorCode.NOT_CONFIGURED)
+                raise _refusal(wire.ErrorCode.NOT_CONFIGURED)
         match message:
             case wire.Hello():
                 if self.state is BoardState.BOOT:
@@ -204,7 +202,7 @@ class BoardFirmware:
                 )
             case wire.Configure(watchdog_ms=ms, vacuum_safe_on=safe, valve_null_mv=null):
                 if not 10 <= ms <= 10000 or safe not in (0, 1):
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 self.watchdog_ms = ms
                 self.vacuum_safe_on = bool(safe)
                 self.valve_null_mv = null
@@ -223,7 +221,7 @@ class BoardFirmware:
                 )
             case wire.Stream(period_us=period):
                 if period and not _MIN_STREAM_PERIOD_US <= period <= 1_000_000:
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 self.stream_period_us = period
                 self._next_sample_s = self.world.now_s
                 return self.ack()
@@ -233,8 +231,8 @@ class BoardFirmware:
         """CONFIGURE accepted: pass the watchdog and safe state to the plant."""
 
     def handle(self, message: wire.Message) -> wire.Message:
-        """The board's own commands; ``Refused`` to answer ERROR."""
-        raise Refused(wire.ErrorCode.WRONG_BOARD)
+        """The board's own commands; ``EmulatedRefusal`` to answer ERROR."""
+        raise _refusal(wire.ErrorCode.WRONG_BOARD)
 
     def ack(self) -> wire.Ack:
         return wire.Ack(self.status())
@@ -375,7 +373,7 @@ class PulseBoardFirmware(BoardFirmware):
         match message:
             case wire.Enable(mask=mask):
                 if mask & ~0b11:
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 self.enabled = mask
                 if not mask & 1:
                     self.rates = (0, self.rates[1])
@@ -384,16 +382,16 @@ class PulseBoardFirmware(BoardFirmware):
                 self._apply_rates()
             case wire.SetRates(pan_sps=pan, tilt_sps=tilt):
                 if abs(pan) > ceiling or abs(tilt) > ceiling:
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 if (pan or tilt) and self._faulted():
-                    raise Refused(wire.ErrorCode.SERVO_FAULT)
+                    raise _refusal(wire.ErrorCode.SERVO_FAULT)
                 self.rates = (pan, tilt)
                 self._apply_rates()
             case wire.MoveTo(pan_counts=pan, tilt_counts=tilt, max_sps=max_sps):
                 if not 0 < max_sps <= ceiling:
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 if self._faulted():
-                    raise Refused(wire.ErrorCode.SERVO_FAULT)
+                    raise _refusal(wire.ErrorCode.SERVO_FAULT)
                 # The firmware's ramp: up to max_sps at its own acceleration; a disabled axis
                 # stays.
                 for axis in (self.world.pan, self.world.tilt):
@@ -408,22 +406,22 @@ class PulseBoardFirmware(BoardFirmware):
                 )
             case wire.SetPosition(pan_counts=pan, tilt_counts=tilt):
                 if self._moving():
-                    raise Refused(wire.ErrorCode.BUSY)
+                    raise _refusal(wire.ErrorCode.BUSY)
                 here_pan, here_tilt = board.position_counts()
                 self.offset = (pan - here_pan, tilt - here_tilt)
             case wire.ValveSetpoint(transducer_mv=mv):
                 if mv > VALVE_MAX_MV:
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_valve_setpoint(self._transducer.position_m(mv))
             case wire.ValveVolts(command_mv=mv):
                 if not VALVE_MIN_MV <= mv <= VALVE_MAX_MV:
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_valve_volts(mv / 1000.0)
             case wire.ValveHold():
                 board.valve_hold()
             case wire.SetVacuum(on=on):
                 if on not in (0, 1):
-                    raise Refused(wire.ErrorCode.OUT_OF_RANGE)
+                    raise _refusal(wire.ErrorCode.OUT_OF_RANGE)
                 board.set_vacuum(bool(on))
             case wire.ReadAnalog():
                 transducer, pressure = self._analog(
@@ -431,7 +429,7 @@ class PulseBoardFirmware(BoardFirmware):
                 )
                 return wire.Analog(transducer, pressure, self.status(), self.board_us)
             case _:
-                raise Refused(wire.ErrorCode.WRONG_BOARD)
+                raise _refusal(wire.ErrorCode.WRONG_BOARD)
         return self.ack()
 
 
@@ -461,7 +459,7 @@ class CounterBoardFirmware(BoardFirmware):
                 self.world.counter_board.zero_counts()
                 return self.ack()
             case _:
-                raise Refused(wire.ErrorCode.WRONG_BOARD)
+                raise _refusal(wire.ErrorCode.WRONG_BOARD)
 
 
 def garbage(rng: random.Random, n: int) -> bytes:
