@@ -31,6 +31,7 @@ from harvestd import clock
 from harvestd.config import HarvestdConfig, parse_config
 from harvestd.drivers import wire
 from harvestd.drivers.sim.avr import AvrHarness, RawPort, open_firmware_robot, open_harness
+from harvestd.drivers.sim.servo import PAN_TIMER, TILT_TIMER
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "firmware" / "build"
@@ -55,18 +56,8 @@ sim:
 
 
 def producible(rate: int, axis: int) -> float:
-    """The rate the firmware's timer set-up makes for ``rate`` (``avr/main.cpp``, ``plan``)."""
-    divs = (1, 8, 64, 256, 1024) if axis == 0 else (1, 8, 32, 64, 128, 256, 1024)
-    max_ticks = 65536 if axis == 0 else 256
-    for div in divs:
-        ticks = (int(F_CPU) // div + rate // 2) // rate
-        if ticks <= max_ticks:
-            return F_CPU / div / max(ticks, 2)
-    base = int(F_CPU) // divs[-1]
-    total = (base + rate // 2) // rate
-    post = -(-total // max_ticks)
-    ticks = (total + post // 2) // post
-    return F_CPU / divs[-1] / (max(ticks, 2) * post)
+    """The rate the firmware's timer set-up makes for ``rate`` (the plant's own model of it)."""
+    return (PAN_TIMER if axis == 0 else TILT_TIMER).rate(rate)
 
 
 async def _armed(harness: AvrHarness) -> RawPort:

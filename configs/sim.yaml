@@ -424,11 +424,13 @@ sim:
     read_latency_s: 0.0
   # Pulse generation on the Uno, the ClearPath following it, the gearbox after it.
   servos:
-    # the Uno's clock (> 0.0, <= 1000000000.0)
+    # uno: as the firmware, pan on Timer1 (16-bit) and tilt on Timer2 (8-bit), prescalers switched; one_timer: both on one timer_bits timer at timer_prescaler
+    pulse_timers: uno
+    # the Uno's clock (one_timer) (> 0.0, <= 1000000000.0)
     timer_hz: 16000000.0
-    # pulse timer prescaler (>= 1, <= 1024)
+    # pulse timer prescaler (one_timer) (>= 1, <= 1024)
     timer_prescaler: 8
-    # pulse timer width (Timer1) (>= 8, <= 32)
+    # pulse timer width (one_timer) (>= 8, <= 32)
     timer_bits: 16
     # fastest pulse train (> 0.0, <= 500000.0)
     max_rate_hz: 50000.0

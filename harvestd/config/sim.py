@@ -75,9 +75,14 @@ class LinkSimConfig(Section):
 class ServoSimConfig(Section):
     """Pulse generation on the Uno, the ClearPath following it, the gearbox after it."""
 
-    timer_hz: float = Field(16.0e6, gt=0.0, le=1.0e9, description="the Uno's clock")
-    timer_prescaler: int = Field(8, ge=1, le=1024, description="pulse timer prescaler")
-    timer_bits: int = Field(16, ge=8, le=32, description="pulse timer width (Timer1)")
+    pulse_timers: Literal["uno", "one_timer"] = Field(
+        "uno",
+        description="uno: as the firmware, pan on Timer1 (16-bit) and tilt on Timer2 (8-bit), "
+        "prescalers switched; one_timer: both on one timer_bits timer at timer_prescaler",
+    )
+    timer_hz: float = Field(16.0e6, gt=0.0, le=1.0e9, description="the Uno's clock (one_timer)")
+    timer_prescaler: int = Field(8, ge=1, le=1024, description="pulse timer prescaler (one_timer)")
+    timer_bits: int = Field(16, ge=8, le=32, description="pulse timer width (one_timer)")
     max_rate_hz: float = Field(50000.0, gt=0.0, le=500000.0, description="fastest pulse train")
     follow_lag_s: float = Field(
         0.012, gt=0.0, le=1.0, description="ClearPath's lag behind the pulse position"

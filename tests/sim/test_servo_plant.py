@@ -11,7 +11,7 @@ from sim_helpers import make_config, quiet_world
 
 from harvestd import clock
 from harvestd.drivers.sim.devices import SimCounter, SimServos
-from harvestd.drivers.sim.servo import producible_rate
+from harvestd.drivers.sim.servo import PAN_TIMER, TILT_TIMER, PulseTimer, producible_rate, uno_rate
 from harvestd.drivers.sim.world import World
 
 CFG = make_config()
@@ -46,8 +46,8 @@ def test_constant_velocity_moves_the_joint_after_the_latency_at_the_quantised_ra
 
     world, t0, counts = clock.run(main(), realtime=False)
     latency = CFG.sim.link.command_latency_s
-    requested = 0.2 * CPR_PAN
-    rate = producible_rate(requested, TICK_HZ, 65536, 50000.0)
+    requested = round(0.2 * CPR_PAN)  # the board takes whole steps a second
+    rate = uno_rate(requested, PAN_TIMER, 50000.0)  # pan: Timer1, as the firmware
     assert rate != requested  # the timer cannot make the exact rate
     samples = list(world.trace)
     assert all(s.pan_pulse_hz == 0.0 for s in samples if s.t_s < t0 + latency - 1e-9)
@@ -128,10 +128,35 @@ def test_counter_stall_freezes_counts_while_the_shaft_moves() -> None:
     assert world.counter_board.read_counts()[0] > frozen
 
 
-def test_step_rates_are_capped_and_tiny_rates_make_no_pulses() -> None:
+def test_step_rates_are_capped_and_slow_rates_come_from_the_postscaler() -> None:
     world = quiet_world()
     world.pulse_board.set_step_rates(80000.0, 20.0)
     world.advance_to(0.1)
     assert world.trace[-1].pan_pulse_hz == CFG.sim.servos.max_rate_hz
-    assert world.trace[-1].tilt_pulse_hz == 0.0
-    assert world.tilt.counted == 0
+    assert world.trace[-1].tilt_pulse_hz == pytest.approx(20.0, rel=0.01)  # Timer2 /1024, post
+    assert world.tilt.counted == 2
+
+
+@pytest.mark.parametrize(
+    ("timer", "requested", "made"),
+    [
+        # Measured on the simulated AVR's pins (bench/firmware.py, docs/firmware.md).
+        (TILT_TIMER, 3000, 2994.0),
+        (TILT_TIMER, 7000, 7042.0),
+        (TILT_TIMER, 30000, 29851.0),
+        (PAN_TIMER, 3000, 3000.0),
+        (PAN_TIMER, 30000, 30018.8),  # 533 ticks at /1
+    ],
+)
+def test_the_uno_timers_make_the_rates_the_firmware_makes(
+    timer: PulseTimer, requested: int, made: float
+) -> None:
+    assert timer.rate(requested) == pytest.approx(made, abs=0.5)
+
+
+def test_slow_rates_come_from_the_postscaler_not_nothing() -> None:
+    for steps_s in (1, 10, 60):  # below Timer2's slowest period at /1024
+        assert TILT_TIMER.rate(steps_s) == pytest.approx(steps_s, rel=0.01)
+    assert uno_rate(-20.0, TILT_TIMER, 50000.0) == pytest.approx(-20.0, rel=0.01)
+    assert uno_rate(0.4, PAN_TIMER, 50000.0) == 0.0  # the board takes whole steps a second
+    assert uno_rate(90000.0, PAN_TIMER, 50000.0) == 50000.0  # capped

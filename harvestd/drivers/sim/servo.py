@@ -9,14 +9,18 @@ Three quantities are kept apart, as on the robot:
 - ``joint_rad``: the tube-side joint, which follows ``offset + shaft_rad / gear_ratio`` through the
   gearbox's backlash (a dead zone of ``backlash_rad``).
 
-Pulse rates are what an AVR timer can make: the period is a whole number of timer ticks
-(``timer_hz / prescaler``), at most ``2**timer_bits`` ticks (slower requests produce nothing),
-and the rate is capped. The inner loop is plain floats: it runs once per substep.
+Pulse rates are what the Uno's timers make, as the firmware sets them up
+(``sim.servos.pulse_timers: uno``, firmware/avr/main.cpp): pan on Timer1 (16-bit), tilt on
+Timer2 (8-bit), each at the smallest prescaler whose period fits and past the last one a
+software postscaler; a period is a whole number of ticks. ``one_timer``: the older model, one
+16-bit timer at a fixed prescaler for both (slower requests produce nothing). Rates are capped.
+The inner loop is plain floats: it runs once per substep.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,6 +45,41 @@ def producible_rate(requested_hz: float, tick_hz: float, max_ticks: int, cap_hz:
     return math.copysign(tick_hz / ticks, requested_hz)
 
 
+@dataclass(frozen=True, slots=True)
+class PulseTimer:
+    """One of the Uno's pulse timers as the firmware sets it up: ``prescalers`` in the order it
+    tries them, ``max_ticks`` per period (its width); past the last prescaler, a postscaler."""
+
+    prescalers: tuple[int, ...]
+    max_ticks: int
+    clock_hz: int = 16_000_000
+
+    def rate(self, steps_s: int) -> float:
+        """The rate the timer makes for a requested ``steps_s`` > 0 (firmware's ``plan``)."""
+        for div in self.prescalers:
+            ticks = (self.clock_hz // div + steps_s // 2) // steps_s
+            if ticks <= self.max_ticks:
+                return self.clock_hz / div / max(ticks, 2)
+        base = self.clock_hz // self.prescalers[-1]
+        total = (base + steps_s // 2) // steps_s
+        post = -(-total // self.max_ticks)
+        ticks = (total + post // 2) // post
+        return self.clock_hz / self.prescalers[-1] / (max(ticks, 2) * post)
+
+
+PAN_TIMER = PulseTimer((1, 8, 64, 256, 1024), 65536)  # Timer1, 16-bit
+TILT_TIMER = PulseTimer((1, 8, 32, 64, 128, 256, 1024), 256)  # Timer2, 8-bit
+
+
+def uno_rate(requested_hz: float, timer: PulseTimer, cap_hz: float) -> float:
+    """The signed pulse rate ``timer`` makes for ``requested_hz``: the board takes whole steps
+    a second, capped at ``cap_hz``."""
+    steps_s = round(min(abs(requested_hz), cap_hz))
+    if steps_s == 0:
+        return 0.0
+    return math.copysign(min(timer.rate(steps_s), cap_hz), requested_hz)
+
+
 class ServoAxis:
     """The plant of one axis. ``run(n, dt)`` integrates n substeps with the present command."""
 
@@ -55,10 +94,12 @@ class ServoAxis:
         move_accel_hz_s: float,
         rng: np.random.Generator,
         joint_offset_rad: float = 0.0,
+        timer: PulseTimer | None = None,
     ) -> None:
         self.tick_hz = config.timer_hz / config.timer_prescaler
         self.max_ticks = 2**config.timer_bits
         self.cap_hz = config.max_rate_hz
+        self.timer = timer  # the Uno's timer of this axis; None: the one-timer model
         self.rad_per_pulse = 2.0 * math.pi / counts_per_rev  # motor side
         self.gear_ratio = gear_ratio
         self.half_backlash_rad = 0.5 * backlash_rad
@@ -68,7 +109,8 @@ class ServoAxis:
         self.move_rate_hz = min(move_rate_hz, self.cap_hz)
         self.move_accel_hz_s = move_accel_hz_s
         # Slowest rate the positioning ramp uses, so that a move always finishes.
-        self.move_min_hz = max(100.0, 1.01 * self.tick_hz / self.max_ticks)
+        one_timer_min = 1.01 * self.tick_hz / self.max_ticks
+        self.move_min_hz = max(100.0, one_timer_min if timer is None else 0.0)
         self._rng = rng
         # Command (at the board).
         self.mode = VELOCITY
@@ -96,9 +138,7 @@ class ServoAxis:
         """Velocity mode: a pulse train of (the producible version of) ``steps_s``."""
         self.mode = VELOCITY
         self.commanded_hz = float(steps_s)
-        self.pulse_hz = producible_rate(
-            self.commanded_hz, self.tick_hz, self.max_ticks, self.cap_hz
-        )
+        self.pulse_hz = self._producible(self.commanded_hz)
 
     def move_to(self, counts: int) -> None:
         """Position mode: ramp the pulse train to put ``generated`` at ``counts``."""
@@ -245,4 +285,9 @@ class ServoAxis:
         if ramp * direction >= 0.0 and abs(ramp) < self.move_min_hz:
             ramp = direction * self.move_min_hz
         self._ramp_hz = ramp
-        return producible_rate(ramp, self.tick_hz, self.max_ticks, self.cap_hz)
+        return self._producible(ramp)
+
+    def _producible(self, requested_hz: float) -> float:
+        if self.timer is None:
+            return producible_rate(requested_hz, self.tick_hz, self.max_ticks, self.cap_hz)
+        return uno_rate(requested_hz, self.timer, self.cap_hz)

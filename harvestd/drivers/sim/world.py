@@ -45,7 +45,7 @@ from harvestd.drivers.sim.carriage import SETPOINT, VOLTS, Carriage
 from harvestd.drivers.sim.faults import FaultSet
 from harvestd.drivers.sim.geometry import XYZ, ArmChain, JointTruth, Position
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
-from harvestd.drivers.sim.servo import VELOCITY, ServoAxis
+from harvestd.drivers.sim.servo import PAN_TIMER, TILT_TIMER, VELOCITY, ServoAxis
 from harvestd.drivers.sim.vacuum import VacuumPlant
 
 _NAN = math.nan
@@ -111,6 +111,9 @@ class World:
                 move_accel_hz_s=joint.max_acceleration_rad_s2 * joint.counts_per_rad,
                 rng=self.rng_for(f"servo.{name}"),
                 joint_offset_rad=math.radians(home_deg),
+                timer=None
+                if sim.servos.pulse_timers == "one_timer"
+                else (PAN_TIMER if name == "pan" else TILT_TIMER),
             )
 
         self.pan = axis("pan")
