@@ -425,7 +425,9 @@ def test_malformed_requests_get_errors_and_the_daemon_stays_up(daemon: DaemonPro
             conn.send(line)
             reply = conn.reply()
             assert (reply["ok"], reply["error"]["code"]) == (False, code), line[:40]
-        # The same connection still works, and nothing moved.
+        # The same connection still works, and nothing moved (status is built at most once a
+        # control period: wait one out, so this one is built after the errors).
+        time.sleep(0.05)
         reply = conn.request({"request": "status", "id": 7})
     assert (reply["ok"], reply["id"]) == (True, 7)
     assert reply["busy"] is None
