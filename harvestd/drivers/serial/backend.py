@@ -13,7 +13,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
@@ -70,6 +70,16 @@ class SerialDevices:
     counter: SerialCounter
     prismatic: SerialPrismatic
     vacuum: SerialVacuum
+    links: BoardLinks
+
+    def robot_fields(self) -> dict[str, Any]:
+        """The robot's device fields (``Robot(**these, camera=...)``)."""
+        return {
+            "servos": self.servos,
+            "counter": self.counter,
+            "prismatic": self.prismatic,
+            "vacuum": self.vacuum,
+        }
 
 
 def make_devices(config: HarvestdConfig, links: BoardLinks) -> SerialDevices:
@@ -82,6 +92,7 @@ def make_devices(config: HarvestdConfig, links: BoardLinks) -> SerialDevices:
         counter=counter,
         prismatic=SerialPrismatic(inputs, config),
         vacuum=SerialVacuum(inputs, config),
+        links=links,
     )
 
 
@@ -100,6 +111,21 @@ def make_camera(config: HarvestdConfig, sim_world: World | None = None) -> Camer
     return SimCamera(sim_world, config)
 
 
+async def start_boards(
+    stack: AsyncExitStack,
+    config: HarvestdConfig,
+    *,
+    pulse_path: str | None = None,
+    counter_path: str | None = None,
+) -> SerialDevices:
+    """The devices on both boards with their links up (closed when ``stack`` unwinds); build
+    the camera before this: a simulated camera's set-up blocks the loop for about as long as
+    the boards' watchdog, which would trip between a link coming up and its first command."""
+    devices = make_devices(config, make_links(config, pulse_path, counter_path))
+    await open_links(stack, devices.links)
+    return devices
+
+
 async def open_links(stack: AsyncExitStack, links: BoardLinks) -> None:
     """Open both links on ``stack``, the counter board first (it answers at once, while the
     Uno boots for about 2 s); they close in reverse when the stack unwinds."""
@@ -113,17 +139,9 @@ async def open_serial_robot(config: HarvestdConfig) -> AsyncIterator[Robot]:
     """The robot on the boards named in ``drivers``, every device open; closed on exit.
     ``ConfigError`` on virtual time, before any port is opened."""
     require_wall_clock("serial")
+    camera = make_camera(config)
     async with AsyncExitStack() as stack:
-        links = make_links(config)
-        devices = make_devices(config, links)
-        camera = make_camera(config)  # before the links: a simulated camera's set-up blocks
-        await open_links(stack, links)
-        robot = Robot(
-            servos=devices.servos,
-            counter=devices.counter,
-            prismatic=devices.prismatic,
-            vacuum=devices.vacuum,
-            camera=camera,
-        )
+        devices = await start_boards(stack, config)
+        robot = Robot(**devices.robot_fields(), camera=camera)
         await open_devices(stack, robot)
         yield robot

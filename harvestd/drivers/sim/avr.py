@@ -37,9 +37,7 @@ from harvestd.drivers.robot import open_devices
 from harvestd.drivers.serial.backend import (
     BoardLinks,
     make_camera,
-    make_devices,
-    make_links,
-    open_links,
+    start_boards,
 )
 from harvestd.drivers.sim.backend import SimRobot
 from harvestd.drivers.sim.devices import SimPlatform
@@ -306,21 +304,20 @@ async def open_firmware_robot(config: HarvestdConfig) -> AsyncIterator[FirmwareR
                 _run_plant(world, coupling, config.drivers.firmware.tick_s), name="firmware:plant"
             )
         )
-        links = make_links(
-            config, pulse_path=str(harness.pulse_path), counter_path=str(harness.counter_path)
+        camera = make_camera(config, world)  # before the boards' links: see start_boards
+        devices = await start_boards(
+            stack,
+            config,
+            pulse_path=str(harness.pulse_path),
+            counter_path=str(harness.counter_path),
         )
-        devices = make_devices(config, links)
-        await open_links(stack, links)
         robot = FirmwareRobot(
-            servos=devices.servos,
-            counter=devices.counter,
-            prismatic=devices.prismatic,
-            vacuum=devices.vacuum,
-            camera=make_camera(config, world),
+            **devices.robot_fields(),
+            camera=camera,
             platform=SimPlatform(world, config),
             world=world,
             harness=harness,
-            links=links,
+            links=devices.links,
         )
         await open_devices(stack, robot)
         log.info("firmware.up", pulse=str(harness.pulse_path), counter=str(harness.counter_path))

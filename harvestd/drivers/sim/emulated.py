@@ -39,9 +39,7 @@ from harvestd.drivers.robot import open_devices, require_wall_clock
 from harvestd.drivers.serial.backend import (
     BoardLinks,
     make_camera,
-    make_devices,
-    make_links,
-    open_links,
+    start_boards,
 )
 from harvestd.drivers.sim.backend import SimRobot
 from harvestd.drivers.sim.devices import SimPlatform
@@ -343,20 +341,17 @@ async def open_emulated_robot(config: HarvestdConfig) -> AsyncIterator[EmulatedR
     camera = make_camera(config, world)
     async with AsyncExitStack() as stack:
         pulse, counter = await stack.enter_async_context(open_emulated_boards(config, world))
-        links = make_links(config, pulse_path=str(pulse.path), counter_path=str(counter.path))
-        devices = make_devices(config, links)
-        await open_links(stack, links)
+        devices = await start_boards(
+            stack, config, pulse_path=str(pulse.path), counter_path=str(counter.path)
+        )
         robot = EmulatedRobot(
-            servos=devices.servos,
-            counter=devices.counter,
-            prismatic=devices.prismatic,
-            vacuum=devices.vacuum,
+            **devices.robot_fields(),
             camera=camera,
             platform=SimPlatform(world, config),
             world=world,
             pulse_board=pulse,
             counter_board=counter,
-            links=links,
+            links=devices.links,
         )
         await open_devices(stack, robot)
         log.info("emulated.up", pulse=str(pulse.path), counter=str(counter.path))
