@@ -86,3 +86,55 @@ def mask_owner(
         if overlap > most:
             best, most = index, overlap
     return best if 2 * most >= np.count_nonzero(detection.mask) else None
+
+
+def counted_matches(
+    predicted: list[Box],
+    truth: list[Box],
+    min_side_px: float,
+    threshold: float = 0.5,
+    counted: list[bool] | None = None,
+) -> tuple[list[bool | None], int]:
+    """Each prediction (best first) as a hit (True), a false alarm (False) or not counted (None),
+    for apples at least ``min_side_px`` on their short side (and, if given, ``counted``), and
+    the number of such labelled apples. A prediction matching a smaller (or not counted)
+    labelled apple, or a small prediction matching nothing, is not counted: the label set is
+    incomplete below that size."""
+    pairs = dict(match(predicted, truth, threshold))
+    big = [min(t[2] - t[0], t[3] - t[1]) >= min_side_px for t in truth]
+    if counted is not None:
+        big = [b and c for b, c in zip(big, counted, strict=True)]
+    out: list[bool | None] = []
+    for i, p in enumerate(predicted):
+        if i in pairs:
+            out.append(True if big[pairs[i]] else None)
+        else:
+            out.append(False if min(p[2] - p[0], p[3] - p[1]) >= min_side_px else None)
+    return out, sum(big)
+
+
+def pr_curve(
+    scored: list[tuple[float, bool]], n_truth: int
+) -> tuple[list[float], list[float], list[float]]:
+    """Precision, recall and the score threshold at every cut of ``scored`` (score, hit) pairs
+    from all images, best score first."""
+    ordered = sorted(scored, key=lambda s: -s[0])
+    precision, recall, thresholds = [], [], []
+    hits = 0
+    for k, (score, hit) in enumerate(ordered, start=1):
+        hits += hit
+        precision.append(hits / k)
+        recall.append(hits / n_truth if n_truth else 0.0)
+        thresholds.append(score)
+    return precision, recall, thresholds
+
+
+def average_precision(precision: list[float], recall: list[float]) -> float:
+    """The area under the precision-recall curve, precision made monotone (all-point, as in
+    PASCAL VOC 2010+)."""
+    if not precision:
+        return 0.0
+    p = np.concatenate([[0.0], np.asarray(precision), [0.0]])
+    r = np.concatenate([[0.0], np.asarray(recall), [recall[-1]]])
+    p = np.maximum.accumulate(p[::-1])[::-1]
+    return float(np.sum((r[1:] - r[:-1]) * p[1:]))
