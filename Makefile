@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: test sim lint typecheck pytest bench clean system-deps
+.PHONY: test sim lint typecheck pytest bench clean system-deps detector
 
 # pyrealsense2 loads libusb-1.0 at import; a clean machine lacks it. Installed with apt-get
 # when ldconfig does not know it (as root, or through sudo); elsewhere a warning.
@@ -40,6 +40,15 @@ test: lint typecheck pytest
 
 sim: $(STAMP)
 	$(BIN)/harvestd sim
+
+# The learned apple detector, trained from scratch on the CPU (about 90 min on 2 cores) with the
+# recipe of the shipped model, then copied into the package. Needs ../shared/data/applebbch81.
+# The train extra (torch, CPU build) is installed here only: `make test` never installs it.
+DETECTOR_ARGS ?= --minutes 88 --steps 100000 --threads 1
+detector: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[train]'
+	nice -n 5 $(BIN)/python -m harvestd.training.train --out build/detector $(DETECTOR_ARGS)
+	cp build/detector/apple_detector.onnx harvestd/perception/models/apple_detector.onnx
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache build *.egg-info
