@@ -7,11 +7,12 @@ apples, and the time per frame.
 Scenes: the default render and a leafy one (five leaves hung around each apple, not two), seeds
 from ``--seed`` on; the seeds of tests/perception are 11-14 and 21-24, so the default start (200)
 is a set the method was not tuned on. Each detection is scored against the apple holding most of
-its pixels.
+its pixels (the colour detector's masks) or the apple its box overlaps most (the learned
+detector's boxes, which localise through the box's inscribed ellipse).
 
-    .venv/bin/python bench/localize_sim.py [--scenes 30] [--seed 200]
+    .venv/bin/python bench/localize_sim.py [--scenes 30] [--seed 200] [--detector colour|learned]
 
-Writes bench/results/localize_sim.json.
+Writes bench/results/localize_sim.json (localize_sim_DETECTOR.json with --detector).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.config.camera import CameraConfig
 from harvestd.drivers.sim.render import Renderer
 from harvestd.drivers.sim.scene import generate_scene
-from harvestd.perception.evaluate import mask_owner
+from harvestd.perception.evaluate import box_owner, mask_owner
 from harvestd.perception.geometry import intrinsics_from_config
 from harvestd.perception.localize import Method, localize, localize_surface
 from harvestd.perception.pipeline import make_detector
@@ -79,7 +80,12 @@ def run(
             found = detector.detect(shot.rgb)
             detect_ms.append(1000.0 * (time.perf_counter() - start))
             masks = [(t.mask_origin, t.mask) for t in shot.truth]
-            owners = [mask_owner(d, masks) for d in found]
+            boxes = [t.bbox for t in shot.truth]
+            # A detection with a mask (colour) belongs to the apple under most of its pixels;
+            # a box alone (learned) to the apple whose box it overlaps most (IoU >= 0.5).
+            owners = [
+                mask_owner(d, masks) if d.mask is not None else box_owner(d, boxes) for d in found
+            ]
             for method in METHODS:
                 start = time.perf_counter()
                 points = [
@@ -126,8 +132,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=30, help="seeds per render setting")
     parser.add_argument("--seed", type=int, default=200, help="first seed")
+    parser.add_argument(
+        "--detector", choices=("colour", "learned"), help="default: the built-in default's"
+    )
     args = parser.parse_args()
     config = HarvestdConfig()
+    if args.detector:
+        perception = config.perception.model_copy(update={"detector": args.detector})
+        config = config.model_copy(update={"perception": perception})
     leafy = config.camera.render.model_copy(update={"leaves_per_apple": 5})
     cameras = {
         "default": config.camera,
@@ -177,8 +189,14 @@ def main() -> None:
         + ", ".join(f"{m} {ms['localize_' + m]:.1f} ms" for m in METHODS)
     )
     print(f"surface centres from: {result['surface_sources']}")
-    payload = {"scenes_per_setting": args.scenes, "first_seed": args.seed, **result}
-    print(f"wrote {save('localize_sim', payload)}")
+    payload = {
+        "scenes_per_setting": args.scenes,
+        "first_seed": args.seed,
+        "detector": config.perception.detector,
+        **result,
+    }
+    name = "localize_sim" if args.detector is None else f"localize_sim_{args.detector}"
+    print(f"wrote {save(name, payload)}")
 
 
 if __name__ == "__main__":

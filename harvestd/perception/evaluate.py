@@ -138,3 +138,18 @@ def average_precision(precision: list[float], recall: list[float]) -> float:
     r = np.concatenate([[0.0], np.asarray(recall), [recall[-1]]])
     p = np.maximum.accumulate(p[::-1])[::-1]
     return float(np.sum((r[1:] - r[:-1]) * p[1:]))
+
+
+def box_owner(
+    detection: Detection, boxes: Sequence[tuple[int, int, int, int] | None], threshold: float = 0.5
+) -> int | None:
+    """The index of the box (None: nothing visible) overlapping the detection's box most, if
+    their IoU is at least ``threshold``: the owner of a detection without a mask."""
+    best, most = None, threshold
+    for index, box in enumerate(boxes):
+        if box is None:
+            continue
+        overlap = iou(detection.box(), box)
+        if overlap >= most:
+            best, most = index, overlap
+    return best
