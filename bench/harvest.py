@@ -3,7 +3,9 @@ and the approach-error distribution, beside the paper's 0.3 s detect, ~2.0 s app
 1.0 s open-loop detach (Section IV.B). Virtual time; the platform moves on when a tree section
 is picked clean.
 
-    .venv/bin/python bench/harvest.py [--picks 200] [--seed 1]
+    .venv/bin/python bench/harvest.py [--picks 200] [--seed 1] [--detector colour|learned]
+
+Writes bench/results/harvest.json (harvest_DETECTOR.json with --detector).
 """
 
 from __future__ import annotations
@@ -29,8 +31,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--picks", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--detector", choices=("colour", "learned"), help="default: the built-in default's"
+    )
     args = parser.parse_args()
-    config = with_overrides(HarvestdConfig(), {"sim": {"seed": args.seed}})
+    overrides: dict[str, object] = {"sim": {"seed": args.seed}}
+    if args.detector:
+        overrides["perception"] = {"detector": args.detector}
+    config = with_overrides(HarvestdConfig(), overrides)
     summary = clock.run(run_sim(config, args.picks, None), realtime=False)
     err = summary["approach_error_mm"]
     print(
@@ -50,7 +58,14 @@ def main() -> None:
     ]
     print(table(["phase", "sim mean s", "paper s"], rows))
     print(f"simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s wall")
-    print(f"wrote {save('harvest', {'picks': args.picks, 'seed': args.seed, 'summary': summary})}")
+    name = "harvest" if args.detector is None else f"harvest_{args.detector}"
+    payload = {
+        "picks": args.picks,
+        "seed": args.seed,
+        "detector": config.perception.detector,
+        "summary": summary,
+    }
+    print(f"wrote {save(name, payload)}")
 
 
 if __name__ == "__main__":

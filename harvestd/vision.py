@@ -5,7 +5,8 @@ On the wall clock the work goes to worker processes, so the control loop never w
 to a worker would itself hold the GIL for milliseconds, so frames go through a shared memory
 file instead, copied a slice at a time between control ticks; only its shape crosses the pipe.
 On virtual time a worker's wall time is invisible to the clock and would break determinism, so
-the work runs inline and the clock is charged a modeled latency instead.
+the work runs inline and the clock is charged a modeled latency instead. The learned detector's
+ONNX Runtime session lives in the worker (``perception.learned.threads`` threads), loaded once.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Frame, Intrinsics
-from harvestd.perception.pipeline import locate
+from harvestd.perception.pipeline import locate, make_detector
 from harvestd.planner import Sighting
 
 # Perception workers yield the CPU to the control loop when both want it.
@@ -45,6 +46,7 @@ def _worker_setup(config: HarvestdConfig) -> None:
     global _worker_config
     _worker_config = config
     os.nice(_WORKER_NICENESS)
+    make_detector(config.perception)  # the model's session, before the first frame
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = multiprocessing.parent_process()
     if parent is not None:
@@ -111,6 +113,10 @@ class PerceptionRunner:
         self._lock = asyncio.Lock()  # one frame in the shared file at a time
 
     async def __aenter__(self) -> Self:
+        # The detector is made here once, so a missing or corrupt model file is a ConfigError
+        # at bring-up, not a failure on the first frame (the learned one is then cached for
+        # the inline path; the worker loads its own as it starts).
+        make_detector(self._config.perception)
         if not clock.is_virtual(asyncio.get_running_loop()):
             # /dev/shm when there is one: the frame never touches a disk.
             base = "/dev/shm" if os.path.isdir("/dev/shm") else None  # noqa: ASYNC240 - once

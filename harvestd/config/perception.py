@@ -50,6 +50,43 @@ class ColourDetectorConfig(Section):
     )
 
 
+class LearnedDetectorConfig(Section):
+    """The learned detector: a small anchor-free network trained on real orchard tiles
+    (AppleBBCH81) and the simulator's frames, run by ONNX Runtime in the perception worker
+    (harvestd/perception/models/MODEL_CARD.md holds its data, recipe and measured figures)."""
+
+    model_path: str | None = Field(
+        None,
+        min_length=1,
+        description="ONNX model file; null: the model shipped inside the package",
+    )
+    input_scale: float = Field(
+        0.75,
+        gt=0.05,
+        le=4.0,
+        description="network pixels per image pixel: the image is scaled by this, padded to a "
+        "multiple of 32 and run whole (the shipped model was trained at 0.75: apples must look "
+        "as large as in training, 20-100 px after scaling)",
+    )
+    score_threshold: float = Field(
+        0.35,
+        ge=0.0,
+        le=1.0,
+        description="a heatmap peak scoring less is no apple (0..1; lower: more apples found "
+        "and more false ones)",
+    )
+    nms_iou: float = Field(
+        0.5,
+        gt=0.0,
+        le=1.0,
+        description="non-maximum suppression: of two boxes overlapping more than this "
+        "(intersection over union, 0..1) the lower-scoring one is dropped",
+    )
+    threads: int = Field(
+        2, ge=1, le=64, description="ONNX Runtime's intra-op threads in the perception worker"
+    )
+
+
 class SilhouetteConfig(Section):
     """The occlusion-robust centre (``surface`` localisation): a circle of the apple's apparent
     radius fitted to the part of the mask's outline that is the apple's own silhouette (the
@@ -111,7 +148,11 @@ class SilhouetteConfig(Section):
 class PerceptionConfig(Section):
     """The detector and the localisation method (pixels + depth -> camera-frame point)."""
 
-    detector: Literal["colour"] = "colour"
+    detector: Literal["colour", "learned"] = Field(
+        "colour",
+        description="learned: the trained network (perception.learned); colour: red, round "
+        "blobs (perception.colour, with masks)",
+    )
     localization: Literal["surface", "centroid", "paper"] = Field(
         "surface",
         description="surface: robust depth over the apple's pixels, the centre from a circle "
@@ -119,8 +160,11 @@ class PerceptionConfig(Section):
         "centre; centroid: the same from the visible pixels' centroid; paper: mean depth over "
         "the box, back-projected from the box centre",
     )
-    min_score: float = Field(0.4, ge=0.0, le=1.0, description="detections scoring less are dropped")
+    min_score: float = Field(
+        0.4, ge=0.0, le=1.0, description="colour detections scoring less are dropped"
+    )
     colour: ColourDetectorConfig = ColourDetectorConfig()
+    learned: LearnedDetectorConfig = LearnedDetectorConfig()
     apple_radius_m: float = Field(
         0.04, gt=0.0, le=0.2, description="assumed apple radius: the surface-to-centre correction"
     )

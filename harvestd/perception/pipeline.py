@@ -7,16 +7,20 @@ can be sent to a worker process as it is.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from harvestd.config.camera import ExtrinsicsConfig
-from harvestd.config.perception import PerceptionConfig
+from harvestd.config.perception import LearnedDetectorConfig, PerceptionConfig
 from harvestd.drivers.interfaces import Intrinsics
+from harvestd.errors import ConfigError
 from harvestd.perception.colour import ColourDetector
 from harvestd.perception.detection import Detection, Detector
 from harvestd.perception.geometry import camera_to_base
+from harvestd.perception.learned import LearnedDetector, ModelError, shipped_model
 from harvestd.perception.localize import localize
 
 XYZ = tuple[float, float, float]
@@ -36,10 +40,25 @@ class Located:
 
 
 def make_detector(config: PerceptionConfig) -> Detector:
-    """The detector the configuration names."""
+    """The detector the configuration names. The learned one is loaded once per process and
+    setting (a worker sights every frame with the same session); a missing or unusable model
+    file is a ConfigError naming ``perception.learned.model_path``."""
     if config.detector == "colour":
         return ColourDetector(config.colour, config.min_score)
+    if config.detector == "learned":
+        return _learned(config.learned)
     raise ValueError(f"perception.detector: unknown detector {config.detector!r}")
+
+
+@lru_cache(maxsize=4)
+def _learned(config: LearnedDetectorConfig) -> LearnedDetector:
+    path = Path(config.model_path) if config.model_path is not None else shipped_model()
+    try:
+        return LearnedDetector(
+            path, config.input_scale, config.score_threshold, config.nms_iou, config.threads
+        )
+    except ModelError as exc:
+        raise ConfigError([f"perception.learned.model_path: {exc}"]) from exc
 
 
 def locate(

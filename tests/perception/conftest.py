@@ -13,7 +13,8 @@ from harvestd.drivers.sim.render import Renderer, Rendering
 from harvestd.drivers.sim.scene import Scene, generate_scene
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
-REAL = SHARED / "data" / "applebbch81-val"
+# The validation tiles of AppleBBCH81 (val.txt: photos the learned detector never saw).
+REAL = SHARED / "data" / "applebbch81"
 SEEDS = (11, 12, 13, 14)
 LEAFY_SEEDS = (21, 22, 23, 24)
 
@@ -26,7 +27,11 @@ class Shot:
 
 @pytest.fixture(scope="session")
 def config() -> HarvestdConfig:
-    return HarvestdConfig()
+    """The defaults, on the colour detector (the tests of masks and of the mask-based
+    localisation are about it; tests/perception/test_learned.py covers the learned one)."""
+    default = HarvestdConfig()
+    perception = default.perception.model_copy(update={"detector": "colour"})
+    return default.model_copy(update={"perception": perception})
 
 
 @pytest.fixture(scope="session")
@@ -53,6 +58,11 @@ def leafy_shots(config: HarvestdConfig) -> list[Shot]:
 
 @pytest.fixture(scope="session")
 def real_images() -> Path:
-    if not (REAL / "images").is_dir():
+    if not (REAL / "val.txt").is_file():
         pytest.skip(f"real orchard images not found at {REAL}")
     return REAL
+
+
+def val_tiles(real: Path) -> list[Path]:
+    """The images of val.txt, in its order."""
+    return [real / "images" / f"{name}.jpg" for name in (real / "val.txt").read_text().split()]

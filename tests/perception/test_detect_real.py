@@ -1,4 +1,4 @@
-"""The default detector on real orchard images (AppleBBCH81 validation tiles, in ../shared)."""
+"""The colour detector on real orchard images (AppleBBCH81 val.txt tiles, in ../shared)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,14 @@ from PIL import Image
 from harvestd.config import HarvestdConfig
 from harvestd.perception.evaluate import match, yolo_boxes
 from harvestd.perception.pipeline import make_detector
+from tests.perception.conftest import val_tiles
 
 
-def test_finds_most_labelled_apples_on_real_images(real_images: Path) -> None:
-    files = sorted((real_images / "images").glob("*.jpg"))[::6]  # 31 of the 184 tiles
-    detector = make_detector(HarvestdConfig().perception)
+def test_colour_finds_many_labelled_apples_on_real_images(
+    real_images: Path, config: HarvestdConfig
+) -> None:
+    files = val_tiles(real_images)[::6]  # 32 of the 188 tiles
+    detector = make_detector(config.perception)
     labelled = found_loose = found_strict = wide = wide_right = 0
     for path in files:
         rgb = np.asarray(Image.open(path).convert("RGB"))
@@ -30,8 +33,8 @@ def test_finds_most_labelled_apples_on_real_images(real_images: Path) -> None:
         wide += sum(is_wide)
         wide_right += sum(1 for i, _ in strict if is_wide[i])
     assert labelled > 200
-    # Measured on these 31 tiles: 65% of apples found (IoU >= 0.3), 47% with a box of IoU >= 0.5,
-    # and 60% of the boxes at least 30 px wide are labelled apples (the rows behind are not).
+    # Measured on these 32 tiles: 60% of apples found (IoU >= 0.3), 44% with a box of IoU >= 0.5,
+    # and 56% of the boxes at least 30 px wide are labelled apples (the rows behind are not).
     assert found_loose / labelled >= 0.55
     assert found_strict / labelled >= 0.38
     assert wide_right / wide >= 0.48
