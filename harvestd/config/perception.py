@@ -121,6 +121,14 @@ class SilhouetteConfig(Section):
         "pixels (the colour detector's smoothed, opened mask: 2.5 px, measured on rendered "
         "apples; 0.5 for a mask of exactly the apple's pixels)",
     )
+    box_edge_inset_px: float = Field(
+        0.5,
+        ge=0.0,
+        le=20.0,
+        description="the same for a detection without a mask (the learned detector), whose "
+        "pixels are the ellipse inscribed in its box: the box's edge is the apple's outline "
+        "(0.5 px, measured on rendered apples: 3-D error 2.2 mm median, 5.2 mm at 2.5)",
+    )
     depth_edge_holes_px: float = Field(
         2.0,
         ge=0.0,

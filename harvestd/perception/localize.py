@@ -64,10 +64,15 @@ def localize_surface(
     radius_m: float,
     config: SilhouetteConfig | None = None,
 ) -> Fix | None:
-    """The centre from the apple's silhouette and depth, with how much of the apple is seen."""
-    mask = detection.mask if detection.mask is not None else _inscribed_disc(detection)
+    """The centre from the apple's silhouette and depth, with how much of the apple is seen.
+    A detection without a mask stands for the ellipse inscribed in its box, whose edge lies
+    ``box_edge_inset_px`` inside the outline."""
+    config = config or SilhouetteConfig()
+    if detection.mask is not None:
+        return locate_centre(depth_m, intrinsics, detection, detection.mask, radius_m, config)
+    boxed = config.model_copy(update={"edge_inset_px": config.box_edge_inset_px})
     return locate_centre(
-        depth_m, intrinsics, detection, mask, radius_m, config or SilhouetteConfig()
+        depth_m, intrinsics, detection, _inscribed_disc(detection), radius_m, boxed
     )
 
 
