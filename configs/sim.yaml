@@ -236,10 +236,11 @@ camera:
     edge_hole_px: 2
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
+  # learned: the trained network (perception.learned); colour: red, round blobs (perception.colour, with masks)
   detector: colour
   # surface: robust depth over the apple's pixels, the centre from a circle fitted to its silhouette (robust to occlusion), corrected from the surface to the centre; centroid: the same from the visible pixels' centroid; paper: mean depth over the box, back-projected from the box centre
   localization: surface
-  # detections scoring less are dropped (>= 0.0, <= 1.0)
+  # colour detections scoring less are dropped (>= 0.0, <= 1.0)
   min_score: 0.4
   # The colour/shape detector: red, round blobs; defaults tuned on real orchard images.
   colour:
@@ -265,6 +266,18 @@ perception:
     max_size_frac: 0.5
     # touching apples: distance-transform peaks at least this fraction of the largest are separate apples (>= 0.0, <= 1.0)
     split_ratio: 0.55
+  # The learned detector: a small anchor-free network trained on real orchard tiles
+  learned:
+    # ONNX model file; null: the model shipped inside the package
+    model_path: null
+    # network pixels per image pixel: the image is scaled by this, padded to a multiple of 32 and run whole (the shipped model was trained at 0.75: apples must look as large as in training, 20-100 px after scaling) (> 0.05, <= 4.0)
+    input_scale: 0.75
+    # a heatmap peak scoring less is no apple (0..1; lower: more apples found and more false ones) (>= 0.0, <= 1.0)
+    score_threshold: 0.35
+    # non-maximum suppression: of two boxes overlapping more than this (intersection over union, 0..1) the lower-scoring one is dropped (> 0.0, <= 1.0)
+    nms_iou: 0.5
+    # ONNX Runtime's intra-op threads in the perception worker (>= 1, <= 64)
+    threads: 2
   # assumed apple radius: the surface-to-centre correction (> 0.0, <= 0.2)
   apple_radius_m: 0.04
   # The occlusion-robust centre (``surface`` localisation): a circle of the apple's apparent
@@ -277,6 +290,8 @@ perception:
     radius_spread: 0.08
     # how far inside the apple's true outline the detector's mask edge lies, pixels (the colour detector's smoothed, opened mask: 2.5 px, measured on rendered apples; 0.5 for a mask of exactly the apple's pixels) (>= 0.0, <= 20.0)
     edge_inset_px: 2.5
+    # the same for a detection without a mask (the learned detector), whose pixels are the ellipse inscribed in its box: the box's edge is the apple's outline (0.5 px: on the boxes of rendered clear apples the 3-D error is 0.5 mm median, 4.1 mm at 2.5) (>= 0.0, <= 20.0)
+    box_edge_inset_px: 0.5
     # the band of missing depth inside an object's outline along a depth edge, pixels: where the colour mask missed part of an apple, its outline is taken from the depth, which ends this far inside it (>= 0.0, <= 20.0)
     depth_edge_holes_px: 2.0
     # fewer silhouette pixels than this: the outline in depth is tried, then the centroid of the apple's visible pixels (>= 3, <= 10000)

@@ -127,7 +127,8 @@ class SilhouetteConfig(Section):
         le=20.0,
         description="the same for a detection without a mask (the learned detector), whose "
         "pixels are the ellipse inscribed in its box: the box's edge is the apple's outline "
-        "(0.5 px, measured on rendered apples: 3-D error 2.2 mm median, 5.2 mm at 2.5)",
+        "(0.5 px: on the boxes of rendered clear apples the 3-D error is 0.5 mm median, "
+        "4.1 mm at 2.5)",
     )
     depth_edge_holes_px: float = Field(
         2.0,
