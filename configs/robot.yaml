@@ -64,6 +64,15 @@ camera:
     width_px: 1280
     height_px: 720
 
+perception:
+  detector: learned                 # the trained network (colour: red round blobs, the old one)
+  learned:                          # harvestd/perception/models/MODEL_CARD.md: data, figures
+    model_path: null                # null: the model shipped in the package
+    input_scale: 0.75               # network px per image px: 1280x720 runs as 960x544
+    score_threshold: 0.3            # heatmap peaks scoring less are no apple (0..1)
+    nms_iou: 0.5                    # of two boxes overlapping more, the weaker is dropped
+    threads: 2                      # ONNX Runtime threads in the perception worker
+
 pick:
   vacuum:
     safe_state: "off"               # vacuum on any fault, stop, or board watchdog ("off"/"on")

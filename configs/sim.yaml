@@ -237,7 +237,7 @@ camera:
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
   # learned: the trained network (perception.learned); colour: red, round blobs (perception.colour, with masks)
-  detector: colour
+  detector: learned
   # surface: robust depth over the apple's pixels, the centre from a circle fitted to its silhouette (robust to occlusion), corrected from the surface to the centre; centroid: the same from the visible pixels' centroid; paper: mean depth over the box, back-projected from the box centre
   localization: surface
   # colour detections scoring less are dropped (>= 0.0, <= 1.0)
@@ -273,7 +273,7 @@ perception:
     # network pixels per image pixel: the image is scaled by this, padded to a multiple of 32 and run whole (the shipped model was trained at 0.75: apples must look as large as in training, 20-100 px after scaling) (> 0.05, <= 4.0)
     input_scale: 0.75
     # a heatmap peak scoring less is no apple (0..1; lower: more apples found and more false ones) (>= 0.0, <= 1.0)
-    score_threshold: 0.35
+    score_threshold: 0.3
     # non-maximum suppression: of two boxes overlapping more than this (intersection over union, 0..1) the lower-scoring one is dropped (> 0.0, <= 1.0)
     nms_iou: 0.5
     # ONNX Runtime's intra-op threads in the perception worker (>= 1, <= 64)

@@ -69,7 +69,7 @@ class LearnedDetectorConfig(Section):
         "as large as in training, 20-100 px after scaling)",
     )
     score_threshold: float = Field(
-        0.35,
+        0.3,
         ge=0.0,
         le=1.0,
         description="a heatmap peak scoring less is no apple (0..1; lower: more apples found "
@@ -158,7 +158,7 @@ class PerceptionConfig(Section):
     """The detector and the localisation method (pixels + depth -> camera-frame point)."""
 
     detector: Literal["colour", "learned"] = Field(
-        "colour",
+        "learned",
         description="learned: the trained network (perception.learned); colour: red, round "
         "blobs (perception.colour, with masks)",
     )

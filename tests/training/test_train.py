@@ -18,6 +18,18 @@ from harvestd.training.model import AppleNet  # noqa: E402
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "applebbch81"
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _fonts_loaded(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """matplotlib keeps the font files it has used open for the life of the process: draw the
+    training curves once before the leak check of the first test that draws them."""
+    log = tmp_path_factory.mktemp("fonts") / "log.jsonl"
+    val = {"kind": "val", "step": 1, "ap50": 0.5}
+    val |= {f"at_{t}": {"precision": 0.5, "recall": 0.5} for t in (0.3, 0.4)}
+    step = {"kind": "step", "step": 1, "loss_heat": 1.0, "loss_box": 1.0}
+    log.write_text(json.dumps(step) + "\n" + json.dumps(val) + "\n")
+    trainer.plot_curves(log, log.with_suffix(".png"))
+
+
 @pytest.fixture(scope="module")
 def dataset() -> Path:
     if not (DATA / "train.txt").is_file():
@@ -37,6 +49,7 @@ def test_a_few_steps_on_a_few_tiles_write_a_loadable_model(dataset: Path, tmp_pa
     assert [r["step"] for r in rows if r["kind"] == "val"] == [3]
     assert rows[-1] == {"kind": "end", "step": 3, "elapsed_s": rows[-1]["elapsed_s"]}
     assert (out / "checkpoint.pt").is_file()
+    assert (out / "curves.png").stat().st_size > 1000
     detector = LearnedDetector(out / "apple_detector.onnx", 0.75, 0.3, 0.5, threads=1)
     found = detector.detect(np.zeros((100, 130, 3), dtype=np.uint8))
     assert all(0 <= d.x0 < d.x1 <= 130 and 0 <= d.y0 < d.y1 <= 100 for d in found)
