@@ -44,21 +44,11 @@ class Block(nn.Module):
         return F.relu(x + self.pw(self.dw(x)))
 
 
-def down(c_in: int, c_out: int) -> nn.Sequential:
-    """Stride 2: a 3x3 depthwise convolution, then 1x1 to the new width."""
+def sep(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+    """A depthwise-separable 3x3 convolution: 3x3 depthwise (at ``stride``), then 1x1 to the
+    new width."""
     return nn.Sequential(
-        nn.Conv2d(c_in, c_in, 3, 2, 1, groups=c_in, bias=False),
-        nn.BatchNorm2d(c_in),
-        nn.Conv2d(c_in, c_out, 1, bias=False),
-        nn.BatchNorm2d(c_out),
-        nn.ReLU(inplace=True),
-    )
-
-
-def sep(c_in: int, c_out: int) -> nn.Sequential:
-    """A depthwise-separable 3x3 convolution."""
-    return nn.Sequential(
-        nn.Conv2d(c_in, c_in, 3, 1, 1, groups=c_in, bias=False),
+        nn.Conv2d(c_in, c_in, 3, stride, 1, groups=c_in, bias=False),
         nn.BatchNorm2d(c_in),
         nn.Conv2d(c_in, c_out, 1, bias=False),
         nn.BatchNorm2d(c_out),
@@ -67,7 +57,7 @@ def sep(c_in: int, c_out: int) -> nn.Sequential:
 
 
 def stage(c_in: int, c_out: int, blocks: int, full: bool = False) -> nn.Sequential:
-    first = conv_bn(c_in, c_out, 2) if full else down(c_in, c_out)
+    first = conv_bn(c_in, c_out, 2) if full else sep(c_in, c_out, 2)
     return nn.Sequential(first, *[Block(c_out) for _ in range(blocks)])
 
 

@@ -11,6 +11,8 @@ import pytest
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.sim.render import Renderer, Rendering
 from harvestd.drivers.sim.scene import Scene, generate_scene
+from harvestd.perception.detection import Detector
+from harvestd.perception.evaluate import iou, match
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 # The validation tiles of AppleBBCH81 (val.txt: photos the learned detector never saw).
@@ -61,6 +63,21 @@ def real_images() -> Path:
     if not (REAL / "val.txt").is_file():
         pytest.skip(f"real orchard images not found at {REAL}")
     return REAL
+
+
+def score_on_shots(detector: Detector, shots: list[Shot]) -> tuple[int, int, int, int]:
+    """Apples at least half visible, those found (IoU >= 0.5), detections, and detections on
+    no apple at all (leaf, branch, background: IoU < 0.3 with every drawn apple)."""
+    visible = hits = detections = wrong = 0
+    for shot in shots:
+        found = detector.detect(shot.rendering.rgb)
+        truth = [t.bbox for t in shot.rendering.truth if t.bbox and t.visible_fraction >= 0.5]
+        hits += len(match([d.box() for d in found], truth, 0.5))
+        visible += len(truth)
+        detections += len(found)
+        every = [t.bbox for t in shot.rendering.truth if t.bbox]
+        wrong += sum(1 for d in found if not any(iou(d.box(), b) >= 0.3 for b in every))
+    return visible, hits, detections, wrong
 
 
 def val_tiles(real: Path) -> list[Path]:

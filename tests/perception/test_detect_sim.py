@@ -12,25 +12,16 @@ from harvestd.config.camera import RenderConfig
 from harvestd.drivers.sim.render import Renderer
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
 from harvestd.perception.colour import ColourDetector, detect_apples
-from harvestd.perception.evaluate import iou, match
+from harvestd.perception.evaluate import match
 from harvestd.perception.pipeline import make_detector
-from tests.perception.conftest import Shot
+from tests.perception.conftest import Shot, score_on_shots
 
 
 def test_finds_the_visible_apples_of_rendered_scenes(
     shots: list[Shot], config: HarvestdConfig
 ) -> None:
     detector = make_detector(config.perception)
-    visible = hits = detections = wrong = 0
-    for shot in shots:
-        found = detector.detect(shot.rendering.rgb)
-        truth = [t for t in shot.rendering.truth if t.bbox and t.visible_fraction >= 0.5]
-        hits += len(match([d.box() for d in found], [t.bbox for t in truth], 0.5))
-        visible += len(truth)
-        detections += len(found)
-        # A detection on no apple at all (leaf, branch, background) is a false positive.
-        every = [t.bbox for t in shot.rendering.truth if t.bbox]
-        wrong += sum(1 for d in found if not any(iou(d.box(), b) >= 0.3 for b in every))
+    visible, hits, detections, wrong = score_on_shots(detector, shots)
     assert visible >= 40
     # Measured: recall 0.75 (38 of 51), no false positive in 42 detections.
     assert hits / visible >= 0.6

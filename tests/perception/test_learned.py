@@ -13,13 +13,13 @@ from harvestd.config import HarvestdConfig
 from harvestd.errors import ConfigError
 from harvestd.perception.colour import ColourDetector
 from harvestd.perception.detection import Detection
-from harvestd.perception.evaluate import Box, counted_matches, iou, match, yolo_boxes
+from harvestd.perception.evaluate import Box, counted_matches, match, yolo_boxes
 from harvestd.perception.geometry import intrinsics_from_config
 from harvestd.perception.learned import LearnedDetector, decode, nms, prepare, shipped_model
 from harvestd.perception.localize import localize
 from harvestd.perception.pipeline import make_detector
 from harvestd.vision import PerceptionRunner
-from tests.perception.conftest import Shot, val_tiles
+from tests.perception.conftest import Shot, score_on_shots, val_tiles
 
 # Recall at IoU 0.5 of the labelled apples at least 30 px on their short side, on a fixed
 # handful of val.txt tiles: the learned detector must reach it, the colour detector does not.
@@ -73,19 +73,11 @@ def test_finds_the_apples_of_unseen_real_tiles_the_colour_detector_misses(
 
 def test_finds_the_apples_of_rendered_frames(shots: list[Shot], config: HarvestdConfig) -> None:
     detector = _learned(config)
-    visible = hits = detections = wrong = 0
-    for shot in shots:
-        found = detector.detect(shot.rendering.rgb)
-        truth = [t for t in shot.rendering.truth if t.bbox and t.visible_fraction >= 0.5]
-        hits += len(match([d.box() for d in found], [t.bbox for t in truth], 0.5))
-        visible += len(truth)
-        detections += len(found)
-        every = [t.bbox for t in shot.rendering.truth if t.bbox]
-        wrong += sum(1 for d in found if not any(iou(d.box(), b) >= 0.3 for b in every))
+    visible, hits, detections, wrong = score_on_shots(detector, shots)
     assert visible >= 40
     assert hits / visible >= 0.9
     assert wrong <= 0.1 * detections
-    for d in found:
+    for d in detector.detect(shots[0].rendering.rgb):
         assert 0 <= d.x0 < d.x1 <= 1280
         assert 0 <= d.y0 < d.y1 <= 720
         assert d.mask is None
