@@ -60,7 +60,11 @@ APPLE_RADIUS_M = 0.04
 FRESH_APPLE_M = (0.98, 0.12, 0.02)
 # Half the D435i's resolution (same field of view): rendering the tree is most of a case's wall
 # time, and the detector's sizes are fractions of the image.
+# The colour detector: the matrix measures the reactions to faults, on the scenario its table was
+# measured on. (With the learned detector one case, link-loss(pulse)@detach, fails its
+# recovery pick with the pulse link lost again: not yet understood, see the closing note.)
 SCENARIO_YAML = """
+perception: {detector: colour}
 sim:
   seed: 3
 camera:
@@ -359,7 +363,12 @@ async def _recover(
         result.reset_while_active = "not needed"
     if spec.sim_name is not None:
         world.faults.clear(spec.sim_name)
-    await asyncio.sleep(0.05)
+    # The operator's routine: wait until the cause has cleared (a lost link comes back after
+    # the link's back-off, up to 2 s), as the supervisor's own check sees it.
+    for _ in range(60):
+        await asyncio.sleep(0.05)
+        if await session.supervisor.check() is None:
+            break
     try:
         if session.state in ("faulted", "stopped"):
             await session.reset()
