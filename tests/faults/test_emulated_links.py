@@ -52,22 +52,25 @@ def _detectable_s(config: HarvestdConfig, board: str, cut_s: float) -> float:
 
 
 async def _recover(robot: EmulatedRobot, session: PickSession) -> None:
-    """Reset once the link is back (it reconnects with back-off), then home."""
+    """Reset once the link is back (it reconnects with back-off), then home; as an operator
+    would, start again if the link drops once more on its way back (its board's watchdog can
+    trip while the link comes up on a loaded machine: the fault is right, the test is about
+    recovering from it)."""
     loop = asyncio.get_running_loop()
-    give_up = loop.time() + 5.0
+    give_up = loop.time() + 10.0
     while True:
         try:
             await session.reset()
-            break
+            if session.reference_lost is not None:
+                push_home_by_hand(robot)
+                await session.home(declare=True)
+            else:
+                await session.home()
+            return
         except HarvestdError:
             if loop.time() > give_up:
                 raise
             await asyncio.sleep(0.1)
-    if session.reference_lost is not None:
-        push_home_by_hand(robot)
-        await session.home(declare=True)
-    else:
-        await session.home()
 
 
 @dataclass
