@@ -62,7 +62,7 @@ class PickCycle:
         if declare and s.state == "faulted":
             # Counts a fault left past a joint limit hold the fault; declared, they are gone.
             await self.reset(declare_home=True)
-        declaring = declare or not s._counter_zeroed
+        declaring = declare or not s.counter_zeroed
         try:
             await s.fire("declare_home" if declaring else "go_home")
         except NotReady:
@@ -84,7 +84,7 @@ class PickCycle:
             # Pan and tilt have no absolute reference: where they are now is home. The
             # carriage does: send it home and wait until it is there.
             await s.feedback.zero_at_home()
-            s._counter_zeroed = True
+            s.counter_zeroed = True
             s.reference_lost = None
             await s.carriage.move(s.model.home.prismatic_m, s.config.control.prismatic_timeout_s)
             return
@@ -114,7 +114,7 @@ class PickCycle:
             except Fault as exc:
                 raise ResetRefused(f"cannot reset: cannot declare home: {exc}", exc) from exc
             s.reference_lost = None
-            s._counter_zeroed = False  # the next homing declares again, moving pan/tilt not
+            s.counter_zeroed = False  # the next homing declares again, moving pan/tilt not
         supervisor = s.supervisor
         cause = await supervisor.check()
         if cause is not None:
@@ -126,7 +126,7 @@ class PickCycle:
     async def ready(self) -> None:
         """Refused while halted; busy unless idle; homed first if not yet."""
         s = self.s
-        s._refuse_if_halted()
+        s.refuse_if_halted()
         if s.state == "unhomed":
             await self.home()
         if s.state != "idle":
@@ -156,7 +156,7 @@ class PickCycle:
 
     async def _sight(self) -> list[Sighting]:
         frame = await self.s.robot.camera.capture()
-        return await self.s._locate(frame)
+        return await self.s.locate(frame)
 
     async def _plan(self, sightings: list[Sighting]) -> Plan:
         here = await self.s.feedback.read(asyncio.get_running_loop().time())
@@ -213,7 +213,7 @@ class PickCycle:
 
     async def _attempts(self, point: Point, record: PickRecord) -> None:
         s = self.s
-        traces = s._record_traces
+        traces = s.record_traces
         for attempt in range(1, s.config.pick.detach.retries + 2):
             record.attempt = attempt
             await s.fire("approach")

@@ -84,14 +84,14 @@ class PickSession:
         self.feedback = Feedback(config, robot)
         self.carriage = Carriage(config, robot, self.feedback)
         self.supervisor = Supervisor(config, self.feedback, self.carriage, self._trip)
-        self._locate = locate
+        self.locate = locate
         self._log = log_writer
         self._on_event = on_event
-        self._record_traces = record_traces
+        self.record_traces = record_traces
         self.state = INITIAL
         self.fault: Fault | None = None  # what holds the session faulted or stopped
         self.reference_lost: Fault | None = None  # why the counter may not match the arm
-        self._counter_zeroed = False  # since the session began, or home was declared
+        self.counter_zeroed = False  # since the session began, or home was declared
         self._motion: asyncio.Task[Any] | None = None
         self._cancel_with: Fault | None = None
         self._command: asyncio.Task[Any] | None = None
@@ -180,7 +180,7 @@ class PickSession:
         self._motion.cancel()
         return True
 
-    def _refuse_if_halted(self) -> None:
+    def refuse_if_halted(self) -> None:
         """``RefusedByFault`` while a fault (or stop) holds the session or is being entered:
         nothing new may start behind its safe state."""
         held = self._entering or (self.fault if self.state in HALTED_STATES else None)
@@ -198,14 +198,14 @@ class PickSession:
                 with contextlib.suppress(MachineError):
                     await self.trigger(trigger)
             if expected is None or self.state != expected:
-                self._refuse_if_halted()
+                self.refuse_if_halted()
                 raise NotReady(f"{trigger!r} refused in state {source}")
 
     async def run_motion(self, phase: str, work: Coroutine[Any, Any, T]) -> T:
         """Run ``work`` as the owned motion task; a cancel (timeout, stop, e-stop, supervisor)
         or an error in it becomes its ``Fault``, after the robot is made safe."""
         try:
-            self._refuse_if_halted()
+            self.refuse_if_halted()
         except RefusedByFault:
             work.close()  # never started
             raise

@@ -5,7 +5,6 @@ from __future__ import annotations
 import fcntl
 import os
 import sqlite3
-from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -27,10 +26,8 @@ from harvestd.picklog.schema import (
     session_row,
 )
 from harvestd.records import (
-    TRACE_SERIES,
     PickRecord,
     SessionRecord,
-    Trace,
 )
 
 # --- the log ----------------------------------------------------------------------------------
@@ -273,11 +270,3 @@ def _writer_lock(path: Path) -> int:
             f"{path}: another harvestd writes to this pick log (it holds {lock})"
         ) from None
     return fd
-
-
-def _snapshot(record: PickRecord) -> PickRecord:
-    """A copy the event loop may keep mutating while the writer thread encodes this one."""
-    trace = record.trace
-    if trace is not None:
-        trace = Trace(*(list(getattr(trace, name)) for name in TRACE_SERIES))
-    return replace(record, phases_s=dict(record.phases_s), trace=trace)

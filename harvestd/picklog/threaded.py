@@ -15,10 +15,7 @@ from typing import Any, Self
 
 from harvestd.errors import PickLogError
 from harvestd.logs import get_logger
-from harvestd.picklog.log import (
-    PickLog,
-    _snapshot,
-)
+from harvestd.picklog.log import PickLog
 from harvestd.picklog.schema import (
     _BUSY,
     BUSY_TIMEOUT_MS,
@@ -26,12 +23,17 @@ from harvestd.picklog.schema import (
     COMMIT_RETRIES,
     Synchronous,
 )
-from harvestd.records import (
-    PickRecord,
-    SessionRecord,
-)
+from harvestd.records import TRACE_SERIES, PickRecord, SessionRecord, Trace
 
 log = get_logger("harvestd.picklog")
+
+
+def _snapshot(record: PickRecord) -> PickRecord:
+    """A copy the event loop may keep mutating while the writer thread encodes this one."""
+    trace = record.trace
+    if trace is not None:
+        trace = Trace(*(list(getattr(trace, name)) for name in TRACE_SERIES))
+    return replace(record, phases_s=dict(record.phases_s), trace=trace)
 
 
 class ThreadedPickLog:
