@@ -233,6 +233,7 @@ class PickSession:
         """Make safe and enter ``faulted`` (``stopped`` for a stop); the fault as held."""
         async with self._transition_lock:  # one fault at a time; a second one waits
             if self.state == "faulted" and self.fault is not None:
+                self._keep_reference_loss(fault)
                 return self.fault  # entered while this one waited: the first cause is kept
             self._entering = fault
             try:
@@ -332,6 +333,7 @@ class PickSession:
         if self._cancel(fault):
             return
         if self._entering is not None or self.state == "faulted":
+            self._keep_reference_loss(fault)
             return  # a fault already being entered, or held, has its own record
         if fault.kind.ends_stopped and not self.work_under_way:
             return  # a stop with nothing to stop
@@ -344,6 +346,13 @@ class PickSession:
             # A pick log that fails here faults the session itself: nothing more to do.
             with contextlib.suppress(Fault):
                 await self.write(self.new_record(held.kind.outcome, held))
+
+    def _keep_reference_loss(self, fault: Fault) -> None:
+        """A fault that comes while another is held keeps the first cause, but a loss of the
+        pan/tilt reference must still be known, or a reset would drive home on wrong counts."""
+        if fault.kind.loses_reference and self.reference_lost is None:
+            self.reference_lost = fault
+            log.error("reference lost while faulted", reason=fault.reason)
 
     async def _trip(self, fault: Fault) -> None:
         """The supervisor saw a fault: stop the motion (its pick records it), or fault now

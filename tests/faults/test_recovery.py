@@ -150,3 +150,29 @@ def test_declaring_home_needs_the_counter_and_moves_nothing_without_it() -> None
     assert reference_lost is not None
     assert reference_lost.kind in (FaultKind.COUNTER_LOST, FaultKind.STALE_FEEDBACK)
     assert pulses == 0
+
+
+def test_a_counter_lost_while_already_faulted_still_forbids_driving_home() -> None:
+    """An e-stop faults the arm with its counts good; the counter's link then drops while it is
+    faulted. The e-stop stays the cause, but the lost reference is known: once the link is back
+    the reset passes and leaves the arm unhomed, for home to be declared, never driven."""
+
+    async def main() -> tuple[Fault | None, Fault | None, str]:
+        async with _homed_session() as (robot, session, _):
+            await session.estop("operator e-stop")
+            held = session.fault
+            robot.world.faults.inject("link-loss", board="counter")
+            await asyncio.sleep(0.5)  # many times the feedback bound
+            lost_while_faulted = session.reference_lost
+            robot.world.faults.clear("link-loss")
+            await asyncio.sleep(1.0)  # the link is back; the supervisor sees readings again
+            await session.reset(then_home=True)
+            assert session.reference_lost is lost_while_faulted  # a reset does not forget it
+            return held, lost_while_faulted, session.state
+
+    held, reference_lost, state = clock.run(main(), realtime=False)
+    assert held is not None
+    assert held.kind is FaultKind.ESTOP
+    assert reference_lost is not None
+    assert reference_lost.kind in (FaultKind.COUNTER_LOST, FaultKind.STALE_FEEDBACK)
+    assert state == "unhomed"  # reset, but not driven home on counts that may be wrong
