@@ -60,11 +60,7 @@ APPLE_RADIUS_M = 0.04
 FRESH_APPLE_M = (0.98, 0.12, 0.02)
 # Half the D435i's resolution (same field of view): rendering the tree is most of a case's wall
 # time, and the detector's sizes are fractions of the image.
-# The colour detector: the matrix measures the reactions to faults, on the scenario its table was
-# measured on. (With the learned detector one case, link-loss(pulse)@detach, fails its
-# recovery pick with the pulse link lost again: not yet understood, see the closing note.)
 SCENARIO_YAML = """
-perception: {detector: colour}
 sim:
   seed: 3
 camera:

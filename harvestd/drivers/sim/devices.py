@@ -100,14 +100,16 @@ class _SimPort:
         return now
 
     async def link(self, board: str | None = None) -> float:
-        """Advance the world; wait out the reply budget and raise if the link to ``board``
-        (by default the device's own) is cut."""
+        """Advance the world; the time the request got through to ``board`` (by default the
+        device's own). As on the serial link, each attempt that finds the link cut waits out
+        its reply timeout and the next is sent; ``LinkLost`` when every attempt did."""
         board = self.board if board is None else board
-        now = self.now()
-        if self.world.faults.link_lost(board):
-            await asyncio.sleep(self.budget.total_s)
-            raise self.budget.lost(f"{board} board", f"the {self.device}' request")
-        return now
+        for _ in range(self.budget.attempts):
+            now = self.now()
+            if not self.world.faults.link_lost(board):
+                return now
+            await asyncio.sleep(self.budget.timeout_s)
+        raise self.budget.lost(f"{board} board", f"the {self.device}' request")
 
     async def send(self, action: Callable[[], None]) -> None:
         """Write a command to the board (it acts after the link latency)."""
