@@ -27,7 +27,14 @@ def make_record(i: int, rng: random.Random) -> PickRecord:
     trace = Trace()
     for k in range(400):  # a 2 s approach at 200 Hz
         t = k * 0.005
-        trace.append(t, 0.1 + rng.gauss(0, 1e-3), 0.2 + rng.gauss(0, 1e-3), 0.1, 0.2, 0.3, -0.2)
+        trace.append(
+            t,
+            mouth=(0.9 + rng.gauss(0, 1e-3), 0.1 + rng.gauss(0, 1e-3), 0.2 + rng.gauss(0, 1e-3)),
+            ref_yz=(0.1, 0.2),
+            joints=(0.05, -0.03, 0.2 + rng.gauss(0, 1e-4)),
+            w_pan=0.3,
+            w_tilt=-0.2,
+        )
     return PickRecord(
         pick_id=f"p{i}",
         session_id="bench",

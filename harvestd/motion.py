@@ -130,7 +130,16 @@ async def move_to(
                 carriage_done = await carriage.tick(tick.now_s, control.period_s)
                 yz_error = math.hypot(y - target.y_m, z - target.z_m)
                 if trace is not None:
-                    trace.append(t, y, z, ref.y_m, ref.z_m, command.pan_rad_s, command.tilt_rad_s)
+                    d = carriage.position_m if carriage.measured else carriage.setpoint_m
+                    x = forward(model.links, Joints(pan, tilt, d)).x_m
+                    trace.append(
+                        t,
+                        mouth=(x, y, z),
+                        ref_yz=(ref.y_m, ref.z_m),
+                        joints=(pan, tilt, d),
+                        w_pan=command.pan_rad_s,
+                        w_tilt=command.tilt_rad_s,
+                    )
                 if t >= duration:
                     if yz_error <= control.tolerance_m and carriage_done:
                         settled = True

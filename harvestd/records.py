@@ -28,7 +28,13 @@ XYZ = tuple[float, float, float]
 
 @dataclass(slots=True)
 class Trace:
-    """The approach's tracking, one entry per control tick (loop clock seconds, metres, rad/s)."""
+    """The approach's tracking, one entry per control tick: loop clock seconds; the tube mouth
+    (x, y, z) and the (y, z) reference in metres, base frame; pan and tilt in radians (the
+    counter's); the carriage in metres (its transducer's reading, else its set-point, as
+    ``MotionResult.error_m`` takes it); the pan and tilt velocity commands in rad/s.
+
+    The series are stored in this order (``TRACE_SERIES``); new ones are only ever added at the
+    end, so a log's older, shorter traces still read (``picklog.decode_trace``)."""
 
     t_s: list[float] = field(default_factory=list)
     y_m: list[float] = field(default_factory=list)
@@ -37,15 +43,33 @@ class Trace:
     z_ref_m: list[float] = field(default_factory=list)
     pan_rad_s: list[float] = field(default_factory=list)
     tilt_rad_s: list[float] = field(default_factory=list)
+    # Pick log schema version 3.
+    x_m: list[float] = field(default_factory=list)
+    pan_rad: list[float] = field(default_factory=list)
+    tilt_rad: list[float] = field(default_factory=list)
+    carriage_m: list[float] = field(default_factory=list)
 
     def append(
-        self, t: float, y: float, z: float, y_ref: float, z_ref: float, w_pan: float, w_tilt: float
+        self,
+        t: float,
+        *,
+        mouth: tuple[float, float, float],
+        ref_yz: tuple[float, float],
+        joints: tuple[float, float, float],
+        w_pan: float,
+        w_tilt: float,
     ) -> None:
+        """One tick: the tube ``mouth`` (x, y, z), the reference (y, z), the ``joints`` (pan,
+        tilt, carriage) and the velocity commands."""
         self.t_s.append(t)
-        self.y_m.append(y)
-        self.z_m.append(z)
-        self.y_ref_m.append(y_ref)
-        self.z_ref_m.append(z_ref)
+        self.x_m.append(mouth[0])
+        self.y_m.append(mouth[1])
+        self.z_m.append(mouth[2])
+        self.y_ref_m.append(ref_yz[0])
+        self.z_ref_m.append(ref_yz[1])
+        self.pan_rad.append(joints[0])
+        self.tilt_rad.append(joints[1])
+        self.carriage_m.append(joints[2])
         self.pan_rad_s.append(w_pan)
         self.tilt_rad_s.append(w_tilt)
 

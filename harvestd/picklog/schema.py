@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import sys
 import zlib
@@ -21,19 +22,25 @@ from harvestd.records import (
     trace_from_dict,
 )
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's lock
 COMMIT_RETRIES = 3
 COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
 _BUSY = (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED)
 # What a row that cannot be read back raises (a field of the wrong kind, a damaged trace).
 _DAMAGED = (ValueError, TypeError, KeyError, zlib.error, OverflowError)
+# The series of a trace written by a log of version 2 or older (t, y, z, their references and
+# the two velocity commands).
+LEGACY_TRACE_SERIES = 7
 _FILE_MODE = 0o640
 _DIR_MODE = 0o750
 # Each step from one version to the next; a log is migrated when it is opened for writing, and
 # read as it is when opened read-only.
 _MIGRATIONS: dict[int, tuple[str, ...]] = {
     1: ("ALTER TABLE picks ADD COLUMN fault_kind TEXT",),  # 2: faults carry their kind
+    # 3: traces carry the mouth's x, the joints and the carriage; a NULL count with a trace is
+    # an older trace, of LEGACY_TRACE_SERIES series.
+    2: ("ALTER TABLE picks ADD COLUMN trace_series INTEGER",),
 }
 Synchronous = Literal["normal", "full"]
 
@@ -73,6 +80,7 @@ _SCHEMA = (
     fault TEXT,
     trace BLOB,  -- see encode_trace, or NULL
     fault_kind TEXT,  -- a FaultKind value, or NULL (version 2)
+    trace_series INTEGER,  -- how many of TRACE_SERIES the trace holds, or NULL (version 3)
     UNIQUE (pick_id, attempt)
 )""",
     "CREATE INDEX picks_by_session ON picks (session_id, wall_time)",
@@ -105,6 +113,7 @@ _PICK_COLUMNS = (
     "fault",
     "trace",
     "fault_kind",
+    "trace_series",
 )
 _SESSION_COLUMNS = (
     "session_id",
@@ -137,18 +146,20 @@ def encode_trace(trace: Trace) -> bytes:
     return zlib.compress(values.tobytes(), 1)
 
 
-def decode_trace(blob: bytes) -> Trace:
-    """Inverse of ``encode_trace``; raises ValueError on a blob that is not a trace."""
+def decode_trace(blob: bytes, series: int = len(TRACE_SERIES)) -> Trace:
+    """Inverse of ``encode_trace`` for a blob of the first ``series`` of ``TRACE_SERIES`` (an
+    older log's); the series it lacks are NaN. Raises ValueError on a blob that is not one."""
+    if not LEGACY_TRACE_SERIES <= series <= len(TRACE_SERIES):
+        raise ValueError(f"a trace of {series} series is not one this harvestd reads")
     values = array("d")
     values.frombytes(zlib.decompress(blob))
     if sys.byteorder == "big":
         values.byteswap()
-    n, rest = divmod(len(values), len(TRACE_SERIES))
+    n, rest = divmod(len(values), series)
     if rest:
-        raise ValueError(f"trace blob of {len(values)} values is not {len(TRACE_SERIES)} series")
-    return trace_from_dict(
-        {name: values[i * n : (i + 1) * n].tolist() for i, name in enumerate(TRACE_SERIES)}
-    )
+        raise ValueError(f"trace blob of {len(values)} values is not {series} series")
+    data = {name: values[i * n : (i + 1) * n].tolist() for i, name in enumerate(TRACE_SERIES)}
+    return trace_from_dict(data | {name: [math.nan] * n for name in TRACE_SERIES[series:]})
 
 
 def pick_row(record: PickRecord) -> tuple[Any, ...]:
@@ -173,6 +184,7 @@ def pick_row(record: PickRecord) -> tuple[Any, ...]:
         record.fault,
         encode_trace(record.trace) if record.trace is not None else None,
         record.fault_kind,
+        len(TRACE_SERIES) if record.trace is not None else None,
     )
 
 
@@ -188,7 +200,10 @@ def record_from_row(row: sqlite3.Row, *, with_trace: bool) -> PickRecord:
     phases = {p: float(row[f"{p}_s"]) for p in PHASES if row[f"{p}_s"] is not None}
     if row["phases_other"] is not None:
         phases.update({str(k): float(v) for k, v in json.loads(row["phases_other"]).items()})
-    trace = decode_trace(row["trace"]) if with_trace and row["trace"] is not None else None
+    trace = None
+    if with_trace and row["trace"] is not None:
+        series = row["trace_series"] if "trace_series" in row.keys() else None  # noqa: SIM118
+        trace = decode_trace(row["trace"], series or LEGACY_TRACE_SERIES)
     return PickRecord(
         pick_id=row["pick_id"],
         session_id=row["session_id"],

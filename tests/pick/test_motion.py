@@ -13,7 +13,8 @@ from harvestd.carriage import Carriage
 from harvestd.control.kinematics import ArmModel, Joints, forward
 from harvestd.drivers.sim.backend import open_sim_robot
 from harvestd.feedback import Feedback
-from harvestd.motion import move_to
+from harvestd.motion import MotionResult, move_to
+from harvestd.records import TRACE_SERIES
 from tests.pick.pickrig import config_from
 
 # What a BTL6 reading may be off the true carriage: noise (0.2 mm, 1 sigma) and its 0.6 mm step.
@@ -57,3 +58,36 @@ def test_a_move_ends_with_the_carriage_at_rest_where_the_motion_says(mode: str) 
         assert at_end == pytest.approx(reported, abs=READING_ERROR_M)
         # At rest: it does not go on past where the motion ended.
         assert later == pytest.approx(at_end, abs=0.001)
+
+
+def test_a_recorded_trace_ends_where_the_motion_reports_it_ended() -> None:
+    """The trace's last tick is the move's end as the motion measured it: the joints, the
+    carriage, and the tube mouth's distance to the target (the record's approach error)."""
+    config = config_from()
+    model = ArmModel.from_config(config.arm)
+    target = forward(model.links, Joints(math.radians(12.0), math.radians(-7.0), 0.35))
+
+    async def main() -> MotionResult:
+        async with open_sim_robot(config) as robot:
+            feedback = Feedback(config, robot)
+            carriage = Carriage(config, robot, feedback)
+            await feedback.zero_at_home()
+            return await move_to(config, robot, feedback, carriage, target, record_trace=True)
+
+    motion = clock.run(main(), realtime=False)
+    trace = motion.trace
+    assert trace is not None
+    n = len(trace.t_s)
+    assert n > 50
+    assert {len(getattr(trace, name)) for name in TRACE_SERIES} == {n}
+    final = motion.joints_final
+    assert (trace.pan_rad[-1], trace.tilt_rad[-1]) == (final.pan_rad, final.tilt_rad)
+    assert trace.carriage_m[-1] == pytest.approx(final.prismatic_m, abs=1e-12)
+    # The carriage was recorded on its way from home to the target, not only at the end.
+    home = config.arm.home.prismatic_m
+    assert trace.carriage_m[0] == pytest.approx(home, abs=READING_ERROR_M)
+    assert max(trace.carriage_m) == pytest.approx(0.35, abs=config.control.prismatic_tolerance_m)
+    mouth = (trace.x_m[-1], trace.y_m[-1], trace.z_m[-1])
+    assert math.dist(mouth, (target.x_m, target.y_m, target.z_m)) == pytest.approx(
+        motion.error_m, abs=1e-12
+    )

@@ -13,12 +13,22 @@ from harvestd.records import Outcome, PickRecord, Trace
 
 
 def make_trace(n: int = 50, period_s: float = 0.005) -> Trace:
-    """A tracking trace of ``n`` ticks: the reference ramps, the mouth lags it by 1 mm."""
+    """A tracking trace of ``n`` ticks: the reference ramps, the mouth lags it by 1 mm, the
+    carriage runs from 0.20 m to 0.31 m, the pan and tilt from 0 by 0.002 and -0.001 rad a
+    tick."""
     trace = Trace()
     for k in range(n):
         t = 10.0 + k * period_s
         y_ref, z_ref = 0.10 + 0.001 * k, 0.20 - 0.0005 * k
-        trace.append(t, y_ref - 0.001, z_ref + 0.001, y_ref, z_ref, 0.05 * k, -0.02 * k)
+        carriage = 0.20 + 0.11 * k / max(n - 1, 1)
+        trace.append(
+            t,
+            mouth=(0.64 + carriage, y_ref - 0.001, z_ref + 0.001),
+            ref_yz=(y_ref, z_ref),
+            joints=(0.002 * k, -0.001 * k, carriage),
+            w_pan=0.05 * k,
+            w_tilt=-0.02 * k,
+        )
     return trace
 
 
@@ -52,6 +62,20 @@ def make_record(
         fault=fault,
         trace=make_trace() if trace else None,
     )
+
+
+@pytest.fixture(scope="session")
+def fonts_loaded() -> None:
+    """matplotlib keeps the font files it has used open for the life of the process (its font
+    cache): load them once before the leak check of the first test that draws."""
+    from io import BytesIO
+
+    from harvestd.plots import plot_report, plot_trace
+    from harvestd.report import summarize
+
+    record = make_record("p0", trace=True)
+    plot_report([record], summarize([record]), BytesIO())
+    plot_trace(record, BytesIO())
 
 
 @pytest.fixture

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import signal
 import sqlite3
@@ -11,6 +12,8 @@ import subprocess
 import sys
 import textwrap
 import threading
+import zlib
+from array import array
 from contextlib import closing
 from pathlib import Path
 
@@ -19,7 +22,8 @@ import structlog
 
 from harvestd.errors import PickLogError
 from harvestd.picklog import SCHEMA_VERSION, PickLog, ThreadedPickLog
-from harvestd.records import OUTCOMES, PHASES, SessionRecord
+from harvestd.picklog.schema import LEGACY_TRACE_SERIES
+from harvestd.records import OUTCOMES, PHASES, TRACE_SERIES, PickRecord, SessionRecord
 
 from .conftest import make_record
 
@@ -138,6 +142,52 @@ def test_a_newer_schema_is_refused(tmp_path: Path) -> None:
         PickLog(path)
 
 
+def version_2_log(path: Path, record: PickRecord) -> None:
+    """A log as version 2 wrote it: no ``trace_series`` column, traces of their first 7 series."""
+    assert record.trace is not None
+    with PickLog(path) as log:
+        log.write_pick(record)
+    values = array("d")
+    for name in TRACE_SERIES[:LEGACY_TRACE_SERIES]:
+        values.extend(getattr(record.trace, name))
+    with closing(sqlite3.connect(path, isolation_level=None)) as conn:
+        conn.execute("UPDATE picks SET trace = ?", (zlib.compress(values.tobytes()),))
+        conn.execute("ALTER TABLE picks DROP COLUMN trace_series")
+        conn.execute("UPDATE schema_version SET version = 2")
+
+
+@pytest.mark.parametrize("readonly", [True, False])
+def test_a_version_2_trace_reads_with_the_series_it_lacks_as_nan(
+    tmp_path: Path, readonly: bool
+) -> None:
+    path = tmp_path / "picks.db"
+    record = make_record("p1", trace=True)
+    assert record.trace is not None
+    version_2_log(path, record)
+    with PickLog(path, readonly=readonly) as log:
+        back = log.pick("p1").trace
+    assert back is not None
+    for name in TRACE_SERIES:
+        if name in TRACE_SERIES[:LEGACY_TRACE_SERIES]:
+            assert getattr(back, name) == getattr(record.trace, name), name
+        else:
+            assert all(math.isnan(v) for v in getattr(back, name)), name
+            assert len(getattr(back, name)) == len(record.trace.t_s)
+    with closing(sqlite3.connect(path)) as conn:
+        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
+    assert versions == ([2] if readonly else [2, 3])  # opened for writing: migrated
+
+
+def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
+    path = tmp_path / "picks.db"
+    version_2_log(path, make_record("p1", trace=True))
+    record = make_record("p2", trace=True)
+    with PickLog(path) as log:
+        log.write_pick(record)
+    with PickLog(path, readonly=True) as log:
+        assert log.pick("p2") == record
+
+
 def test_readonly_log_cannot_write(tmp_path: Path) -> None:
     path = tmp_path / "picks.db"
     PickLog(path).close()
@@ -223,7 +273,8 @@ _WRITER = textwrap.dedent(
     log = PickLog(sys.argv[1], synchronous=sys.argv[2])
     trace = Trace()
     for k in range(400):
-        trace.append(k * 0.005, 0.1, 0.2, 0.1, 0.2, 0.3, -0.1)
+        trace.append(k * 0.005, mouth=(0.9, 0.1, 0.2), ref_yz=(0.1, 0.2),
+                     joints=(0.1, -0.05, 0.3), w_pan=0.3, w_tilt=-0.1)
     i = 0
     while True:
         log.write_pick(PickRecord(f"p{i}", "s", float(i), "picked", trace=trace,
