@@ -11,6 +11,7 @@ HarvestdError
     NotReady           the session cannot do this in its present state
     ResetRefused       ``reset`` refused: the fault's cause is still there
   PickLogError         the pick log cannot be opened or is not one
+  NothingToPlot        a figure asked of no attempts (an empty pick log)
   ControlSocketError   the control socket cannot be served at its path
   DaemonUnreachable    no daemon answers on the control socket (exit 5)
   ApiError             a request failed; ``code`` is the reply's error code
@@ -197,6 +198,11 @@ class ResetRefused(Refusal):
 
 class PickLogError(HarvestdError):
     """The pick log cannot be opened, or the file is not a pick log this harvestd reads."""
+
+
+class NothingToPlot(HarvestdError):
+    """A figure asked of no data: a report of no attempts, a trace of no ticks (nothing is
+    drawn, no file is written)."""
 
 
 class ControlSocketError(HarvestdError):

@@ -35,7 +35,7 @@ from harvestd.records import OUTCOMES, PHASES, PickRecord
 # Outcomes whose ``fault`` is a fault's reason (a refused target's or a stop's is not).
 FAULT_OUTCOMES = ("fault", "timeout")
 # The vacuum tube tolerates about 2 cm of approach error (paper, Section II).
-_TUBE_TOLERANCE_M = 0.02
+TUBE_TOLERANCE_M = 0.02
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +134,7 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
             Distribution.of(errors_mm), bin_mm, histogram(errors_mm, bin_mm)
         ),
         picked_within_20mm=(
-            sum(e < _TUBE_TOLERANCE_M for e in picked_errors) / len(picked_errors)
+            sum(e < TUBE_TOLERANCE_M for e in picked_errors) / len(picked_errors)
             if picked_errors
             else None
         ),

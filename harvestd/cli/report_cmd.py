@@ -10,7 +10,7 @@ from typing import Any
 from harvestd.cli.common import EXIT_OK, EXIT_USAGE, add_config_option, add_json_option, print_json
 from harvestd.config import load_config
 from harvestd.config.daemon import db_path
-from harvestd.errors import PickLogError
+from harvestd.errors import NothingToPlot, PickLogError
 from harvestd.picklog import PickLog
 from harvestd.records import pick_to_dict
 from harvestd.report import format_text, summarize, to_json
@@ -22,7 +22,8 @@ def register(sub: Any) -> None:
         help="figures of the pick log",
         description="Success rate, cycle time (mean, p50, p95), mean phase durations, "
         "approach-error histogram and outcomes of the attempts in the pick log. With --trace, "
-        "one pick's tracking (y, z against the reference, joint velocities).",
+        "one pick's approach: y, z against the reference, the distance to the target, pan and "
+        "tilt, the carriage and the velocity commands.",
     )
     p.add_argument(
         "--db",
@@ -79,6 +80,8 @@ def _report(args: argparse.Namespace) -> int:
             return _fail("--plot needs matplotlib: pip install 'harvestd[plot]'")
         try:
             plots.plot_report(records, report, args.plot)
+        except NothingToPlot as exc:
+            return _fail(f"{path}: {exc}")
         except OSError as exc:
             return _unwritable(args.plot, exc)
     if args.json:

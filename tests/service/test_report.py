@@ -21,7 +21,7 @@ from harvestd.report import histogram, summarize
 from .conftest import make_record
 
 # main() configures logging on the test's stderr: put the root logger back afterwards.
-pytestmark = pytest.mark.usefixtures("clean_logging")
+pytestmark = pytest.mark.usefixtures("clean_logging", "fonts_loaded")
 
 BASE = {"detect": 0.3, "plan": 0.1, "detach": 1.0, "return": 1.0, "release": 0.5}  # 2.9 s
 
@@ -71,17 +71,6 @@ def known_db(tmp_path: Path) -> Path:
         for record in known_records():
             log.write_pick(record)
     return path
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _fonts_loaded() -> None:
-    """matplotlib keeps the font files it has used open for the life of the process (its font
-    cache): load them once before the leak check of the first test that draws."""
-    from io import BytesIO
-
-    from harvestd.plots import plot_report
-
-    plot_report([], summarize([]), BytesIO())
 
 
 def run_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -162,6 +151,19 @@ def test_empty_log_reports_no_figures(tmp_path: Path, capsys: pytest.CaptureFixt
     assert r["approach_error_mm"]["bins"] == []
 
 
+def test_a_figure_of_an_empty_log_is_exit_2_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "picks.db"
+    PickLog(path).close()
+    out_png = tmp_path / "report.png"
+    code, out, err = run_cli(["report", "--db", str(path), "--plot", str(out_png)], capsys)
+    assert code == 2
+    assert err.splitlines() == [f"report: {path}: no attempts to draw, so no figure is written"]
+    assert out == ""
+    assert not out_png.exists()
+
+
 def test_missing_db_is_exit_2_and_creates_nothing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -194,7 +196,7 @@ def test_plot_writes_a_png(
     assert f"figure: {out_png}" in out
     with Image.open(out_png) as image:
         assert image.format == "PNG"
-        assert image.size == (1100, 800)
+        assert image.size == (1200, 850)
 
 
 @pytest.mark.parametrize("trace", [False, True])
@@ -223,7 +225,7 @@ def test_trace_draws_the_pick_tracking(
     assert reply["record"]["pick_id"] == "p0"
     with Image.open(out_png) as image:
         assert image.format == "PNG"
-        assert image.size == (800, 900)
+        assert image.size == (1300, 950)
 
 
 def test_trace_of_an_unknown_pick_or_one_without_trace_is_exit_2(
