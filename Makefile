@@ -70,6 +70,33 @@ test: lint typecheck firmware-check pytest
 sim: $(STAMP)
 	$(BIN)/harvestd sim
 
+# The benchmarks, each under nice -n 10, then docs/performance.md from their JSON
+# (bench/publish.py). BENCH=quick (the default): a few minutes each; BENCH=all adds the long
+# ones (the perception benchmarks need ../shared/data; the fault table and the socket load
+# rewrite docs/safety.md, and so does the soak, in ~30 min); BENCH="harvest sim_speed" runs just
+# those. A benchmark that fails does not stop the others; its section keeps its last figures,
+# and make fails at the end naming it.
+BENCH_QUICK := paper_table harvest loop_timing sim_speed serial_link firmware picklog_insert
+BENCH_ALL   := $(BENCH_QUICK) detect_real localize_sim fault_table socket_load soak
+BENCH_DOC   := socket_load soak
+BENCH       ?= quick
+BENCH_RUN   := $(if $(filter quick,$(BENCH)),$(BENCH_QUICK),$(if $(filter all,$(BENCH)),$(BENCH_ALL),$(BENCH)))
+ifneq ($(filter bench,$(MAKECMDGOALS)),)
+ifneq ($(filter-out $(BENCH_ALL),$(BENCH_RUN)),)
+  $(error BENCH: no benchmark $(filter-out $(BENCH_ALL),$(BENCH_RUN)); quick, all, or of $(BENCH_ALL))
+endif
+endif
+
+bench: $(STAMP) $(if $(filter firmware,$(BENCH_RUN)),firmware)
+	@failed=; for b in $(BENCH_RUN); do \
+	  case " $(BENCH_DOC) " in *" $$b "*) args=--write-doc;; *) args=;; esac; \
+	  echo "nice -n 10 $(BIN)/python bench/$$b.py $$args"; \
+	  nice -n 10 $(BIN)/python bench/$$b.py $$args || failed="$$failed $$b"; \
+	done; \
+	$(BIN)/python bench/publish.py; \
+	if [ -n "$$failed" ]; then echo "bench: failed:$$failed (their sections are as they were)" >&2; \
+	  exit 1; fi
+
 # The learned apple detector, trained from scratch on the CPU (about 90 min on 2 cores) with the
 # recipe of the shipped model, then copied into the package. Needs ../shared/data/applebbch81.
 # The train extra (torch, CPU build) is installed here only: `make test` never installs it.

@@ -1,5 +1,6 @@
-"""Run the fault matrix (tests/faults/matrix.py, virtual time) and write its measured table into
-docs/safety.md between the generated-section markers; print the worst times.
+"""Each fault's time to the safe state, measured by the fault matrix (tests/faults/matrix.py) on
+virtual time: its table is written into docs/safety.md between the generated-section markers,
+and the worst times are printed.
 
     .venv/bin/python bench/fault_table.py [--check]
 

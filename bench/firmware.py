@@ -25,7 +25,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, table
+from _common import save, say, show
 
 from harvestd import clock
 from harvestd.config import HarvestdConfig, parse_config
@@ -240,7 +240,6 @@ def main() -> None:
     subprocess.run(["make", "-s", "-C", str(REPO / "firmware"), "all", "bench-elfs"], check=True)
     raw = clock.run(measure(args.samples, args.ticks), realtime=True)
 
-    print("Step rate per axis, from the simulated AVR's pins")
     rows = [
         [
             r["axis"],
@@ -253,9 +252,14 @@ def main() -> None:
         ]
         for r in raw["rates"]
     ]
-    headers = ["axis", "asked", "timer", "measured", "quant %", "err %", "period %"]
-    print(table(headers, rows))
-    print("\nHighest clean rate (ceiling lifted)")
+    show(
+        "Step rate per axis, from the simulated AVR's pins (quant: the timer's rate against the "
+        "asked one; err: measured against the timer's; period: shortest / longest edge-to-edge "
+        "period, % of nominal)",
+        ["axis", "asked", "timer", "measured", "quant %", "err %", "period %"],
+        rows,
+    )
+    print()
     rows = [
         [
             r["axes"],
@@ -270,20 +274,31 @@ def main() -> None:
         else [r["axes"], "-", r["requested_sps"], "no reply", "-", "no", "-"]
         for r in raw["clean"]
     ]
-    headers = ["axes", "axis", "asked", "measured", "max period %", "clean", "irq cpu %"]
-    print(table(headers, rows))
-    print("\nRound trip on the AVR's UART")
+    show(
+        "Highest clean rate (a bench image with the ceiling lifted; clean: within 0.5 % of the "
+        "timer's rate, no period over 1.5 nominal; irq cpu: cycles with interrupts off)",
+        ["axes", "axis", "asked", "measured", "max period %", "clean", "irq cpu %"],
+        rows,
+    )
+    print()
     rows = [
         [baud, name, f"{v['p50_ms']:.3f}", f"{v['p99_ms']:.3f}", f"{v['line_ms']:.3f}"]
         for baud, entry in raw["round_trip"].items()
         for name, v in entry.items()
     ]
-    print(table(["baud", "request", "p50 ms", "p99 ms", "bytes on the line ms"], rows))
+    show(
+        f"Round trip on the AVR's UART, {args.samples} samples (first byte of the request in to "
+        "the reply's delimiter out)",
+        ["baud", "request", "p50 ms", "p99 ms", "bytes on the line ms"],
+        rows,
+    )
     b = raw["bytes_per_tick"]
-    print(
-        f"\nBytes per control tick at {b['tick_hz']:.0f} Hz: "
-        f"{b['host_to_board_bytes_per_tick']:.1f} up, "
-        f"{b['board_to_host_bytes_per_tick']:.1f} down (protocol.md 9: 14 up, 8 + <=16 down)"
+    print()
+    say(
+        f"Bytes per control tick at {b['tick_hz']:.0f} Hz, harvestd's serial code in S2 "
+        f"set-point mode: {b['host_to_board_bytes_per_tick']:.1f} up, "
+        f"{b['board_to_host_bytes_per_tick']:.1f} down (docs/protocol.md 9: 14 up, 8 + <=16 "
+        "down)."
     )
     print(f"\nwrote {save('firmware', raw)}")
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, table
+from _common import save, say, show
 
 from harvestd import clock
 from harvestd.cli.sim_cmd import run_sim
@@ -41,23 +41,36 @@ def main() -> None:
     config = with_overrides(HarvestdConfig(), overrides)
     summary = clock.run(run_sim(config, args.picks, None), realtime=False)
     err = summary["approach_error_mm"]
-    print(
-        f"{summary['picks_attempted']} attempts, {summary['picked']} picked "
-        f"({summary['success_rate'] * 100:.1f}%), outcomes {summary['outcomes']}"
-    )
-    print(
-        f"cycle per attempt: mean {summary['cycle_s']['mean']:.2f} s, p95 "
-        f"{summary['cycle_s']['p95']:.2f} s; harvest time per picked apple "
-        f"{summary['harvest_s_per_picked']:.2f} s; approach error mean {err['mean']:.1f} mm, "
-        f"p95 {err['p95']:.1f} mm, max {err['max']:.1f} mm; picked within 20 mm: "
-        f"{(summary['picked_within_20mm'] or 0) * 100:.0f}%"
-    )
+    not_picked = {k: v for k, v in summary["outcomes"].items() if v and k != "picked"}
+    show(
+        f"A harvest of {args.picks} attempts, seed {args.seed}, {config.perception.detector} "
+        "detector",
+        ["figure", "value"],
+        [
+            ["picked", f"{summary['picked']} of {summary['picks_attempted']}"],
+            ["success rate", f"{summary['success_rate'] * 100:.1f} %"],
+            ["not picked", ", ".join(f"{v} {k}" for k, v in not_picked.items()) or "none"],
+            ["cycle per attempt, mean / p95", f"{summary['cycle_s']['mean']:.2f} / "
+             f"{summary['cycle_s']['p95']:.2f} s"],
+            ["harvest time per picked apple", f"{summary['harvest_s_per_picked']:.2f} s"],
+            ["approach error, mean / p95 / max", f"{err['mean']:.1f} / {err['p95']:.1f} / "
+             f"{err['max']:.1f} mm"],
+            ["picked within 20 mm", f"{(summary['picked_within_20mm'] or 0) * 100:.0f} %"],
+        ],
+    )  # fmt: skip
     phases = summary["phases_s"]
     rows = [
         [p, "-" if phases[p] is None else f"{phases[p]:.2f}", PAPER_S.get(p, "-")] for p in PHASES
     ]
-    print(table(["phase", "sim mean s", "paper s"], rows))
-    print(f"simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s wall")
+    show(
+        "Mean phase durations against the paper's (Section IV.B)",
+        ["phase", "sim s", "paper s"],
+        rows,
+    )
+    say(
+        f"Simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s of wall "
+        "time (the wall time depends on the machine and its load)."
+    )
     name = "harvest" if args.detector is None else f"harvest_{args.detector}"
     payload = {
         "picks": args.picks,

@@ -1,5 +1,6 @@
-"""The control loop on the wall clock at 200, 500 and 1000 Hz while detection runs on rendered
-frames, side by side with a naive ``await asyncio.sleep(period)`` loop under the same load.
+"""The control loop's tick timing on the wall clock: at 200, 500 and 1000 Hz while detection runs
+on rendered frames, side by side with a naive ``await asyncio.sleep(period)`` loop under the same
+load.
 
 The deadline loop (``Ticker``: ``due += period``, woken by a timerfd) and the naive loop run one
 after the other at each rate, each for ``--seconds``, with the perception worker process busy
@@ -21,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, table
+from _common import save, say, show
 
 from harvestd import clock
 from harvestd.config import HarvestdConfig
@@ -135,12 +136,19 @@ def main() -> None:
                     f"{r['drift_ms']:.1f}",
                 ]
             )
-    print(f"Tick interval error |dt - period| while perception runs ({args.seconds:.0f} s a row);")
-    print("drift: how far the last tick is behind the ideal grid")
-    print(table(["Hz", "loop", "p50 ms", "p99 ms", "max ms", "overruns", "drift ms"], rows))
+    show(
+        f"Tick interval error |dt - period| while perception runs ({args.seconds:.0f} s a row; "
+        "drift: how far the last tick is behind the ideal grid)",
+        ["Hz", "loop", "p50 ms", "p99 ms", "max ms", "overruns", "drift ms"],
+        rows,
+    )
     frames = results["perception"]["frames"]
-    print(f"perception: {frames['count']:.0f} frames, median {frames['median_s'] * 1e3:.0f} ms")
-    print(f"wrote {save('loop_timing', {'seconds': args.seconds, 'results': results})}")
+    say(
+        f"Perception beside the loop: {frames['count']:.0f} frames, median "
+        f"{frames['median_s'] * 1e3:.0f} ms a frame."
+    )
+    path = save("loop_timing", {"seconds": args.seconds, "results": results})
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, table
+from _common import save, show
 
 from harvestd import clock
 from harvestd.carriage import Carriage
@@ -73,9 +73,16 @@ def main() -> None:
             sim = statistics.mean(results[law][case])
             row.append(f"{sim:.1f} ({PAPER_MM[law][int(case) - 1]})")
         rows.append(row)
-    print(f"Final error, mm: simulation mean over {args.seeds} seeds (paper's Table II)")
-    print(table(["law", "case 1", "case 2", "case 3"], rows))
-    path = save("paper_table", {"seeds": args.seeds, "errors_mm": results, "paper_mm": PAPER_MM})
+    show(
+        f"Final error of the tube mouth, mm: simulation mean over {args.seeds} seeds "
+        "(the paper's Table II in brackets)",
+        ["law", "case 1", "case 2", "case 3"],
+        rows,
+    )
+    path = save(
+        "paper_table",
+        {"seeds": args.seeds, "errors_mm": results, "paper_mm": PAPER_MM},
+    )
     print(f"wrote {path}")
 
 

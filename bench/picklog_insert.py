@@ -11,13 +11,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import math
 import random
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import save, show
 
 from harvestd.picklog import PickLog, Synchronous, ThreadedPickLog
 from harvestd.records import PickRecord, Trace
@@ -131,12 +135,28 @@ def main() -> None:
             results[f"inline {sync}"] = inline(directory, sync, args.n)
             results[f"inline {sync}, no trace"] = inline(directory, sync, args.n, trace=False)
             results[f"thread {sync}"] = asyncio.run(threaded(directory, sync, args.n))
-    for mode, figures in results.items():
-        cells = "  ".join(f"{k} {v:7.3f}" for k, v in figures.items())
-        print(f"{mode:<22} {cells}")
-    out = Path(__file__).parent / "results" / "picklog_insert.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps({"n": args.n, "dir": str(args.dir), "results": results}, indent=2))
+
+    def ms(figures: dict[str, float], *keys: str) -> str:
+        return next((f"{figures[k]:.3f}" for k in keys if k in figures), "-")
+
+    show(
+        f"One write of a record with a 400-tick trace, {args.n} writes a row: the time the "
+        "caller waits, and how late a 1 kHz asyncio loop wakes meanwhile (ms)",
+        ["write path", "caller p50", "caller p99", "caller max", "loop lag p99", "loop lag max"],
+        [
+            [
+                mode,
+                ms(figures, "p50_ms", "call_p50_ms"),
+                ms(figures, "p99_ms"),
+                ms(figures, "max_ms", "call_max_ms"),
+                ms(figures, "loop_lag_p99_ms"),
+                ms(figures, "loop_lag_max_ms"),
+            ]
+            for mode, figures in results.items()
+        ],
+    )
+    where = str(args.dir) if args.dir else tempfile.gettempdir()
+    out = save("picklog_insert", {"n": args.n, "dir": where, "results": results})
     print(f"wrote {out}")
 
 

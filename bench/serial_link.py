@@ -28,7 +28,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, table
+from _common import save, show
 
 from harvestd import clock
 from harvestd.config import parse_config
@@ -129,8 +129,11 @@ def main() -> None:
         p50, p99 = percentile(samples, 0.5) * 1e3, percentile(samples, 0.99) * 1e3
         requests_out[name] = {"p50_ms": p50, "p99_ms": p99, "n": len(samples)}
         rows.append([name, f"{p50:.3f}", f"{p99:.3f}", f"{statistics.fmean(samples) * 1e3:.3f}"])
-    print("Request round trip over a pty (host + emulated board processing)")
-    print(table(["request", "p50 ms", "p99 ms", "mean ms"], rows))
+    show(
+        f"Request round trip over a pty (host + emulated board processing), {args.ticks} each",
+        ["request", "p50 ms", "p99 ms", "mean ms"],
+        rows,
+    )
 
     profiles_out: dict[str, Any] = {}
     rows = []
@@ -149,10 +152,12 @@ def main() -> None:
             # The round trips run one after another; a streamed frame may be ahead of a reply.
             wire_s = (up + down) * 10.0 / baud
             max_hz = 1.0 / (wire_s + p99)
+            typical_hz = 1.0 / (wire_s + p50)
             fits = max_hz >= TARGETS_HZ[baud]
             entry[str(baud)] = {
                 "wire_ms": wire_s * 1e3,
                 "max_rate_hz": max_hz,
+                "max_rate_hz_at_p50": typical_hz,
                 "target_hz": TARGETS_HZ[baud],
                 "fits": fits,
             }
@@ -163,18 +168,18 @@ def main() -> None:
                     baud,
                     f"{wire_s * 1e3:.2f}",
                     f"{p50 * 1e3:.3f} / {p99 * 1e3:.3f}",
-                    f"{max_hz:.0f}",
+                    f"{typical_hz:.0f} / {max_hz:.0f}",
                     f"{TARGETS_HZ[baud]:.0f} {'yes' if fits else 'NO'}",
                 ]
             )
         profiles_out[profile] = entry
     print()
-    print("Per control tick (bytes host->board / board->host; processing p50 / p99 over the pty)")
-    print(
-        table(
-            ["profile", "bytes", "baud", "wire ms", "proc ms", "max Hz", "target fits"],
-            rows,
-        )
+    show(
+        "Per control tick (bytes host->board / board->host; processing p50 / p99 over the pty; "
+        "max Hz = 1 / (wire + processing), at the p50 and at the p99; the target must fit at "
+        "the p99)",
+        ["profile", "bytes", "baud", "wire ms", "proc ms", "max Hz", "target fits"],
+        rows,
     )
     print(f"\nlink counters: {raw['stats']}")
     path = save(

@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, table
+from _common import save, show
 
 from harvestd import clock
 from harvestd.config import HarvestdConfig
@@ -106,21 +106,21 @@ def main() -> None:
                 "frames_per_run": runs[0][2],
             }
         )
-    print(
-        table(
-            ["case", "median x", "min x", "max x", "ticks/run", "frames/run"],
+    show(
+        f"Speed-up: virtual seconds simulated per wall second, median of {args.runs} runs",
+        ["case", "median x", "min x", "max x", "virtual s/run", "ticks/run", "frames/run"],
+        [
             [
-                [
-                    r["case"],
-                    f"{r['speedup_median']:.1f}",
-                    f"{r['speedup_min']:.1f}",
-                    f"{r['speedup_max']:.1f}",
-                    r["control_ticks_per_run"],
-                    r["frames_per_run"],
-                ]
-                for r in rows
-            ],
-        )
+                r["case"],
+                f"{r['speedup_median']:.1f}",
+                f"{r['speedup_min']:.1f}",
+                f"{r['speedup_max']:.1f}",
+                f"{r['virtual_s_per_run']:g}",
+                r["control_ticks_per_run"],
+                r["frames_per_run"],
+            ]
+            for r in rows
+        ],
     )
     out = save("sim_speed", {"substep_s": config.sim.substep_s, "rows": rows})
     print(f"wrote {out}")
