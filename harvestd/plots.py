@@ -70,10 +70,13 @@ def _counts(ax: Axes, label: str = "attempts") -> None:
     ax.set_ylabel(label)
 
 
-def _empty(ax: Axes, message: str) -> None:
+def _empty(ax: Axes, message: str, *, shared_x: bool = False) -> None:
+    """A panel with nothing to draw says why. A panel on the trace's shared time axis keeps its
+    time ticks (tick_params is the panel's own; the shared axis's ticks are every panel's)."""
     ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center", color="0.4")
-    ax.set_xticks([])
-    ax.set_yticks([])
+    ax.tick_params(left=False, labelleft=False)
+    if not shared_x:
+        ax.tick_params(bottom=False, labelbottom=False)
 
 
 def _when(report: Report) -> str:
@@ -220,7 +223,7 @@ def _deg(values: Sequence[float]) -> list[float]:
 
 
 def _not_recorded(ax: Axes) -> None:
-    _empty(ax, "not in this trace (written before pick log version 3)")
+    _empty(ax, "not in this trace (written before pick log version 3)", shared_x=True)
 
 
 def _target_error_mm(
@@ -274,7 +277,7 @@ def trace_figure(record: PickRecord) -> Figure:
 
     _titled(ax_err, "tube mouth to target")
     if goal is None:
-        _empty(ax_err, "no target in the record")
+        _empty(ax_err, "no target in the record", shared_x=True)
     elif not _recorded(trace.x_m):
         _not_recorded(ax_err)
     else:

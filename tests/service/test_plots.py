@@ -209,6 +209,8 @@ def test_a_trace_from_an_older_log_draws_what_it_has_and_says_what_it_lacks() ->
     lacking = "not in this trace (written before pick log version 3)"
     for name in ("pan and tilt", "carriage", "tube mouth to target"):
         assert texts(p[name]) == [lacking], name
+    # The panels left empty keep the shared time axis ticked for the ones that are drawn.
+    assert len(p["velocity commands"].get_xticks()) >= 3
     assert list(line(p["tube mouth y"], "y").get_ydata()) == pytest.approx(
         [1000.0 * v for v in record.trace.y_m]
     )
