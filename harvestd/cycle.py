@@ -49,6 +49,9 @@ class PickCycle:
         self._failed_at: list[tuple[float, float, float]] = []  # apples that failed a pick
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self.loop_timing: dict[str, float] = {}  # the control loop's, over the last move
+        self.loop_ticks = 0  # the control loop's ticks and overruns over every move that ended
+        self.loop_overruns = 0
+        self.target_base_m: tuple[float, float, float] | None = None  # of the running pick
 
     # -- homing and reset -----------------------------------------------------------------------
 
@@ -189,10 +192,14 @@ class PickCycle:
             await s.write(record)
             raise
         await self.ready()
-        with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
-            async with s.ends_work(record):
-                await self._attempts(point, record)
-                await s.write(record)
+        self.target_base_m = record.target_base_m
+        try:
+            with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
+                async with s.ends_work(record):
+                    await self._attempts(point, record)
+                    await s.write(record)
+        finally:
+            self.target_base_m = None
         return record
 
     async def _timed(self, record: PickRecord, phase: str, work: Coroutine[Any, Any, T]) -> T:
@@ -209,6 +216,8 @@ class PickCycle:
             s.config, s.robot, s.feedback, s.carriage, target, record_trace=trace
         )
         self.loop_timing = motion.timing
+        self.loop_ticks += int(motion.timing["ticks"])
+        self.loop_overruns += int(motion.timing["overruns"])
         return motion
 
     async def _attempts(self, point: Point, record: PickRecord) -> None:

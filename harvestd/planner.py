@@ -21,12 +21,14 @@ _STANDOFF_ITERATIONS = 4
 
 @dataclass(frozen=True, slots=True)
 class Sighting:
-    """One localised apple: its centre in the camera and base frames (metres), and its score."""
+    """One localised apple: its centre in the camera and base frames (metres), its score, and
+    the detector's box in the image (x0, y0, x1, y1 pixels, ends exclusive) when known."""
 
     centre_camera_m: XYZ
     centre_base_m: XYZ
     score: float
     radius_m: float = 0.04
+    box_px: tuple[int, int, int, int] | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -66,7 +66,13 @@ def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
     """Detect and localise the apples in ``frame``; pure, picklable, CPU-bound."""
     radius = config.perception.apple_radius_m
     return [
-        Sighting(found.centre_camera_m, found.centre_base_m, found.score, radius)
+        Sighting(
+            found.centre_camera_m,
+            found.centre_base_m,
+            found.score,
+            radius,
+            found.detection.box(),
+        )
         for found in locate(
             frame.rgb, frame.depth_m, frame.intrinsics, config.perception, config.camera.extrinsics
         )
@@ -102,11 +108,23 @@ def _sight_shared(shared: _SharedFrame) -> list[Sighting]:
     return sight_apples(frame, _worker_config)
 
 
+@dataclass(frozen=True, slots=True)
+class LastSight:
+    """The last frame perception was given (kept, not copied), what it sighted there, and
+    when it was given it (loop clock, s)."""
+
+    frame: Frame
+    sightings: tuple[Sighting, ...]
+    taken_s: float
+
+
 class PerceptionRunner:
-    """``await runner(frame)`` -> sightings. Use as ``async with PerceptionRunner(config)``."""
+    """``await runner(frame)`` -> sightings. Use as ``async with PerceptionRunner(config)``.
+    ``last``: the last frame and its sightings, for the dashboard."""
 
     def __init__(self, config: HarvestdConfig) -> None:
         self._config = config
+        self.last: LastSight | None = None
         self._pool: ProcessPoolExecutor | None = None
         self._dir: tempfile.TemporaryDirectory[str] | None = None
         self._buffer: np.memmap | None = None
@@ -165,11 +183,14 @@ class PerceptionRunner:
         return shared
 
     async def __call__(self, frame: Frame) -> list[Sighting]:
+        loop = asyncio.get_running_loop()
+        taken_s = loop.time()
         if self._pool is None:
             sightings = sight_apples(frame, self._config)
             await asyncio.sleep(self._config.vision.modeled_latency_s)
-            return sightings
-        async with self._lock:
-            shared = await self._share(frame)
-            loop = asyncio.get_running_loop()
-            return await loop.run_in_executor(self._pool, _sight_shared, shared)
+        else:
+            async with self._lock:
+                shared = await self._share(frame)
+                sightings = await loop.run_in_executor(self._pool, _sight_shared, shared)
+        self.last = LastSight(frame, tuple(sightings), taken_s)
+        return sightings

@@ -44,7 +44,13 @@ from harvestd.api.protocol import (
     ok_reply,
     parse_request,
 )
-from harvestd.api.server import SOCKET_MODE, ControlServer, Handler, prepare_socket_path
+from harvestd.api.server import (
+    SOCKET_MODE,
+    ControlServer,
+    Handler,
+    answer,
+    prepare_socket_path,
+)
 
 __all__ = [
     "DEFAULT_MAX_REQUEST_BYTES",
@@ -66,6 +72,7 @@ __all__ = [
     "StatusRequest",
     "StopRequest",
     "WatchRequest",
+    "answer",
     "encode",
     "error_reply",
     "ok_reply",

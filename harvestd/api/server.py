@@ -201,25 +201,14 @@ class _Client:
         if request.streams_events:
             self.streaming += 1
         try:
-            payload = await self.server.handler.handle(request)
-            if isinstance(request, WatchRequest):
-                self.watching = True
-            reply = ok_reply(payload, request.id)
-        except ApiError as exc:
-            reply = error_reply(exc, request.id)
-            self.server.error_counts[exc.code] += 1
-        except UnreachableError as exc:
-            reply = error_reply(ApiError(ReplyCode.UNREACHABLE, str(exc)), request.id)
-            self.server.error_counts[ReplyCode.UNREACHABLE] += 1
-        except Exception as exc:
-            log.exception("control request failed", client=self.number, request=request.request)
-            reply = error_reply(
-                ApiError(ReplyCode.INTERNAL, f"{type(exc).__name__}: {exc}"), request.id
-            )
-            self.server.error_counts[ReplyCode.INTERNAL] += 1
+            reply, code = await answer(self.server.handler, request, client=self.number)
         finally:
             if request.streams_events:
                 self.streaming -= 1
+        if code is None and isinstance(request, WatchRequest):
+            self.watching = True
+        if code is not None:
+            self.server.error_counts[code] += 1
         self.send(encode(reply))
 
     async def _write_loop(self) -> None:
@@ -230,6 +219,25 @@ class _Client:
             except (OSError, RuntimeError):  # the client is gone; RuntimeError: closed transport
                 self.dropped = True
                 return
+
+
+async def answer(
+    handler: Handler, request: Request, **who: object
+) -> tuple[dict[str, Any], ReplyCode | None]:
+    """The reply to ``request`` from ``handler``, and its error code (None: ok). Any error
+    becomes a reply: ``UnreachableError`` is ``unreachable``, anything unexpected ``internal``
+    (logged with its traceback, and ``who`` asked)."""
+    try:
+        return ok_reply(await handler.handle(request), request.id), None
+    except ApiError as exc:
+        return error_reply(exc, request.id), exc.code
+    except UnreachableError as exc:
+        error = ApiError(ReplyCode.UNREACHABLE, str(exc))
+        return error_reply(error, request.id), error.code
+    except Exception as exc:
+        log.exception("control request failed", request=request.request, **who)
+        error = ApiError(ReplyCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+        return error_reply(error, request.id), error.code
 
 
 async def _refuse(

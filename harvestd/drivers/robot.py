@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import asyncio
 import importlib
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Mapping
 from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import looptime
 
@@ -25,6 +26,9 @@ from harvestd.drivers.interfaces import (
     Vacuum,
 )
 from harvestd.errors import ConfigError
+
+if TYPE_CHECKING:
+    from harvestd.drivers.serial.diagnostics import LinkStats
 
 Backend = Callable[[HarvestdConfig], AbstractAsyncContextManager["Robot"]]
 
@@ -48,6 +52,8 @@ class Robot:
     vacuum: Vacuum
     camera: Camera
     platform: Platform | None = None  # None: the operator moves the robot along the row
+    # The serial links' counters by link name, live (none on the simulated robot's devices).
+    link_stats: Mapping[str, LinkStats] = field(default_factory=dict)
 
     def devices(self) -> tuple[Device, ...]:
         """In opening order; closing runs in reverse."""

@@ -73,12 +73,15 @@ class SerialDevices:
     links: BoardLinks
 
     def robot_fields(self) -> dict[str, Any]:
-        """The robot's device fields (``Robot(**these, camera=...)``)."""
+        """The robot's device fields (``Robot(**these, camera=...)``), and its links' counters."""
         return {
             "servos": self.servos,
             "counter": self.counter,
             "prismatic": self.prismatic,
             "vacuum": self.vacuum,
+            "link_stats": {
+                link.name: link.stats for link in (self.links.pulse, self.links.counter)
+            },
         }
 
 
