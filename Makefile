@@ -7,8 +7,22 @@ STAMP  := $(VENV)/.installed
 .PHONY: test sim lint typecheck pytest bench clean system-deps firmware firmware-check detector
 
 # pyrealsense2 loads libusb-1.0 at import; a clean machine lacks it. Installed with apt-get
-# when ldconfig does not know it (as root, or through sudo); elsewhere a warning.
+# when ldconfig does not know it (as root, or through sudo); elsewhere a warning. The
+# dashboard's browser test drives Debian's chromium (never a browser download of
+# Playwright's): installed the same way when /usr/bin/chromium is missing (apt-get update
+# first if the package is unknown); quiet, but apt-get's errors are shown.
 system-deps:
+	@[ -x /usr/bin/chromium ] || { \
+	  if command -v apt-get >/dev/null 2>&1; then \
+	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	    echo "installing chromium"; \
+	    export DEBIAN_FRONTEND=noninteractive; \
+	    $$SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>/tmp/harvestd-apt.err || \
+	    { $$SUDO apt-get update -qq >/dev/null && \
+	      $$SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null; } || \
+	    { cat /tmp/harvestd-apt.err >&2; exit 1; }; \
+	  else echo "warning: /usr/bin/chromium is missing and apt-get is not available:" \
+	    "the dashboard's browser test will be skipped; install chromium"; fi; }
 	@ldconfig -p 2>/dev/null | grep -q 'libusb-1\.0\.so\.0' || { \
 	  if command -v apt-get >/dev/null 2>&1; then \
 	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
