@@ -537,3 +537,5 @@ daemon:
   watchdog_ping_fraction: 0.5
   # SIGTERM: longest wait for the motion to stop safely (> 0.0, <= 60.0)
   stop_timeout_s: 5.0
+  # the dashboard and /metrics: HOST:PORT, or PORT on 127.0.0.1; off when null. Commands need the token the daemon writes beside the socket (http.token, 0600); on an address other than loopback reads need it too
+  http: null

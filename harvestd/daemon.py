@@ -21,7 +21,10 @@ readings within the one staleness bound (and the carriage transducer, when fitte
 supervisor that broke has faulted the session, and only a restart brings it back; a tripped
 one goes on reading, so the pings say whether the daemon can see its robot, faulted or not.
 
-``Service`` maps requests to session calls and the session's errors to replies.
+``Service`` maps requests to session calls and the session's errors to replies, and keeps the
+metrics. With ``--http`` (``daemon.http``) its port is bound before the bring-up and the
+dashboard serves it once the daemon is ready, beside the control socket; its commands go
+through ``Service.handle`` as the socket's do.
 """
 
 from __future__ import annotations
@@ -32,10 +35,10 @@ import os
 import signal
 import time
 from collections import Counter
-from collections.abc import Awaitable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from contextlib import AsyncExitStack
 from pathlib import Path
-from typing import Any, TypeVar, assert_never
+from typing import TYPE_CHECKING, Any, TypeVar, assert_never
 
 import numpy as np
 import structlog
@@ -54,6 +57,7 @@ from harvestd.api import (
     prepare_socket_path,
 )
 from harvestd.config import HarvestdConfig
+from harvestd.config.daemon import HttpAddress
 from harvestd.config.daemon import db_path as default_db_path
 from harvestd.config.daemon import socket_path as default_socket_path
 from harvestd.control.kinematics import Point
@@ -72,12 +76,16 @@ from harvestd.errors import (
 from harvestd.events import Event, RecordEvent, StateEvent
 from harvestd.fsm import ACTIVE_STATES
 from harvestd.logs import get_logger
+from harvestd.metrics import LiveReadings, ServiceMetrics
 from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
 from harvestd.ports import Locator, PickLogWriter
-from harvestd.records import OUTCOMES, pick_to_dict
+from harvestd.records import OUTCOMES, PickRecord, pick_to_dict
 from harvestd.session import PickSession
-from harvestd.vision import PerceptionRunner
+from harvestd.vision import LastSight, PerceptionRunner
+
+if TYPE_CHECKING:
+    from harvestd.web import DashboardServer
 
 log = get_logger("harvestd.daemon")
 
@@ -89,8 +97,9 @@ T = TypeVar("T")
 
 class Service:
     """The control socket's handler over one ``PickSession``: requests become session calls,
-    the session's errors become replies; ``status`` and the lifecycle. The session admits each
-    command (one at a time, by its state) and owns its motions."""
+    the session's errors become replies; ``status``, the metrics and the lifecycle. The session
+    admits each command (one at a time, by its state) and owns its motions. ``last_sight``: the
+    last frame perception was given, for the dashboard and the metrics."""
 
     def __init__(
         self,
@@ -103,14 +112,18 @@ class Service:
         config_source: str,
         socket_path: Path,
         db_path: Path,
+        last_sight: Callable[[], LastSight | None] = lambda: None,
     ) -> None:
         self.config = config
         self.robot = robot
         self.notifier = notifier
         self.socket_path = socket_path
         self.db_path = db_path
-        self._log = picklog
+        self.last_sight = last_sight
+        self.metrics = ServiceMetrics(self._readings)
+        self._log = self.metrics.timed(picklog)
         self.server: ControlServer | None = None
+        self.web: DashboardServer | None = None
         self.watchdog: Watchdog | None = None
         self.outcomes: Counter[str] = Counter()
         self._loop = asyncio.get_running_loop()
@@ -138,10 +151,37 @@ class Service:
             elif isinstance(event, RecordEvent):
                 self.outcomes[event.outcome] += 1
                 self._log.write_session(self.session.session)  # keep the session row current
+            self.metrics.observe(event, self._record(event))
         except Exception:  # a bug here must not break the pick that emitted the event
             log.exception("event handling failed", session_event=event)
         if self.server is not None:
             self.server.publish(event)
+        if self.web is not None:
+            self.web.publish(event)
+
+    def _record(self, event: Event) -> PickRecord | None:
+        """The pick record a record event tells of (the newest kept with its id)."""
+        if isinstance(event, RecordEvent):
+            for record in reversed(self.session.records):
+                if record.pick_id == event.pick_id:
+                    return record
+        return None
+
+    def loop_time(self) -> float:
+        """The event loop's clock (s): the clock of frame stamps and feedback ages."""
+        return self._loop.time()
+
+    def _readings(self) -> LiveReadings:
+        s = self.session
+        return LiveReadings(
+            now_s=self._loop.time(),
+            state=s.state,
+            loop_ticks=s.cycle.loop_ticks,
+            loop_overruns=s.cycle.loop_overruns,
+            loop_timing=s.cycle.loop_timing,
+            link_stats=self.robot.link_stats,
+            last_sight=self.last_sight(),
+        )
 
     def status_line(self) -> str:
         """One line for systemd's ``STATUS=``."""
@@ -250,6 +290,7 @@ class Service:
             "socket_errors": {str(code): errors.get(code, 0) for code in ReplyCode},
             "clients": self.server.clients if self.server is not None else 0,
             "socket": str(self.socket_path),
+            "dashboard": self.web.url if self.web is not None else None,
             "db": str(self.db_path),
             "pid": os.getpid(),
         }
@@ -340,10 +381,12 @@ class Daemon:
         config_source: str = "(built-in)",
         socket_path: str | Path | None = None,
         db_path: str | Path | None = None,
+        http: HttpAddress | None = None,
         env: Mapping[str, str] | None = None,
     ) -> None:
         self.config = config
         self.config_source = config_source
+        self.http = http if http is not None else config.daemon.http_address
         self._env = os.environ if env is None else env
         self.socket_path = (
             Path(socket_path) if socket_path else default_socket_path(config.daemon, self._env)
@@ -396,6 +439,12 @@ class Daemon:
         )
         async with AsyncExitStack() as stack:
             await prepare_socket_path(self.socket_path)
+            http_socket = None
+            if self.http is not None:
+                from harvestd import web  # aiohttp: imported only when the dashboard is on
+
+                http_socket = web.listen(self.http)
+                stack.callback(http_socket.close)
             locate = await stack.enter_async_context(PerceptionRunner(config))
             await _warm_up(locate)
             picklog = await stack.enter_async_context(
@@ -411,6 +460,7 @@ class Daemon:
                 config_source=self.config_source,
                 socket_path=self.socket_path,
                 db_path=self.db_path,
+                last_sight=lambda: locate.last,
             )
             stack.push_async_callback(service.close)
             # The session's supervisor watches the feedback, the links and the limits in every
@@ -428,6 +478,11 @@ class Daemon:
                 total_rate_hz=config.daemon.total_rate_hz,
             )
             service.server = await stack.enter_async_context(server)
+            if http_socket is not None and self.http is not None:
+                dashboard = web.DashboardServer(
+                    service, http_socket, self.http, web.token_path(self.socket_path)
+                )
+                service.web = await stack.enter_async_context(dashboard)
             watchdog = Watchdog.from_env(
                 self.notifier,
                 session.supervisor.seeing,
@@ -456,9 +511,13 @@ def run_daemon(
     config_source: str = "(built-in)",
     socket_path: str | None = None,
     db_path: str | None = None,
+    http: HttpAddress | None = None,
 ) -> None:
-    """Run the daemon on the wall clock until a signal stops it (see ``Daemon``)."""
-    daemon = Daemon(config, config_source=config_source, socket_path=socket_path, db_path=db_path)
+    """Run the daemon on the wall clock until a signal stops it (see ``Daemon``); ``http``
+    (else ``daemon.http``) serves the dashboard."""
+    daemon = Daemon(
+        config, config_source=config_source, socket_path=socket_path, db_path=db_path, http=http
+    )
     clock.run(daemon.run(), realtime=True)
 
 

@@ -203,6 +203,11 @@ class ControlSocketError(HarvestdError):
     """The control socket cannot be served at its path (bad usage or configuration)."""
 
 
+class DashboardError(HarvestdError):
+    """The dashboard cannot listen at its address, or write its token (bad usage or
+    configuration)."""
+
+
 class DaemonUnreachable(HarvestdError):
     """No daemon answers on the control socket (absent, not running, or no permission)."""
 

@@ -1,13 +1,16 @@
-"""The service: where its control socket and pick log live, request limits, the watchdog."""
+"""The service: where its control socket and pick log live, request limits, the watchdog,
+the dashboard's address."""
 
 from __future__ import annotations
 
+import ipaddress
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from harvestd.config.base import Section
 
@@ -15,6 +18,48 @@ SOCKET_NAME = "control.sock"
 DB_NAME = "picks.db"
 DEFAULT_RUNTIME_DIR = "/run/harvestd"
 DEFAULT_STATE_DIR = "/var/lib/harvestd"
+DEFAULT_HTTP_HOST = "127.0.0.1"
+
+
+@dataclass(frozen=True, slots=True)
+class HttpAddress:
+    """Where the dashboard listens: an IP address (or ``localhost``) and a TCP port (0: any
+    free one)."""
+
+    host: str
+    port: int
+
+    @property
+    def loopback(self) -> bool:
+        """Whether only this machine can reach it (127.0.0.0/8, ::1, localhost)."""
+        return self.host == "localhost" or ipaddress.ip_address(self.host).is_loopback
+
+    def url(self, port: int | None = None) -> str:
+        """``http://host:port/`` (``port``: the one bound, when the address asked for 0)."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port if port is None else port}/"
+
+
+def parse_http_address(text: str) -> HttpAddress:
+    """``PORT`` (on 127.0.0.1), ``HOST:PORT`` or ``[IPv6]:PORT``; ``ValueError`` naming what is
+    wrong. HOST is an IP address or ``localhost``: a name would resolve to who knows what."""
+    host, sep, port_text = text.rpartition(":")
+    if not sep:
+        host, port_text = DEFAULT_HTTP_HOST, text
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    elif ":" in host:
+        raise ValueError(f"{text!r}: write an IPv6 address in brackets, as [::1]:8080")
+    if not (port_text.isascii() and port_text.isdigit()) or not 0 <= int(port_text) <= 65535:
+        raise ValueError(f"{text!r}: the port must be a number from 0 to 65535")
+    if host != "localhost":
+        try:
+            host = str(ipaddress.ip_address(host))
+        except ValueError:
+            raise ValueError(
+                f"{text!r}: the host must be an IP address or localhost, not {host!r}"
+            ) from None
+    return HttpAddress(host, int(port_text))
 
 
 class DaemonConfig(Section):
@@ -80,6 +125,23 @@ class DaemonConfig(Section):
     stop_timeout_s: float = Field(
         5.0, gt=0.0, le=60.0, description="SIGTERM: longest wait for the motion to stop safely"
     )
+    http: str | None = Field(
+        None,
+        description="the dashboard and /metrics: HOST:PORT, or PORT on 127.0.0.1; off when "
+        "null. Commands need the token the daemon writes beside the socket (http.token, 0600); "
+        "on an address other than loopback reads need it too",
+    )
+
+    @field_validator("http")
+    @classmethod
+    def _http_address(cls, value: str | None) -> str | None:
+        if value is not None:
+            parse_http_address(value)
+        return value
+
+    @property
+    def http_address(self) -> HttpAddress | None:
+        return parse_http_address(self.http) if self.http is not None else None
 
 
 def _first_dir(env: Mapping[str, str], name: str, fallback: str) -> Path:
