@@ -87,7 +87,8 @@ def log_records(path: Path) -> list[dict[str, Any]]:
 
 
 class DaemonProcess:
-    """One ``harvestd run`` child, with its config, socket, pick log and stderr log in ``home``."""
+    """One ``harvestd run`` child, with its config, socket, pick log and stderr log in ``home``
+    (and ``args`` after them)."""
 
     def __init__(
         self,
@@ -96,6 +97,7 @@ class DaemonProcess:
         env: dict[str, str] | None = None,
         socket: Path | None = None,
         db: Path | None = None,
+        args: tuple[str, ...] = (),
     ) -> None:
         self.home = home
         self.socket = socket or home / "h.sock"
@@ -118,6 +120,7 @@ class DaemonProcess:
                 str(self.socket),
                 "--db",
                 str(self.db),
+                *args,
             ],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
