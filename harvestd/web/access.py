@@ -38,7 +38,10 @@ class TokenFile:
         ``OSError`` if it cannot be written."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         temporary = self.path.with_name(f".{self.path.name}.{os.getpid()}")
-        fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with contextlib.suppress(FileNotFoundError):
+            temporary.unlink()  # left by a process of the same pid
+        # O_EXCL: a fresh file, never through a link someone put there (a shared /tmp).
+        fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         try:
             os.fchmod(fd, 0o600)  # whatever the umask, whatever was there
             os.write(fd, self.token.encode() + b"\n")

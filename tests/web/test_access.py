@@ -113,3 +113,16 @@ def test_tokens_are_matched_from_a_bearer_header_only() -> None:
 )
 def test_the_host_check_takes_loopback_names_only(host: str | None, loopback: bool) -> None:
     assert loopback_host(host) is loopback
+
+
+def test_the_token_is_never_written_through_a_link_left_in_its_directory(tmp_path: Path) -> None:
+    victim = tmp_path / "victim"
+    victim.write_text("keep me\n")
+    path = tmp_path / "http.token"
+    (tmp_path / f".http.token.{os.getpid()}").symlink_to(victim)
+    path.symlink_to(victim)
+    token = TokenFile(path)
+    token.write()
+    assert victim.read_text() == "keep me\n"
+    assert not path.is_symlink()
+    assert path.read_text() == token.token + "\n"
