@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import structlog
 
 from harvestd.control.kinematics import Joints, Point, forward, solve
+from harvestd.control.loop import LoopCounts
 from harvestd.detach import detach, holding
 from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
 from harvestd.motion import MotionResult, move_to
@@ -49,8 +50,7 @@ class PickCycle:
         self._failed_at: list[tuple[float, float, float]] = []  # apples that failed a pick
         self.last_survey_s: dict[str, float] = {}  # detect and plan time of the last survey
         self.loop_timing: dict[str, float] = {}  # the control loop's, over the last move
-        self.loop_ticks = 0  # the control loop's ticks and overruns over every move that ended
-        self.loop_overruns = 0
+        self.loop_counts = LoopCounts()  # the control loop's ticks and overruns, every move
         self.target_base_m: tuple[float, float, float] | None = None  # of the running pick
 
     # -- homing and reset -----------------------------------------------------------------------
@@ -213,11 +213,15 @@ class PickCycle:
     async def _move_arm(self, target: Point, *, trace: bool = False) -> MotionResult:
         s = self.s
         motion = await move_to(
-            s.config, s.robot, s.feedback, s.carriage, target, record_trace=trace
+            s.config,
+            s.robot,
+            s.feedback,
+            s.carriage,
+            target,
+            record_trace=trace,
+            counts=self.loop_counts,
         )
         self.loop_timing = motion.timing
-        self.loop_ticks += int(motion.timing["ticks"])
-        self.loop_overruns += int(motion.timing["overruns"])
         return motion
 
     async def _attempts(self, point: Point, record: PickRecord) -> None:

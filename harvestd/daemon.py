@@ -176,8 +176,8 @@ class Service:
         return LiveReadings(
             now_s=self._loop.time(),
             state=s.state,
-            loop_ticks=s.cycle.loop_ticks,
-            loop_overruns=s.cycle.loop_overruns,
+            loop_ticks=s.cycle.loop_counts.ticks,
+            loop_overruns=s.cycle.loop_counts.overruns,
             loop_timing=s.cycle.loop_timing,
             link_stats=self.robot.link_stats,
             last_sight=self.last_sight(),

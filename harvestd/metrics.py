@@ -63,8 +63,8 @@ PERIOD_ERROR_STATS: Mapping[str, str] = {
 @dataclass(frozen=True, slots=True)
 class LiveReadings:
     """What the scrape reads from the daemon, at ``now_s`` (loop clock): the state, the control
-    loop (ticks and overruns over every move that ended; the last move's timing, ms), the
-    links' counters and the last frame perception was given."""
+    loop (ticks and overruns over every move, counted as they happen; the last move's timing,
+    ms), the links' counters and the last frame perception was given."""
 
     now_s: float
     state: str

@@ -15,7 +15,7 @@ from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
 from harvestd.control.laws import JointVelocity, lyapunov, open_loop, saturate
-from harvestd.control.loop import Ticker
+from harvestd.control.loop import LoopCounts, Ticker
 from harvestd.control.trajectory import QuinticYZ, ReferenceSample, fastest_duration
 from harvestd.drivers import Robot
 from harvestd.errors import Fault, FaultKind
@@ -89,6 +89,7 @@ async def move_to(
     *,
     law: str | None = None,
     record_trace: bool = False,
+    counts: LoopCounts | None = None,
 ) -> MotionResult:
     """Move the tube mouth to ``target`` (base frame) with the configured (or given) law.
 
@@ -114,7 +115,7 @@ async def move_to(
         await carriage.go(joints_target.prismatic_m, t0)
         if law == "position":
             await robot.servos.move_to(joints_target.pan_rad, joints_target.tilt_rad)
-        async with Ticker(control.period_s, control.max_overruns_in_row) as ticker:
+        async with Ticker(control.period_s, control.max_overruns_in_row, counts=counts) as ticker:
             while True:
                 tick = await ticker.next()
                 t = tick.now_s - t0

@@ -24,6 +24,15 @@ STATS_CAPACITY = 200_000  # ticks kept for percentiles by default (1000 s at 200
 
 
 @dataclass(slots=True)
+class LoopCounts:
+    """Ticks and overruns summed over many loops (every move of a session, for its metrics),
+    counted as they happen: a loop a fault cuts short is counted too."""
+
+    ticks: int = 0
+    overruns: int = 0
+
+
+@dataclass(slots=True)
 class LoopStats:
     """Per-tick timing: lateness of each wake-up after its deadline, and compute time, seconds.
 
@@ -126,7 +135,7 @@ class Ticker:
     deadlines are skipped so the grid keeps its phase, and more than ``max_overruns_in_row`` in a
     row raise the fault ``overrun``. Use as ``async with Ticker(...) as ticker``. ``stats``
     keeps the timing of up to ``timing_samples`` ticks (0: counts only, for a loop nobody
-    profiles).
+    profiles); ``counts``, when given, sums ticks and overruns across tickers.
     """
 
     def __init__(
@@ -136,6 +145,7 @@ class Ticker:
         *,
         timerfd: bool | None = None,
         timing_samples: int = STATS_CAPACITY,
+        counts: LoopCounts | None = None,
     ):
         if period_s <= 0.0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
@@ -144,6 +154,7 @@ class Ticker:
         self.period_s = period_s
         self.max_overruns_in_row = max_overruns_in_row
         self.stats = LoopStats(capacity=timing_samples)
+        self.counts = counts if counts is not None else LoopCounts()
         self._want_timerfd = timerfd
         self._timer: _Timerfd | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -186,6 +197,7 @@ class Ticker:
         if now > self._due:
             missed = math.floor((now - self._due) / self.period_s) + 1
             self.stats.overruns += 1
+            self.counts.overruns += 1
             self._overruns_in_row += 1
             self.stats.worst_overrun_run = max(self.stats.worst_overrun_run, self._overruns_in_row)
             if self._overruns_in_row > self.max_overruns_in_row:
@@ -203,6 +215,7 @@ class Ticker:
             await asyncio.sleep(self._due - now)
         self._woke = loop.time()
         self.stats.ticks += 1
+        self.counts.ticks += 1
         self.stats._keep(self.stats.lateness_s, max(0.0, self._woke - self._due))
         self._index += 1
         return Tick(self._index, self._due, self._woke)

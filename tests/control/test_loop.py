@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from harvestd import clock
-from harvestd.control.loop import Ticker
+from harvestd.control.loop import LoopCounts, Ticker
 from harvestd.errors import Fault, FaultKind
 
 
@@ -57,6 +57,27 @@ def test_too_many_overruns_in_a_row_fault() -> None:
     with pytest.raises(Fault, match="missed 4 deadlines in a row") as overrun:
         clock.run(main(), realtime=False)
     assert overrun.value.kind is FaultKind.OVERRUN  # a timing fault, not a bug
+
+
+def test_counts_sum_over_tickers_and_keep_a_loop_an_overrun_fault_cut_short() -> None:
+    counts = LoopCounts()
+
+    async def good_loop() -> None:
+        async with Ticker(0.005, 3, counts=counts) as ticker:
+            for _ in range(5):
+                await ticker.next()
+
+    async def slow_loop() -> None:
+        async with Ticker(0.005, 3, counts=counts) as ticker:
+            for _ in range(10):
+                await ticker.next()
+                await asyncio.sleep(0.006)  # every tick too slow: the fault on the 4th in a row
+
+    clock.run(good_loop(), realtime=False)
+    with pytest.raises(Fault):
+        clock.run(slow_loop(), realtime=False)
+    # 5 ticks, then 1 good and 3 late ones before the 4th late call raised
+    assert (counts.ticks, counts.overruns) == (5 + 4, 4)
 
 
 def test_one_good_tick_resets_the_run() -> None:
