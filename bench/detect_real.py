@@ -195,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         learned_cfg.score_threshold,
         learned_cfg.nms_iou,
         args.threads,
+        learned_cfg.nms_contained,
     )
     colour = ColourDetector(perception.colour, perception.min_score)
     detectors: dict[str, tuple[Scored, Callable[[np.ndarray], list[Detection]], float]] = {

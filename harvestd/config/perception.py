@@ -82,6 +82,14 @@ class LearnedDetectorConfig(Section):
         description="non-maximum suppression: of two boxes overlapping more than this "
         "(intersection over union, 0..1) the lower-scoring one is dropped",
     )
+    nms_contained: float = Field(
+        0.9,
+        gt=0.0,
+        le=1.0,
+        description="non-maximum suppression: of two boxes one of which lies inside the other "
+        "by this share of the smaller's area (0..1) the lower-scoring one is dropped too: the "
+        "fragment of an apple a branch or a stem crosses (1: only a box wholly inside)",
+    )
     threads: int = Field(
         2, ge=1, le=64, description="ONNX Runtime's intra-op threads in the perception worker"
     )

@@ -46,8 +46,12 @@ def prepare(rgb: U8, input_scale: float) -> tuple[F32, float, float]:
     return out, nw / w, nh / h
 
 
-def nms(boxes: F32, scores: F32, iou_threshold: float) -> list[int]:
-    """Indices kept by greedy non-maximum suppression, best score first."""
+def nms(boxes: F32, scores: F32, iou_threshold: float, contained: float | None = None) -> list[int]:
+    """Indices kept by greedy non-maximum suppression, best score first: a box overlapping a
+    better one by ``iou_threshold`` (intersection over union), or by ``contained`` of the
+    smaller box's area (one inside the other; None: no such rule), is dropped. The second
+    catches the fragment of an apple a branch or a stem crosses: a small box inside the whole
+    apple's, whose union with it is large."""
     order = np.argsort(-scores, kind="stable")
     x0, y0, x1, y1 = boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]
     areas = np.maximum(x1 - x0, 0) * np.maximum(y1 - y0, 0)
@@ -61,7 +65,11 @@ def nms(boxes: F32, scores: F32, iou_threshold: float) -> list[int]:
         inter = iw * ih
         union = areas[i] + areas[rest] - inter
         overlap = np.where(union > 0, inter / np.maximum(union, 1e-9), 0.0)
-        order = rest[overlap < iou_threshold]
+        kept = overlap < iou_threshold
+        if contained is not None:
+            smaller = np.minimum(areas[i], areas[rest])
+            kept &= np.where(smaller > 0, inter / np.maximum(smaller, 1e-9), 0.0) < contained
+        order = rest[kept]
     return keep
 
 
@@ -71,6 +79,7 @@ def decode(
     score_threshold: float,
     nms_iou: float,
     max_detections: int = 300,
+    nms_contained: float | None = None,
 ) -> tuple[F32, F32]:
     """Boxes (k, 4) in network-input pixels and their scores (k,), best first, from the
     network's heatmap (1, 1, h, w) and boxes (1, 4, h, w)."""
@@ -90,7 +99,7 @@ def decode(
     found = boxes[0][:, ys, xs].T.astype(np.float32)
     if found.size == 0:
         return np.zeros((0, 4), dtype=np.float32), scores
-    keep = nms(found, scores, nms_iou)
+    keep = nms(found, scores, nms_iou, nms_contained)
     return found[keep], scores[keep]
 
 
@@ -156,11 +165,13 @@ class LearnedDetector(Detector):
         score_threshold: float,
         nms_iou: float,
         threads: int = 2,
+        nms_contained: float | None = None,
     ) -> None:
         self.path = path
         self.input_scale = input_scale
         self.score_threshold = score_threshold
         self.nms_iou = nms_iou
+        self.nms_contained = nms_contained
         self._session = load_session(path, threads)
 
     def raw(self, image: F32) -> tuple[F32, F32]:
@@ -172,7 +183,9 @@ class LearnedDetector(Detector):
         """Detections down to ``score_threshold`` (benchmarks sweep it for a PR curve)."""
         image, sx, sy = prepare(rgb, self.input_scale)
         heat, boxes = self.raw(image)
-        found, scores = decode(heat, boxes, score_threshold, self.nms_iou)
+        found, scores = decode(
+            heat, boxes, score_threshold, self.nms_iou, nms_contained=self.nms_contained
+        )
         return to_detections(found, scores, sx, sy, rgb.shape[1], rgb.shape[0])
 
     def detect(self, rgb: npt.NDArray[np.uint8]) -> list[Detection]:

@@ -55,7 +55,12 @@ def _learned(config: LearnedDetectorConfig) -> LearnedDetector:
     path = Path(config.model_path) if config.model_path is not None else shipped_model()
     try:
         return LearnedDetector(
-            path, config.input_scale, config.score_threshold, config.nms_iou, config.threads
+            path,
+            config.input_scale,
+            config.score_threshold,
+            config.nms_iou,
+            config.threads,
+            config.nms_contained,
         )
     except ModelError as exc:
         raise ConfigError([f"perception.learned.model_path: {exc}"]) from exc

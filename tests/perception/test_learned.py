@@ -112,6 +112,46 @@ def test_peaks_become_boxes_and_overlaps_are_suppressed() -> None:
     assert kept == [1, 2]
 
 
+def test_a_box_inside_a_better_one_is_the_same_apple() -> None:
+    whole = [0, 0, 40, 40]
+    fragment = [28, 2, 40, 38]  # the strip of the apple beyond a stem: IoU 0.27 with it
+    neighbour = [30, 0, 70, 40]  # the next apple, half over it: a quarter inside
+    boxes = np.array([whole, fragment, neighbour], np.float32)
+    assert nms(boxes, np.array([0.8, 0.4, 0.7], np.float32), 0.5) == [0, 2, 1]
+    assert nms(boxes, np.array([0.8, 0.4, 0.7], np.float32), 0.5, 0.9) == [0, 2]
+    # The rule holds whichever of the two scores better: the weaker goes.
+    assert nms(boxes, np.array([0.4, 0.8, 0.7], np.float32), 0.5, 0.9) == [1, 2]
+
+
+def test_an_apple_a_stem_crosses_is_one_box_on_a_real_tile(
+    real_images: Path, config: HarvestdConfig
+) -> None:
+    """DSC_1357_17kv36r22k_2: the apple at (192, 389)-(249, 452) has a stem across its right
+    side; without the containment rule a second box covers the strip beyond the stem."""
+    rgb = np.asarray(Image.open(real_images / "images" / "DSC_1357_17kv36r22k_2.jpg"))
+    apple = (192, 389, 249, 452)
+    learned = config.perception.learned
+
+    def on_the_apple(contained: float | None) -> list[Detection]:
+        detector = LearnedDetector(
+            shipped_model(),
+            learned.input_scale,
+            learned.score_threshold,
+            learned.nms_iou,
+            1,
+            contained,
+        )
+        centred = []  # boxes whose centre is on the labelled apple
+        for d in detector.detect(rgb):
+            u, v = d.centre_px
+            if apple[0] <= u < apple[2] and apple[1] <= v < apple[3]:
+                centred.append(d)
+        return centred
+
+    assert len(on_the_apple(None)) == 2
+    assert len(on_the_apple(learned.nms_contained)) == 1
+
+
 def test_boxes_are_in_the_images_pixels(config: HarvestdConfig, shots: list[Shot]) -> None:
     """The same frame at half size gives the same apples at half the coordinates when the
     scale is doubled (the network sees the same picture)."""
