@@ -8,6 +8,7 @@ from typing import Any
 
 from harvestd.cli.common import EXIT_OK, add_config_option, config_from
 from harvestd.config import load_config
+from harvestd.config.loader import STDIN, load_config_from
 from harvestd.config.template import render_config
 
 
@@ -15,10 +16,11 @@ def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "check-config",
         help="validate a YAML configuration",
-        description="Validate FILE. Exit 0 if valid; otherwise print every error as "
-        "file:line: field.path: message and exit 2.",
+        description="Validate FILE (- reads standard input). Exit 0 if valid; otherwise print "
+        "every error as file:line: field.path: message (a mistyped name with the closest "
+        "known one) and exit 2.",
     )
-    p.add_argument("file", metavar="FILE")
+    p.add_argument("file", metavar="FILE", help="the YAML file, or - for standard input")
     p.set_defaults(func=_check_config)
 
     show: argparse.ArgumentParser = sub.add_parser(
@@ -42,6 +44,10 @@ def _show_config(args: argparse.Namespace) -> int:
 
 
 def _check_config(args: argparse.Namespace) -> int:
-    load_config(args.file)
-    print(f"{args.file}: ok")
+    if args.file == "-":
+        load_config_from(sys.stdin.buffer, STDIN)
+        print(f"{STDIN}: ok")
+    else:
+        load_config(args.file)
+        print(f"{args.file}: ok")
     return EXIT_OK

@@ -7,15 +7,17 @@ import os
 import stat
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import BinaryIO
 
 import yaml
 from pydantic import ValidationError
+from pydantic_core import ErrorDetails
 
+from harvestd.config.messages import Loc, explain
 from harvestd.config.model import HarvestdConfig
 from harvestd.errors import ConfigError
 
-Loc = tuple[str | int, ...]
+STDIN = "<stdin>"  # how errors name a configuration read from standard input
 
 MAX_CONFIG_BYTES = 1_048_576  # a configuration is a few kilobytes; more is not one
 MAX_ERRORS_LISTED = 50  # past this the rest are counted, not listed
@@ -45,12 +47,12 @@ def _line_for(lines: dict[Loc, int], loc: Loc) -> int:
 
 
 def _format(
-    source: str, lines: dict[Loc, int], keys: set[str | int], error: Any
+    source: str, lines: dict[Loc, int], keys: set[str | int], error: ErrorDetails
 ) -> tuple[str, str]:
+    full, message = explain(error, HarvestdConfig)
     # Pydantic puts union members and validator names in loc; keep only the YAML path.
-    loc: Loc = tuple(part for part in error["loc"] if isinstance(part, int) or part in keys)
+    loc: Loc = tuple(part for part in full if isinstance(part, int) or part in keys)
     path = ".".join(str(part) for part in loc) or "(top level)"
-    message = str(error["msg"]).removeprefix("Value error, ")
     return f"{source}:{_line_for(lines, loc)}: {path}", message
 
 
@@ -100,7 +102,7 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
         keys = _keys(lines)  # once: a file of many unknown keys is not quadratic
         # A union field fails once per member: fold those into one line.
         messages: dict[str, list[str]] = {}
-        for err in exc.errors():
+        for err in exc.errors(include_url=False):
             where, message = _format(source, lines, keys, err)
             messages.setdefault(where, []).append(message)
         listed = [f"{where}: {' or '.join(msgs)}" for where, msgs in messages.items()]
@@ -136,6 +138,16 @@ def load_config(path: str | Path | None = None) -> HarvestdConfig:
     return parse_config(_read_text(file), str(file))
 
 
+def load_config_from(stream: BinaryIO, source: str = STDIN) -> HarvestdConfig:
+    """Validate the YAML read from ``stream`` (``harvestd check-config -``); errors name
+    ``source``."""
+    try:
+        raw = stream.read(MAX_CONFIG_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError([f"{source}:0: (file): {exc.strerror or exc}"]) from None
+    return parse_config(_decoded(raw, source), source)
+
+
 def _read_text(file: Path) -> str:
     """The file's text: a regular file (not a FIFO, a device, a directory) of at most
     ``MAX_CONFIG_BYTES``, in UTF-8; anything else a ``ConfigError`` naming the file."""
@@ -148,12 +160,17 @@ def _read_text(file: Path) -> str:
             raw = stream.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError([f"{file}:0: (file): {exc.strerror or exc}"]) from None
+    return _decoded(raw, str(file))
+
+
+def _decoded(raw: bytes, source: str) -> str:
+    """At most ``MAX_CONFIG_BYTES`` of UTF-8, as text; else a ``ConfigError`` naming ``source``."""
     if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError([f"{file}:0: (file): larger than {MAX_CONFIG_BYTES} bytes"])
+        raise ConfigError([f"{source}:0: (file): larger than {MAX_CONFIG_BYTES} bytes"])
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw.count(b"\n", 0, exc.start) + 1
         raise ConfigError(
-            [f"{file}:{line}: (file): not UTF-8 text (byte 0x{raw[exc.start]:02x})"]
+            [f"{source}:{line}: (file): not UTF-8 text (byte 0x{raw[exc.start]:02x})"]
         ) from None

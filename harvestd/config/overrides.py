@@ -6,6 +6,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from harvestd.config.messages import explain
 from harvestd.config.model import HarvestdConfig
 from harvestd.errors import ConfigError
 
@@ -26,9 +27,8 @@ def with_overrides(config: HarvestdConfig, update: dict[str, Any]) -> HarvestdCo
     try:
         return HarvestdConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(
-            [
-                f"(command line): {'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                for e in exc.errors()
-            ]
-        ) from None
+        lines = []
+        for error in exc.errors(include_url=False):
+            loc, message = explain(error, HarvestdConfig)
+            lines.append(f"(command line): {'.'.join(str(p) for p in loc)}: {message}")
+        raise ConfigError(lines) from None

@@ -50,7 +50,7 @@ def test_many_unknown_keys_list_a_bounded_number_of_errors(tmp_path: Path) -> No
     keys.write_text("".join(f"k{i}: 1\n" for i in range(2000)))
     errors = _error_of(keys)
     assert len(errors) == MAX_ERRORS_LISTED + 1
-    assert errors[0] == f"{keys}:1: k0: Extra inputs are not permitted"
+    assert errors[0] == f"{keys}:1: k0: unknown field"
     assert errors[-1] == f"{keys}: ... and {2000 - MAX_ERRORS_LISTED} more errors"
 
 

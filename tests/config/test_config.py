@@ -51,9 +51,31 @@ def test_min_above_max_is_refused() -> None:
     assert "min_deg (30.0) must be below max_deg (10.0)" in error
 
 
-def test_unknown_key_is_refused() -> None:
+def test_unknown_key_is_refused_with_the_closest_known_one() -> None:
     (error,) = _errors("arm:\n  d3_m: 0.7\n  d4_m: 0.1\n")
-    assert error == "bad.yaml:3: arm.d4_m: Extra inputs are not permitted"
+    assert error == "bad.yaml:3: arm.d4_m: unknown field (did you mean 'd3_m'?)"
+    (error,) = _errors("contrl:\n  k1_per_s: 5.0\n")
+    assert error == "bad.yaml:1: contrl: unknown field (did you mean 'control'?)"
+    (error,) = _errors("sim:\n  faults:\n    - name: seal-leak\n      leak_fractoin: 0.5\n")
+    assert (
+        error
+        == "bad.yaml:4: sim.faults.0.leak_fractoin: unknown field (did you mean 'leak_fraction'?)"
+    )
+    (error,) = _errors("arm:\n  zzz: 1\n")  # nothing like it: no guess
+    assert error == "bad.yaml:2: arm.zzz: unknown field"
+
+
+def test_a_mistyped_name_gets_the_closest_known_one() -> None:
+    (error,) = _errors("perception:\n  detector: lerned\n")
+    assert error == (
+        "bad.yaml:2: perception.detector: Input should be 'colour' or 'learned' "
+        "(did you mean 'learned'?)"
+    )
+    (error,) = _errors("sim:\n  faults:\n    - name: seal-leek\n")
+    assert error.startswith(
+        "bad.yaml:3: sim.faults.0.name: unknown 'seal-leek' (did you mean 'seal-leak'?); known: "
+    )
+    assert "link-loss" in error
 
 
 def test_wrong_type_is_refused_not_coerced() -> None:
