@@ -280,6 +280,8 @@ perception:
     score_threshold: 0.3
     # non-maximum suppression: of two boxes overlapping more than this (intersection over union, 0..1) the lower-scoring one is dropped (> 0.0, <= 1.0)
     nms_iou: 0.5
+    # non-maximum suppression: of two boxes one of which lies inside the other by this share of the smaller's area (0..1) the lower-scoring one is dropped too: the fragment of an apple a branch or a stem crosses (1: only a box wholly inside) (> 0.0, <= 1.0)
+    nms_contained: 0.9
     # ONNX Runtime's intra-op threads in the perception worker (>= 1, <= 64)
     threads: 2
   # assumed apple radius: the surface-to-centre correction (> 0.0, <= 0.2)
@@ -515,7 +517,7 @@ sim:
   faults: []
 # ``harvestd run`` and the clients that talk to it.
 daemon:
-  # control socket; default $RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock
+  # control socket ($HARVESTD_SOCKET comes first); default $RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock
   socket_path: null
   # pick log (SQLite); default $STATE_DIRECTORY/picks.db, else /var/lib/harvestd/picks.db
   db_path: null

@@ -195,9 +195,13 @@ class Service:
         }
 
     def _readiness(self) -> dict[str, Any]:
+        """The state, and whether the pan/tilt counts are referenced to home: homed (or home
+        declared) since the session began, and no fault has cost counts since. It says nothing
+        of where the arm is now."""
         s = self.session
         lost = s.reference_lost.reason if s.reference_lost is not None else None
-        return {"state": s.state, "homed": s.homed, "reference_lost": lost}
+        valid = s.counter_zeroed and s.reference_kept
+        return {"state": s.state, "reference_valid": valid, "reference_lost": lost}
 
     def status(self) -> dict[str, Any]:
         """What ``status`` answers; built at most once a control period, however many ask."""

@@ -23,7 +23,10 @@ DEFAULT_MAX_REQUEST_BYTES = 4096
 RequestId: TypeAlias = (
     Annotated[int, Field(ge=-(2**53), le=2**53)] | Annotated[str, Field(max_length=64)]
 )
-Coordinate = Annotated[float, Field(ge=-10.0, le=10.0, allow_inf_nan=False)]
+COORDINATE_LIMIT_M = 10.0  # a target's coordinates, each within +-this (reach is the planner's)
+Coordinate = Annotated[
+    float, Field(ge=-COORDINATE_LIMIT_M, le=COORDINATE_LIMIT_M, allow_inf_nan=False)
+]
 
 
 class _Request(BaseModel):

@@ -9,10 +9,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import re
 import signal
 import sys
+import textwrap
 from collections.abc import Sequence
 from types import FrameType
+from typing import NoReturn
+
+from harvestd.suggest import did_you_mean
 
 # Modules that add subcommands, in --help order.
 COMMAND_MODULES = (
@@ -25,6 +31,25 @@ COMMAND_MODULES = (
     "harvestd.cli.daemon_cmd",
     "harvestd.cli.client_cmd",
 )
+
+# What a shell reports for a command killed by SIGPIPE (128 + 13): stdout's reader went away.
+EXIT_PIPE_CLOSED = 141
+
+_INVALID_CHOICE = re.compile(r"invalid choice: '(?P<word>[^']*)' \(choose from (?P<known>.*)\)$")
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with each usage error on one line, and "did you mean" for a mistyped choice
+    (a command, a control law)."""
+
+    def error(self, message: str) -> NoReturn:
+        found = _INVALID_CHOICE.search(message)
+        if found is not None:
+            known = [name.strip().strip("'") for name in found["known"].split(",")]
+            hint = did_you_mean(found["word"], known)
+            if hint:
+                message = f"{message[: found.start()]}invalid choice: {found['word']!r}{hint}"
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _stopped_before_start(signum: int, frame: FrameType | None) -> None:
@@ -39,30 +64,78 @@ def _stop_cleanly_until_the_loop_runs(argv: Sequence[str]) -> None:
         signal.signal(signal.SIGTERM, _stopped_before_start)
 
 
+_HELP_WIDTH = 79
+_VERBOSE_HELP = "log more: -v info, -vv debug (default: warnings; the daemon logs info)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="harvestd",
-        description="Run and drive the apple-harvesting robot: a 3-DOF prismatic-pan-tilt arm "
-        "with a vacuum tube, an RGB-D camera and a Lyapunov velocity controller. With no "
-        "--config, every command uses the built-in defaults: the paper's robot on the "
-        "simulated drivers.",
-        epilog="Exit codes: 0 ok, 2 bad usage or config, 3 target unreachable, "
-        "4 a fault ended the work, 5 daemon not reachable.",
+        description=textwrap.fill(
+            "Run and drive the apple-harvesting robot: a 3-DOF prismatic-pan-tilt arm with a "
+            "vacuum tube, an RGB-D camera and a Lyapunov velocity controller. With no --config, "
+            "every command uses the built-in defaults: the paper's robot on the simulated "
+            "drivers.",
+            _HELP_WIDTH,
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,  # the epilog's lines as built
     )
-    parser.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=0,
-        help="log more: -v info, -vv debug (default: warnings; the daemon logs info)",
-    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help=_VERBOSE_HELP)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    usages = []
+    for command in sub.choices.values():
+        # -v after the command as well as before it; the two counts add up.
+        command.add_argument(
+            "-v", "--verbose", dest="verbose_after", action="count", default=0, help=_VERBOSE_HELP
+        )
+        usages.append(_one_usage(command))
+    exits = (
+        "Exit codes: 0 ok, 2 bad usage or config, 3 target unreachable, 4 a fault ended the "
+        "work, 5 daemon not reachable."
+    )
+    parser.epilog = (
+        "every command and its options (harvestd COMMAND --help says what each does):\n"
+        + "\n".join(usages)
+        + "\n\n"
+        + textwrap.fill(exits, _HELP_WIDTH)
+    )
     return parser
 
 
+def _one_usage(command: argparse.ArgumentParser) -> str:
+    """The command's usage for the list in ``harvestd --help``, wrapped between options."""
+    usage = " ".join(command.format_usage().removeprefix("usage: ").split())
+    # A no-break space inside each [option ARG] keeps it on one line (textwrap splits on ASCII
+    # whitespace only).
+    words = [w.replace(" ", "\xa0") for w in re.findall(r"\[[^\]]*\]|\S+", usage)]
+    text = textwrap.fill(
+        " ".join(words), _HELP_WIDTH, initial_indent="  ", subsequent_indent="      "
+    )
+    return text.replace("\xa0", " ")
+
+
+def _stdout_gone() -> int:
+    """stdout's reader closed the pipe (``harvestd status --json | head``): nothing more can be
+    said there, and Python's own flush at exit must not fail again on it."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return EXIT_PIPE_CLOSED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        try:
+            return _main(argv)
+        finally:
+            sys.stdout.flush()
+    except BrokenPipeError:
+        return _stdout_gone()
+
+
+def _main(argv: Sequence[str] | None) -> int:
     _stop_cleanly_until_the_loop_runs(sys.argv[1:] if argv is None else argv)
     # Imported here, after the handler above: these take most of a second to import.
     from harvestd.cli.common import EXIT_FAULT, EXIT_USAGE, Command
@@ -72,7 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     default_level = getattr(args, "log_level", "WARNING")
-    level = {0: default_level, 1: "INFO"}.get(args.verbose, "DEBUG")
+    verbose = args.verbose + getattr(args, "verbose_after", 0)
+    level = {0: default_level, 1: "INFO"}.get(verbose, "DEBUG")
     configure_logging(level=level, cache_logger_on_first_use=False)
     command: Command = args.func
     try:

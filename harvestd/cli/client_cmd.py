@@ -10,6 +10,7 @@ daemon on the socket.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -27,6 +28,7 @@ from harvestd.api import (
     StatusRequest,
     StopRequest,
 )
+from harvestd.api.protocol import COORDINATE_LIMIT_M
 from harvestd.cli.common import (
     EXIT_FAULT,
     EXIT_NO_DAEMON,
@@ -36,9 +38,10 @@ from harvestd.cli.common import (
     add_config_option,
     add_json_option,
     config_from,
+    finite_float,
     print_json,
 )
-from harvestd.config.daemon import socket_path
+from harvestd.config.daemon import SOCKET_ENV, socket_path
 from harvestd.errors import ApiError, DaemonUnreachable, ReplyCode
 from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 
@@ -56,6 +59,8 @@ EXIT_BY_CODE: Mapping[ReplyCode, int] = {
 
 Printer = Callable[[dict[str, Any]], str]
 
+_RETRY_S = 0.2  # status --wait: between tries to connect
+
 
 def register(sub: Any) -> None:
     pick = _add(
@@ -69,9 +74,28 @@ def register(sub: Any) -> None:
         "interrupted: harvestd stop stops it.",
     )
     pick.add_argument(
-        "--at", nargs=3, type=float, metavar=("X", "Y", "Z"), help="target, base frame, metres"
+        "--at",
+        nargs=3,
+        type=coordinate,
+        metavar=("X", "Y", "Z"),
+        help=f"target, base frame, metres (each within +-{COORDINATE_LIMIT_M:g} m)",
     )
-    _add(sub, "status", "the daemon's state, joints, counters and last record", None)
+    status = _add(
+        sub,
+        "status",
+        "the daemon's state, joints, counters and last record",
+        "The daemon's state, whether the pan/tilt reference is valid, the joints, the counters, "
+        "the last record and the socket's errors. With --wait, wait up to SECONDS for the "
+        "daemon to answer (it listens once the arm is homed, a few seconds after harvestd run "
+        "starts): exit 5 if it has not by then.",
+    )
+    status.add_argument(
+        "--wait",
+        type=non_negative,
+        default=0.0,
+        metavar="SECONDS",
+        help="wait this long for the daemon to answer (default 0: ask once)",
+    )
     home = _add(
         sub,
         "home",
@@ -114,8 +138,8 @@ def _add(sub: Any, name: str, help: str, description: str | None) -> argparse.Ar
     p.add_argument(
         "--socket",
         metavar="PATH",
-        help="the daemon's control socket (default: daemon.socket_path of --config, else "
-        "$RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock)",
+        help=f"the daemon's control socket (default: ${SOCKET_ENV}, else daemon.socket_path of "
+        "--config, else $RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock)",
     )
     add_config_option(p)
     add_json_option(p)
@@ -138,20 +162,45 @@ def _request(args: argparse.Namespace) -> Request:
     return StatusRequest()
 
 
+def coordinate(text: str) -> float:
+    """An argparse type: a target coordinate, metres, within what the protocol takes."""
+    value = finite_float(text)
+    if abs(value) > COORDINATE_LIMIT_M:
+        raise argparse.ArgumentTypeError(f"{value:g} m is beyond +-{COORDINATE_LIMIT_M:g} m")
+    return value
+
+
+def non_negative(text: str) -> float:
+    """An argparse type: a finite number of seconds, >= 0."""
+    value = finite_float(text)
+    if value < 0.0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value:g}")
+    return value
+
+
 def _client(args: argparse.Namespace) -> int:
     path = Path(args.socket) if args.socket else socket_path(config_from(args).daemon)
-    try:
-        request = _request(args)
-    except ValueError as exc:  # pydantic: --at outside +-10 m
-        print(f"harvestd {args.command}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    return clock.run(_talk(path, request, args.json), realtime=True)
+    wait_s = getattr(args, "wait", 0.0)
+    return clock.run(_talk(path, _request(args), args.json, wait_s), realtime=True)
 
 
-async def _talk(path: Path, request: Request, as_json: bool) -> int:
+async def _connect(path: Path, wait_s: float) -> ControlClient:
+    """A connection to the daemon, tried again every ``_RETRY_S`` for ``wait_s`` seconds;
+    ``DaemonUnreachable`` with the last reason after that."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return await ControlClient.connect(path)
+        except DaemonUnreachable:
+            if time.monotonic() + _RETRY_S > deadline:
+                raise
+        await asyncio.sleep(_RETRY_S)
+
+
+async def _talk(path: Path, request: Request, as_json: bool, wait_s: float = 0.0) -> int:
     progress = None if as_json or not request.streams_events else Progress(sys.stdout)
     try:
-        async with await ControlClient.connect(path) as client:
+        async with await _connect(path, wait_s) as client:
             reply = await client.request(request, on_event=progress)
     except DaemonUnreachable as exc:
         message = str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}"
@@ -166,7 +215,7 @@ async def _talk(path: Path, request: Request, as_json: bool) -> int:
         print(PRINTERS[request.request](reply))
     if request.request == "pick" and not reply.get("records") and reply.get("rejected"):
         return EXIT_UNREACHABLE
-    if request.request in ("home", "reset") and not reply.get("homed"):
+    if request.request in ("home", "reset") and not reply.get("reference_valid"):
         return EXIT_FAULT  # cleared, but not ready to pick: the reference must be declared
     return EXIT_OK
 
@@ -237,15 +286,24 @@ def _print_pick(reply: dict[str, Any]) -> str:
     rejected = reply.get("rejected", [])
     if rejected:
         lines.append(f"{len(rejected)} apple(s) in view left out:")
-        lines += [f"  {r['reason']}" for r in rejected]
+        lines += [f"  {reason}" for reason in rejected]
     if not records and not rejected:
         lines.append("no apple in view")
     lines.append(f"state {reply.get('state')}")
     return "\n".join(lines)
 
 
+def _reference(r: Mapping[str, Any]) -> str:
+    """Whether the pan/tilt counts are referenced to home (not whether the arm is there)."""
+    if r.get("reference_valid"):
+        return "reference valid"
+    if r.get("reference_lost"):
+        return "reference lost"
+    return "not homed since start"
+
+
 def _print_status(r: dict[str, Any]) -> str:
-    state = r["state"] + (" (homed)" if r.get("homed") else " (not homed)")
+    state = f"{r['state']} ({_reference(r)})"
     joints = r.get("joints")
     counts = r["counts"]
     outcomes = ", ".join(f"{k} {v}" for k, v in counts["outcomes"].items() if v) or "-"
@@ -259,9 +317,12 @@ def _print_status(r: dict[str, Any]) -> str:
         ("fault", r.get("fault") or "-"),
         (
             "reference",
-            f"lost ({r['reference_lost']}): harvestd home --declare"
+            f"lost ({r['reference_lost']}): put the arm at its home pose, then harvestd home "
+            "--declare"
             if r.get("reference_lost")
-            else "ok",
+            else "valid"
+            if r.get("reference_valid")
+            else "not homed since start: harvestd home",
         ),
         ("busy", r.get("busy") or "-"),
         (
@@ -292,7 +353,7 @@ def _print_status(r: dict[str, Any]) -> str:
 
 
 def _print_motion(r: dict[str, Any]) -> str:
-    text = f"state {r['state']}" + (", homed" if r.get("homed") else ", not homed")
+    text = f"state {r['state']}, {_reference(r)}"
     if r.get("reference_lost"):
         text += (
             f"\npan/tilt reference lost ({r['reference_lost']}): put the arm at its home pose, "

@@ -15,6 +15,7 @@ SOCKET_NAME = "control.sock"
 DB_NAME = "picks.db"
 DEFAULT_RUNTIME_DIR = "/run/harvestd"
 DEFAULT_STATE_DIR = "/var/lib/harvestd"
+SOCKET_ENV = "HARVESTD_SOCKET"  # the socket for every command of this shell, daemon and clients
 
 
 class DaemonConfig(Section):
@@ -23,8 +24,8 @@ class DaemonConfig(Section):
     socket_path: str | None = Field(
         None,
         min_length=1,
-        description="control socket; default $RUNTIME_DIRECTORY/control.sock, else "
-        "/run/harvestd/control.sock",
+        description="control socket ($HARVESTD_SOCKET comes first); default "
+        "$RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock",
     )
     db_path: str | None = Field(
         None,
@@ -90,10 +91,13 @@ def _first_dir(env: Mapping[str, str], name: str, fallback: str) -> Path:
 
 
 def socket_path(config: DaemonConfig, env: Mapping[str, str] | None = None) -> Path:
-    """The control socket's path: the configured one, or in the service's runtime directory."""
+    """The control socket's path (``--socket`` aside): ``$HARVESTD_SOCKET``, else the
+    configured one, else in the service's runtime directory."""
+    env = os.environ if env is None else env
+    if env.get(SOCKET_ENV):
+        return Path(env[SOCKET_ENV])
     if config.socket_path is not None:
         return Path(config.socket_path)
-    env = os.environ if env is None else env
     return _first_dir(env, "RUNTIME_DIRECTORY", DEFAULT_RUNTIME_DIR) / SOCKET_NAME
 
 

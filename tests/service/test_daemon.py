@@ -283,7 +283,7 @@ def idle(daemon: DaemonProcess) -> DaemonProcess:
     """The shared daemon, idle and homed (a test before may have left it faulted or stopped)."""
     with Conn(daemon.socket) as conn:
         now = conn.request({"request": "status"})
-        if now["state"] != "idle" or not now["homed"]:
+        if now["state"] != "idle" or not now["reference_valid"]:
             reply = conn.request({"request": "reset"})
             assert (reply["ok"], reply.get("state")) == (True, "idle"), reply
     return daemon
@@ -302,7 +302,7 @@ def status(d: DaemonProcess) -> dict[str, Any]:
 def test_status_of_a_ready_daemon(idle: DaemonProcess) -> None:
     code, s = cli_json("status", socket_path=idle.socket)
     assert code == 0
-    assert (s["ok"], s["state"], s["homed"], s["fault"], s["busy"]) == (
+    assert (s["ok"], s["state"], s["reference_valid"], s["fault"], s["busy"]) == (
         True, "idle", True, None, None,
     )  # fmt: skip
     assert s["socket"] == str(idle.socket)
@@ -319,7 +319,7 @@ def test_status_of_a_ready_daemon(idle: DaemonProcess) -> None:
 
     text = cli("status", socket_path=idle.socket)
     assert text.returncode == 0
-    assert "idle (homed)" in text.stdout
+    assert "idle (reference valid)" in text.stdout
     assert str(idle.db) in text.stdout
 
 
@@ -476,7 +476,7 @@ def test_second_motion_is_busy_and_estop_ends_the_first_with_exit_4(idle: Daemon
     assert "not_ready" in refused.stderr
     assert "estop: person near the tree" in refused.stderr
     code, reset = cli_json("reset", socket_path=idle.socket)
-    assert (code, reset.get("state"), reset.get("homed")) == (0, "idle", True), reset
+    assert (code, reset.get("state"), reset.get("reference_valid")) == (0, "idle", True), reset
     last = logged(idle.db, events[-1]["pick_id"])
     assert (last.outcome, last.fault_kind) == ("fault", "estop")
 
@@ -510,7 +510,7 @@ def test_estop_when_idle_faults_and_reset_recovers(idle: DaemonProcess) -> None:
     assert reply["fault"] == "estop: operator e-stop"
     assert status(idle)["fault"] == "estop: operator e-stop"
     code, reply = cli_json("reset", socket_path=idle.socket)
-    assert (code, reply.get("state"), reply.get("homed")) == (0, "idle", True), reply
+    assert (code, reply.get("state"), reply.get("reference_valid")) == (0, "idle", True), reply
 
 
 def test_home_declare_leaves_faulted_and_plain_home_does_not(idle: DaemonProcess) -> None:
@@ -519,7 +519,7 @@ def test_home_declare_leaves_faulted_and_plain_home_does_not(idle: DaemonProcess
     assert refused.returncode == 4
     assert "faulted (estop: operator e-stop): reset first" in refused.stderr
     code, reply = cli_json("home", "--declare", socket_path=idle.socket)
-    assert (code, reply.get("state"), reply.get("homed")) == (0, "idle", True), reply
+    assert (code, reply.get("state"), reply.get("reference_valid")) == (0, "idle", True), reply
     assert reply["reference_lost"] is None
     assert status(idle)["fault"] is None
 

@@ -29,6 +29,14 @@ def test_configured_paths_win() -> None:
     )
 
 
+def test_harvestd_socket_comes_before_the_configured_path() -> None:
+    configured = parse_config("daemon:\n  socket_path: /tmp/h.sock\n").daemon
+    env = {"HARVESTD_SOCKET": "/tmp/shell.sock", "RUNTIME_DIRECTORY": "/run/x"}
+    assert socket_path(configured, env) == Path("/tmp/shell.sock")
+    assert socket_path(DaemonConfig(), env) == Path("/tmp/shell.sock")
+    assert socket_path(configured, {"HARVESTD_SOCKET": ""}) == Path("/tmp/h.sock")  # unset
+
+
 @pytest.mark.parametrize(
     ("yaml", "field"),
     [

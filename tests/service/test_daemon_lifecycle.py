@@ -173,11 +173,15 @@ def test_watchdog_pings_only_while_the_feedback_flows(
     fault = stalled_status["fault"]
     assert recovered["feedback"]["ok"] is True
     assert recovered["watchdog"]["missed"] > 0
-    assert (reset["ok"], reset.get("state"), reset.get("homed")) == (True, "unhomed", False), reset
+    assert (reset["ok"], reset.get("state"), reset.get("reference_valid")) == (
+        True,
+        "unhomed",
+        False,
+    ), reset
     assert reset["reference_lost"] == fault
     assert (pick["ok"], pick["error"]["code"]) == (False, "not_ready")
     assert "home with declare" in pick["error"]["message"]
-    assert (declared["ok"], declared["state"], declared["homed"]) == (True, "idle", True)
+    assert (declared["ok"], declared["state"], declared["reference_valid"]) == (True, "idle", True)
     assert declared["reference_lost"] is None
     events = [r["event"] for r in d.log()]
     for event in (
