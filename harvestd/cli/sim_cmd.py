@@ -19,8 +19,11 @@ from harvestd.cli.common import (
 )
 from harvestd.config import HarvestdConfig
 from harvestd.config.overrides import with_overrides
+from harvestd.config.sim import FAULT_NAMES
 from harvestd.control.laws import LAWS
+from harvestd.cycle import HarvestSummary
 from harvestd.drivers import open_robot
+from harvestd.errors import DriverError, fault_of
 from harvestd.records import PHASES
 from harvestd.session import PickSession
 from harvestd.summary import summarize
@@ -46,11 +49,18 @@ def register(sub: Any) -> None:
         "--fault",
         action="append",
         default=[],
+        choices=FAULT_NAMES,
         metavar="NAME",
-        help="inject a named simulator fault from the start (repeatable); see docs/simulation.md",
+        help="inject a named simulator fault from the start (repeatable): "
+        f"{', '.join(FAULT_NAMES)}; see docs/simulation.md",
     )
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
-    p.add_argument("--db", metavar="FILE", help="write the pick log (SQLite) to FILE")
+    p.add_argument(
+        "--db",
+        metavar="FILE",
+        help="write the pick log (SQLite) to FILE, each approach's tracking trace included "
+        "(about 7 kB a pick; harvestd report --trace draws one)",
+    )
     add_json_option(p)
     p.set_defaults(func=_sim)
 
@@ -72,7 +82,9 @@ def sim_config(args: argparse.Namespace) -> HarvestdConfig:
 
 
 async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[str, Any]:
-    """One harvest; returns the summary of ``harvestd sim --json``."""
+    """One harvest; returns the summary of ``harvestd sim --json``. A robot that cannot be
+    brought up (a link lost from the start) is a harvest of no attempts that ended faulted,
+    the reason in ``faults``."""
     loop = asyncio.get_running_loop()
     wall0 = time.perf_counter()
     t0 = loop.time()
@@ -81,23 +93,37 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
         from harvestd.picklog import PickLog
 
         log_writer = PickLog(db)
+    harvest: HarvestSummary | None = None
+    bring_up: str | None = None  # why the robot could not be brought up
     try:
         async with open_robot(config) as robot, PerceptionRunner(config) as locate:
-            session = PickSession(config, robot, locate, log_writer=log_writer)
+            # The pick log keeps each approach's trace (report --trace); in memory they would
+            # only cost: the summary does not use them.
+            traces = log_writer is not None
+            session = PickSession(
+                config, robot, locate, log_writer=log_writer, record_traces=traces
+            )
             async with session:
                 harvest = await session.harvest(picks)
+            final_state = session.state
+    except DriverError as exc:
+        if harvest is not None:
+            raise  # the harvest ran: closing the devices failed, which is no bring-up fault
+        final_state, bring_up = "faulted", fault_of(exc).reason
     finally:
         if log_writer is not None:
             log_writer.close()
-    result = summarize(harvest.records)
+    result = summarize(harvest.records if harvest is not None else [])
+    if bring_up is not None:
+        result["faults"].append(f"bring-up: {bring_up}")
     result.update(
         {
-            "final_state": session.state,
+            "final_state": final_state,
             "seed": config.sim.seed,
             "law": config.control.law,
             "sim_time_s": loop.time() - t0,
             "wall_time_s": time.perf_counter() - wall0,
-            "rejected_targets": len(harvest.rejected),
+            "rejected_targets": len(harvest.rejected) if harvest is not None else 0,
         }
     )
     return result

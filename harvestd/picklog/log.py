@@ -202,6 +202,13 @@ class PickLog:
         except _DAMAGED as exc:
             raise PickLogError(f"{self.path}: pick {pick_id!r}: its row is damaged: {exc}") from exc
 
+    def traced(self, session_id: str | None = None) -> list[tuple[str, int]]:
+        """(pick id, attempt) of every attempt whose trace is saved, oldest first."""
+        where, args = ("AND session_id = ?", (session_id,)) if session_id else ("", ())
+        query = f"SELECT pick_id, attempt FROM picks WHERE trace IS NOT NULL {where} "
+        rows = self._rows(query + "ORDER BY wall_time, row_id", args)
+        return [(str(row["pick_id"]), int(row["attempt"])) for row in rows]
+
     def sessions(self) -> list[SessionRecord]:
         """Every session, oldest first; a damaged row is passed over and counted."""
         out = []

@@ -71,7 +71,7 @@ def test_check_config_good_and_bad(tmp_path: Path) -> None:
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert f"{bad}:2: control.k1_per_s: Input should be greater than 0" in lines
-    assert f"{bad}:3: control.wat: Extra inputs are not permitted" in lines
+    assert f"{bad}:3: control.wat: unknown field" in lines
     assert any(line.startswith(f"{bad}:5: arm.pan: min_deg") for line in lines)
 
 
@@ -107,11 +107,20 @@ def test_sim_json_summary_has_the_documented_keys() -> None:
     assert summary["sim_time_s"] > summary["picks_attempted"] * 1.0  # each pick takes seconds
 
 
-def test_sim_with_a_link_lost_from_the_start_exits_4_and_names_it() -> None:
+def test_sim_with_a_link_lost_from_the_start_exits_4_with_its_summary() -> None:
+    """The bring-up fails (nothing was driven): a harvest of no attempts, like any other
+    fault's, in JSON and as the table."""
     done = _run("sim", "--picks", "2", "--fault", "link-loss", "--json")
-    assert done.returncode == 4
-    assert "LinkLost" in done.stderr  # the bring-up fails: nothing was driven
-    assert done.stdout == ""
+    assert done.returncode == 4, done.stderr
+    summary = json.loads(done.stdout)
+    assert (summary["picks_attempted"], summary["final_state"]) == (0, "faulted")
+    (fault,) = summary["faults"]
+    assert fault.startswith("bring-up: ")
+    assert "LinkLost: counter board" in fault
+    table = _run("sim", "--picks", "2", "--fault", "link-loss")
+    assert table.returncode == 4
+    assert "final state                      faulted" in table.stdout
+    assert "bring-up: " in table.stdout
 
 
 def test_sim_with_a_camera_timeout_faults_exits_4_and_agrees_with_its_pick_log(
@@ -132,4 +141,4 @@ def test_sim_with_a_camera_timeout_faults_exits_4_and_agrees_with_its_pick_log(
 def test_sim_unknown_fault_is_a_usage_error() -> None:
     done = _run("sim", "--fault", "gremlins")
     assert done.returncode == 2
-    assert "sim.faults" in done.stderr
+    assert "argument --fault: invalid choice: 'gremlins' (choose from 'link-loss'," in done.stderr

@@ -106,7 +106,7 @@ class _SimPort:
         now = self.now()
         if self.world.faults.link_lost(board):
             await asyncio.sleep(self.budget.total_s)
-            raise self.budget.lost(f"{board} board", f"the {self.device}' request")
+            raise self.budget.lost(f"{board} board", f"the {self.device}'s request")
         return now
 
     async def send(self, action: Callable[[], None]) -> None:
