@@ -2,19 +2,25 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+# Two stamps: what a harvest needs (`make sim`: the package alone, no system packages), and
+# everything else the tests and the tools need (`make test`: the extras, the system packages).
+RUN_STAMP := $(VENV)/.installed-run
+STAMP     := $(VENV)/.installed
 
 .PHONY: test sim lint typecheck pytest bench clean system-deps firmware firmware-check detector
 
 # pyrealsense2 loads libusb-1.0 at import; a clean machine lacks it. Installed with apt-get
-# when ldconfig does not know it (as root, or through sudo); elsewhere a warning.
+# when ldconfig does not know it (as root, or through sudo); elsewhere a warning. Quiet, but
+# when apt-get fails its output is shown.
 system-deps:
 	@ldconfig -p 2>/dev/null | grep -q 'libusb-1\.0\.so\.0' || { \
 	  if command -v apt-get >/dev/null 2>&1; then \
 	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	    $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null 2>&1 || \
-	    { $$SUDO apt-get update >/dev/null && \
-	      $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null; }; \
+	    export DEBIAN_FRONTEND=noninteractive; log=$$(mktemp); echo "installing libusb-1.0-0"; \
+	    $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >$$log 2>&1 || \
+	    { $$SUDO apt-get update >>$$log 2>&1 && \
+	      $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >>$$log 2>&1; } || \
+	    { cat $$log >&2; rm -f $$log; exit 1; }; rm -f $$log; \
 	  else echo "warning: libusb-1.0 is missing and apt-get is not available:" \
 	    "the RealSense tests will fail; install libusb-1.0 with your package manager"; fi; }
 
@@ -32,11 +38,11 @@ firmware-deps:
 	  if command -v apt-get >/dev/null 2>&1; then \
 	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	    echo "installing $$missing"; \
-	    export DEBIAN_FRONTEND=noninteractive; \
-	    $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null 2>/tmp/harvestd-apt.err || \
-	    { $$SUDO apt-get update -qq >/dev/null && \
-	      $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null; } || \
-	    { cat /tmp/harvestd-apt.err >&2; exit 1; }; \
+	    export DEBIAN_FRONTEND=noninteractive; log=$$(mktemp); \
+	    $$SUDO apt-get install -y -qq --no-install-recommends $$missing >$$log 2>&1 || \
+	    { $$SUDO apt-get update -qq >>$$log 2>&1 && \
+	      $$SUDO apt-get install -y -qq --no-install-recommends $$missing >>$$log 2>&1; } || \
+	    { cat $$log >&2; rm -f $$log; exit 1; }; rm -f $$log; \
 	  else echo "error: missing $$missing and apt-get is not available" >&2; exit 1; fi; fi
 
 # The Uno's .hex (flash and RAM against the ATmega328P's budget), the core and the Teensy layer
@@ -49,9 +55,14 @@ firmware-check: firmware
 
 # Tested on pip, not python: a venv made where ensurepip was missing (Debian's python3-venv)
 # has no pip, and is made again once it is there.
-$(STAMP): pyproject.toml | system-deps
+$(RUN_STAMP): pyproject.toml
 	test -x $(BIN)/pip || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(RUN_STAMP)
+
+# The extras: dev (the tests and the checkers), plot (report figures), realsense (the camera).
+$(STAMP): $(RUN_STAMP) | system-deps
 	$(BIN)/python -m pip install --quiet -e '.[dev,plot,realsense]'
 	touch $(STAMP)
 
@@ -67,7 +78,7 @@ pytest: $(STAMP) system-deps firmware
 
 test: lint typecheck firmware-check pytest
 
-sim: $(STAMP)
+sim: $(RUN_STAMP)
 	$(BIN)/harvestd sim
 
 # The learned apple detector, trained from scratch on the CPU (about 90 min on 2 cores) with the
