@@ -26,8 +26,8 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--socket",
         metavar="PATH",
-        help="control socket (default: daemon.socket_path, else $RUNTIME_DIRECTORY/control.sock, "
-        "else /run/harvestd/control.sock)",
+        help="control socket (default: $HARVESTD_SOCKET, else daemon.socket_path, else "
+        "$RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock)",
     )
     p.add_argument(
         "--db",

@@ -26,7 +26,7 @@ def register(sub: Any) -> None:
         "With --overlay DIR, also writes each image to DIR/NAME.png with its boxes and scores "
         "drawn. Exit 2 if a file is missing or is not an image, or DIR cannot be written.",
     )
-    p.add_argument("images", nargs="+", metavar="IMAGE")
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
     p.add_argument(
         "--overlay",
         metavar="DIR",

@@ -28,8 +28,8 @@ def register(sub: Any) -> None:
         "mouth at X Y Z (metres, base frame: x forward, y left, z up). Exit 3 with the joint, "
         "the value and the limit if the point is out of reach.",
     )
-    for axis in ("x", "y", "z"):
-        ik.add_argument(axis, type=finite_float, metavar=f"{axis.upper()}_M")
+    for axis, way in (("x", "forward"), ("y", "left"), ("z", "up")):
+        ik.add_argument(axis, type=finite_float, metavar=f"{axis.upper()}_M", help=f"{way}, m")
     add_config_option(ik)
     add_json_option(ik)
     ik.set_defaults(func=_ik)
@@ -41,9 +41,11 @@ def register(sub: Any) -> None:
         "with the joint, the value and the limit for a joint outside its limits, unless "
         "--no-limits.",
     )
-    fk.add_argument("pan_deg", type=finite_float, metavar="PAN_DEG")
-    fk.add_argument("tilt_deg", type=finite_float, metavar="TILT_DEG")
-    fk.add_argument("prismatic_m", type=finite_float, metavar="PRISMATIC_M")
+    fk.add_argument("pan_deg", type=finite_float, metavar="PAN_DEG", help="pan, degrees")
+    fk.add_argument("tilt_deg", type=finite_float, metavar="TILT_DEG", help="tilt, degrees")
+    fk.add_argument(
+        "prismatic_m", type=finite_float, metavar="PRISMATIC_M", help="carriage, metres"
+    )
     fk.add_argument(
         "--no-limits", action="store_true", help="compute for joints outside their limits too"
     )

@@ -17,6 +17,10 @@ from harvestd.records import pick_to_dict
 from harvestd.report import format_text, summarize, to_json
 
 LAST = "last"  # --trace last: the latest attempt with a trace saved
+PLOT_EXTRA = (
+    "{option} needs matplotlib, the plot extra: pip install 'harvestd[plot]' (in the "
+    "repository: make test, or .venv/bin/pip install -e '.[plot]')"
+)
 
 
 def register(sub: Any) -> None:
@@ -89,7 +93,7 @@ def _report(args: argparse.Namespace) -> int:
     if args.plot:
         plots = _plots()
         if plots is None:
-            return _fail("--plot needs matplotlib: pip install 'harvestd[plot]'")
+            return _fail(PLOT_EXTRA.format(option="--plot"))
         try:
             plots.plot_report(records, report, args.plot)
         except OSError as exc:
@@ -153,7 +157,7 @@ def _trace(log: PickLog, args: argparse.Namespace) -> int:
         )
     plots = _plots()
     if plots is None:
-        return _fail("--trace needs matplotlib: pip install 'harvestd[plot]'")
+        return _fail(PLOT_EXTRA.format(option="--trace"))
     out = args.plot or f"{record.pick_id}.png"
     try:
         plots.plot_trace(record, out)

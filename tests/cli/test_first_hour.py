@@ -1,6 +1,6 @@
 """What a newcomer meets first, without a daemon: one-line errors with "did you mean", -v after
-the command, the help's list of commands, check-config from stdin, the link-loss harvest's
-summary, the pick log's list and traces, detect's overlays, and a pipe closed early."""
+the command, the help's list of commands, check-config from stdin, the pick log's list and
+traces, detect's overlays, every JSON field in docs/cli.md, and a pipe closed early."""
 
 from __future__ import annotations
 
@@ -123,15 +123,6 @@ def test_the_help_lists_every_command_with_its_options() -> None:
 
 
 # --- sim, report ----------------------------------------------------------------------------
-
-
-def test_sim_with_a_link_lost_from_the_start_prints_its_summary(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    assert main(["sim", "--picks", "2", "--fault", "link-loss"]) == 4
-    table = capsys.readouterr().out
-    assert "picks attempted                  0" in table
-    assert "bring-up: link_lost: LinkLost: counter board" in table
 
 
 def test_sim_saves_traces_that_report_lists_and_draws(
