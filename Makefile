@@ -2,56 +2,30 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+# Two stamps: what a harvest needs (`make sim`: the package alone, no system packages), and
+# everything else the tests and the tools need (`make test`: the extras, the system packages).
+RUN_STAMP := $(VENV)/.installed-run
+STAMP     := $(VENV)/.installed
 
 .PHONY: test sim lint typecheck pytest bench clean system-deps firmware firmware-check detector
 
-# pyrealsense2 loads libusb-1.0 at import; a clean machine lacks it. Installed with apt-get
-# when ldconfig does not know it (as root, or through sudo); elsewhere a warning. The
-# dashboard's browser test drives Debian's chromium (never a browser download of
-# Playwright's): installed the same way when /usr/bin/chromium is missing (apt-get update
-# first if the package is unknown); quiet, but apt-get's errors are shown.
+# System packages, through tools/apt-install (apt-get, as root or with sudo; quiet, but
+# apt-get's output is shown when it fails). pyrealsense2 loads libusb-1.0 at import; a clean
+# machine lacks it. The dashboard's browser test drives Debian's chromium (never a browser
+# download of Playwright's). Where apt-get is not available, a warning: those tests skip.
 system-deps:
-	@[ -x /usr/bin/chromium ] || { \
-	  if command -v apt-get >/dev/null 2>&1; then \
-	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	    echo "installing chromium"; \
-	    export DEBIAN_FRONTEND=noninteractive; \
-	    $$SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>/tmp/harvestd-apt.err || \
-	    { $$SUDO apt-get update -qq >/dev/null && \
-	      $$SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null; } || \
-	    { cat /tmp/harvestd-apt.err >&2; exit 1; }; \
-	  else echo "warning: /usr/bin/chromium is missing and apt-get is not available:" \
-	    "the dashboard's browser test will be skipped; install chromium"; fi; }
-	@ldconfig -p 2>/dev/null | grep -q 'libusb-1\.0\.so\.0' || { \
-	  if command -v apt-get >/dev/null 2>&1; then \
-	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	    $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null 2>&1 || \
-	    { $$SUDO apt-get update >/dev/null && \
-	      $$SUDO apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null; }; \
-	  else echo "warning: libusb-1.0 is missing and apt-get is not available:" \
-	    "the RealSense tests will fail; install libusb-1.0 with your package manager"; fi; }
+	@[ -x /usr/bin/chromium ] || WHY="the dashboard's browser test will be skipped" \
+	  tools/apt-install chromium || [ $$? = 2 ]
+	@ldconfig -p 2>/dev/null | grep -q 'libusb-1\.0\.so\.0' || \
+	  WHY="the RealSense tests will fail" tools/apt-install libusb-1.0-0 || [ $$? = 2 ]
 
 # The firmware's toolchains and simulator (docs/firmware.md): avr-gcc and avr-libc build the
 # Uno's image, simavr runs it in the tests, arm-none-eabi-gcc compiles the Teensy's layer.
-# Installed with apt-get when dpkg lacks one (apt-get update first if a package is unknown);
-# quiet, but apt-get's errors are shown.
 FIRMWARE_DEBS := gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc-arm-none-eabi \
                  libnewlib-arm-none-eabi
 .PHONY: firmware-deps
 firmware-deps:
-	@missing=$$(for p in $(FIRMWARE_DEBS); do \
-	  dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'ok installed' || echo $$p; done); \
-	if [ -n "$$missing" ]; then \
-	  if command -v apt-get >/dev/null 2>&1; then \
-	    SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	    echo "installing $$missing"; \
-	    export DEBIAN_FRONTEND=noninteractive; \
-	    $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null 2>/tmp/harvestd-apt.err || \
-	    { $$SUDO apt-get update -qq >/dev/null && \
-	      $$SUDO apt-get install -y -qq --no-install-recommends $$missing >/dev/null; } || \
-	    { cat /tmp/harvestd-apt.err >&2; exit 1; }; \
-	  else echo "error: missing $$missing and apt-get is not available" >&2; exit 1; fi; fi
+	@WHY="the firmware cannot be built" tools/apt-install $(FIRMWARE_DEBS)
 
 # The Uno's .hex (flash and RAM against the ATmega328P's budget), the core and the Teensy layer
 # for the Cortex-M4F, the core's host unit tests and the simavr harness (firmware/Makefile).
@@ -63,9 +37,14 @@ firmware-check: firmware
 
 # Tested on pip, not python: a venv made where ensurepip was missing (Debian's python3-venv)
 # has no pip, and is made again once it is there.
-$(STAMP): pyproject.toml | system-deps
+$(RUN_STAMP): pyproject.toml
 	test -x $(BIN)/pip || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(RUN_STAMP)
+
+# The extras: dev (the tests and the checkers), plot (report figures), realsense (the camera).
+$(STAMP): $(RUN_STAMP) | system-deps
 	$(BIN)/python -m pip install --quiet -e '.[dev,plot,realsense]'
 	touch $(STAMP)
 
@@ -81,7 +60,7 @@ pytest: $(STAMP) system-deps firmware
 
 test: lint typecheck firmware-check pytest
 
-sim: $(STAMP)
+sim: $(RUN_STAMP)
 	$(BIN)/harvestd sim
 
 # The benchmarks, each under nice -n 10, then docs/performance.md from their JSON

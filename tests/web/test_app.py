@@ -155,7 +155,7 @@ def test_commands_go_through_the_service_and_errors_map_to_http_statuses(tmp_pat
     ]
     home, unreachable = replies[0][1], replies[1][1]
     assert (home["id"], home["state"]) == (7, "idle")
-    assert home.get("reference_valid", home.get("homed")) is True
+    assert home["reference_valid"] is True
     assert "pan" in unreachable["error"]["message"]
     assert replies[4][1]["error"]["message"] == "watch: read /api/events instead"
     assert replies[7][1]["state"] == "faulted"

@@ -109,7 +109,7 @@ class _SimPort:
             if not self.world.faults.link_lost(board):
                 return now
             await asyncio.sleep(self.budget.timeout_s)
-        raise self.budget.lost(f"{board} board", f"the {self.device}' request")
+        raise self.budget.lost(f"{board} board", f"the {self.device}'s request")
 
     async def send(self, action: Callable[[], None]) -> None:
         """Write a command to the board (it acts after the link latency)."""

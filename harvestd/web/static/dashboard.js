@@ -189,8 +189,11 @@ function showState(view) {
   showStateName(s.state);
   $("fault").textContent = s.fault ? s.fault + (s.fault_kind ? " [" + s.fault_kind + "]" : "") : "none";
   $("fault").dataset.fault = s.fault ? "true" : "false";
-  const homed = s.reference_valid !== undefined ? s.reference_valid : s.homed;
-  $("homed").textContent = homed ? "yes" : s.reference_lost ? "no: " + s.reference_lost : "no";
+  $("reference").textContent = s.reference_valid
+    ? "valid"
+    : s.reference_lost
+      ? "lost: " + s.reference_lost
+      : "not homed since start";
   $("busy").textContent = s.busy || "nothing";
   const t = view.target_base_m;
   $("target").textContent = t ? "(" + t.map((v) => v.toFixed(3)).join(", ") + ") m" : "none";
