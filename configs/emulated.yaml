@@ -27,7 +27,10 @@ drivers:
     reply_timeout_ms: 50.0          # per attempt; generous: both ends share one Python process
     retries: 2                      # resends before LinkLost
     handshake_timeout_s: 1.0        # HELLO and CONFIGURE, all attempts together
-    watchdog_ms: 100                # the emulated boards go safe after this long without frames
+    watchdog_ms: 300                # the emulated boards go safe after this long without frames:
+                                    # they share the host's event loop, so a stall of the host
+                                    # (a render thread holding the GIL on a loaded machine: over
+                                    # 100 ms here) delays the host's frames past it
     heartbeat_ms: 25                # PING when idle (at most half of watchdog_ms)
     backoff_initial_s: 0.1          # first reconnect wait
     backoff_max_s: 1.0              # reconnect wait ceiling

@@ -40,6 +40,12 @@ _SLICE_BYTES = 512 * 1024
 _worker_config: HarvestdConfig | None = None
 
 
+def _worker_ready() -> bool:
+    """Nothing: submitted once at bring-up, so the worker (its interpreter, imports and model)
+    starts then, not in the first detect."""
+    return True
+
+
 def _worker_setup(config: HarvestdConfig) -> None:
     """In each perception worker: keep the configuration, yield the CPU to the control loop,
     leave Ctrl-C (SIGINT to the whole process group) to the daemon, and end with the daemon."""
@@ -147,6 +153,14 @@ class PerceptionRunner:
                 initializer=_worker_setup,
                 initargs=(self._config,),
             )
+            pool = self._pool
+            # Off the loop: starting the worker takes seconds on a loaded machine, and the
+            # executor starts it in the thread that submits.
+            try:
+                await asyncio.to_thread(lambda: pool.submit(_worker_ready).result())
+            except BaseException:
+                await self.__aexit__(None, None, None)
+                raise
         return self
 
     async def __aexit__(
