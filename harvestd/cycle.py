@@ -22,7 +22,8 @@ from harvestd.detach import detach, holding
 from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
 from harvestd.motion import MotionResult, move_to
 from harvestd.planner import Plan, Sighting, Target, plan
-from harvestd.records import PickRecord, SessionRecord
+from harvestd.records import XYZ, PickRecord, SessionRecord
+from harvestd.truth import POINT_REACH_M, true_error, tube_to_apple
 
 if TYPE_CHECKING:
     from harvestd.session import PickSession
@@ -196,11 +197,19 @@ class PickCycle:
         try:
             with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
                 async with s.ends_work(record):
-                    await self._attempts(point, record)
+                    await self._attempts(point, record, self._aimed_at(point, target))
                     await s.write(record)
         finally:
             self.target_base_m = None
         return record
+
+    def _aimed_at(self, point: Point, target: Target | None) -> tuple[XYZ, float]:
+        """The apple's centre as the planner estimated it (else the point sent to), and how far
+        its true centre may be from that (``truth.py``), metres."""
+        near = self.s.config.planner.merge_distance_m
+        if target is not None:
+            return target.sighting.centre_base_m, near
+        return (point.x_m, point.y_m, point.z_m), near + POINT_REACH_M
 
     async def _timed(self, record: PickRecord, phase: str, work: Coroutine[Any, Any, T]) -> T:
         loop = asyncio.get_running_loop()
@@ -224,7 +233,11 @@ class PickCycle:
         self.loop_timing = motion.timing
         return motion
 
-    async def _attempts(self, point: Point, record: PickRecord) -> None:
+    async def _attempts(
+        self, point: Point, record: PickRecord, aimed_at: tuple[XYZ, float]
+    ) -> None:
+        """Approach and detach until the apple is picked or the retries are spent; ``aimed_at``:
+        the apple's estimated centre and how far off it may be (``_aimed_at``)."""
         s = self.s
         traces = s.record_traces
         for attempt in range(1, s.config.pick.detach.retries + 2):
@@ -236,6 +249,10 @@ class PickCycle:
             record.approach_error_m = motion.error_m
             record.trace = motion.trace
             await s.fire("arrived")
+            if s.truth is not None:  # the detach starts now
+                record.true_error = true_error(s.truth, (point.x_m, point.y_m, point.z_m))
+                standoff = s.config.planner.standoff_m
+                record.tube_to_apple = tube_to_apple(s.truth, s.model, standoff, *aimed_at)
             if s.config.pick.detach.mode == "pressure":
                 s.carriage.release_hold()  # it pulls the carriage back
             result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))

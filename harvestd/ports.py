@@ -1,13 +1,14 @@
-"""What the session needs from outside the cycle: perception (frame -> sighted apples) and the
-pick log. The daemon and the simulator each plug in their own."""
+"""What the session needs from outside the cycle: perception (frame -> sighted apples), the pick
+log, and, on the simulated robot only, the plant's ground truth. The daemon and the simulator
+each plug in their own."""
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 from harvestd.drivers import Frame
 from harvestd.planner import Sighting
-from harvestd.records import PickRecord, SessionRecord
+from harvestd.records import XYZ, PickRecord, SessionRecord
 
 
 class Locator(Protocol):
@@ -22,3 +23,30 @@ class PickLogWriter(Protocol):
         ...
 
     def write_session(self, record: SessionRecord) -> None: ...
+
+
+class TrueApple(NamedTuple):
+    """An apple as the plant has it: its true centre (base frame) and radius, metres."""
+
+    centre_m: XYZ
+    radius_m: float
+
+
+class PlantTruth(Protocol):
+    """Where things really are, which the robot's own sensors cannot tell (base frame, metres,
+    at the running loop's time). Only a simulated plant has it; the real robot has none, and
+    its true figures stay absent rather than estimated."""
+
+    def tube_mouth_m(self) -> XYZ:
+        """The true tube mouth now."""
+        ...
+
+    def rest_mouth_m(self) -> XYZ:
+        """Where the true tube mouth comes to rest if nothing more is commanded (the servos'
+        lag and backlash played out)."""
+        ...
+
+    def apple_near(self, point: XYZ, within_m: float) -> TrueApple | None:
+        """The apple on the tree whose true centre now is nearest ``point``; None if none is
+        within ``within_m`` of it."""
+        ...

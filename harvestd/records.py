@@ -6,8 +6,9 @@ frame each field names; joint values are degrees (pan, tilt) and metres (prismat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
-from typing import Literal, get_args
+from typing import Literal, NamedTuple, get_args
 
 from harvestd.errors import Fault
 
@@ -24,6 +25,21 @@ Outcome = Literal[
 PHASES = ("detect", "plan", "approach", "detach", "return", "release")
 
 XYZ = tuple[float, float, float]
+
+
+class Miss(NamedTuple):
+    """How far the tube mouth is from where it should be, metres: in all, in (y, z) (what pan
+    and tilt place: the hypot of the y and z differences) and in x (what the carriage places,
+    |dx|)."""
+
+    total_m: float
+    yz_m: float
+    x_m: float
+
+    @classmethod
+    def between(cls, mouth: XYZ, wanted: XYZ) -> Miss:
+        dx, dy, dz = (m - w for m, w in zip(mouth, wanted, strict=True))
+        return cls(math.hypot(dx, dy, dz), math.hypot(dy, dz), abs(dx))
 
 
 @dataclass(slots=True)
@@ -89,7 +105,13 @@ class PickRecord:
     detection_score: float | None = None
     joints_target: XYZ | None = None  # pan_deg, tilt_deg, prismatic_m
     joints_final: XYZ | None = None
-    approach_error_m: float | None = None  # tube mouth to target at the end of the approach
+    # Measured, the robot's belief: the counter's and transducer's mouth to the target, at the
+    # end of the approach.
+    approach_error_m: float | None = None
+    # True, from the plant (simulation only, else None): the mouth at rest to the target, and
+    # the mouth to where it should be on the true apple when the detach starts.
+    true_error: Miss | None = None
+    tube_to_apple: Miss | None = None
     phases_s: dict[str, float] = field(default_factory=dict)
     fault: str | None = None  # what ended it, for people
     fault_kind: str | None = None  # a ``FaultKind`` value: what ended it, for programs
@@ -146,6 +168,19 @@ def _list(value: XYZ | None) -> list[float] | None:
     return None if value is None else list(value)
 
 
+def miss_fields(name: str, miss: Miss | None) -> dict[str, float | None]:
+    """``miss`` as ``NAME_m``, ``NAME_yz_m`` and ``NAME_x_m`` (all None when it is)."""
+    total, yz, x = (None, None, None) if miss is None else miss
+    return {f"{name}_m": total, f"{name}_yz_m": yz, f"{name}_x_m": x}
+
+
+def miss_from(total: float | None, yz: float | None, x: float | None) -> Miss | None:
+    """Inverse of ``miss_fields``' values: None unless all three are there."""
+    if total is None or yz is None or x is None:
+        return None
+    return Miss(float(total), float(yz), float(x))
+
+
 def pick_to_dict(record: PickRecord, *, include_trace: bool = True) -> dict[str, object]:
     """Every field of ``record`` as JSON-ready values; tuples become lists."""
     out: dict[str, object] = {
@@ -161,6 +196,8 @@ def pick_to_dict(record: PickRecord, *, include_trace: bool = True) -> dict[str,
         "joints_target": _list(record.joints_target),
         "joints_final": _list(record.joints_final),
         "approach_error_m": record.approach_error_m,
+        **miss_fields("true_error", record.true_error),
+        **miss_fields("tube_to_apple", record.tube_to_apple),
         "phases_s": dict(record.phases_s),
         "cycle_s": record.cycle_s,
         "fault": record.fault,

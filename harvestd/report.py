@@ -16,9 +16,15 @@ compact view of it (``harvestd.summary``). Definitions, so the numbers mean one 
   harvest detects once per survey, so not every attempt has a detect phase).
 - ``faults``: the reasons of the attempts that ended in a fault or a state timeout, by count (a
   refused target or an operator's stop is an outcome, not a fault).
-- ``approach_error_mm``: over every attempt that measured one, whatever its outcome; the histogram
-  has half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm. ``picked_within_20mm``: the share of
-  picked attempts that measured an error below the tube's ~2 cm tolerance.
+- ``approach_error_mm``, measured (the robot's belief): the tube mouth by forward kinematics of
+  the counted pulses and the carriage's reading, against the target, at the end of the
+  approach; over every attempt that measured one, whatever its outcome; the histogram has
+  half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm.
+- ``true_error_mm`` and ``tube_to_apple_mm``, true (the plant; simulation only, ``truth.py``
+  defines them): over every attempt that has them, whatever its outcome, each in all and split
+  into ``yz`` (pan and tilt) and ``x`` (the carriage). A log of the real robot has none (n 0).
+- ``picked_within_20mm``: the share of picked attempts within the tube's ~2 cm tolerance: by
+  their tube-to-apple error where it is known, else by their measured approach error.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from harvestd.records import OUTCOMES, PHASES, PickRecord
+from harvestd.records import OUTCOMES, PHASES, Miss, PickRecord
 
 # Outcomes whose ``fault`` is a fault's reason (a refused target's or a stop's is not).
 FAULT_OUTCOMES = ("fault", "timeout")
@@ -75,6 +81,26 @@ class ErrorHistogram:
 
 
 @dataclass(frozen=True, slots=True)
+class MissFigures:
+    """A true figure over the attempts that have it, millimetres: in all, (y, z) and x."""
+
+    total: Distribution
+    yz: Distribution
+    x: Distribution
+
+    @classmethod
+    def of(cls, misses: Sequence[Miss]) -> MissFigures:
+        def mm(values: Sequence[float]) -> Distribution:
+            return Distribution.of([v * 1000.0 for v in values])
+
+        return cls(
+            mm([m.total_m for m in misses]),
+            mm([m.yz_m for m in misses]),
+            mm([m.x_m for m in misses]),
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class Report:
     picks_attempted: int
     picked: int
@@ -85,6 +111,8 @@ class Report:
     harvest_s_per_picked: float | None
     phases_s: dict[str, float | None]
     approach_error_mm: ErrorHistogram
+    true_error_mm: MissFigures
+    tube_to_apple_mm: MissFigures
     picked_within_20mm: float | None = None
     sessions: int = 0
     first_wall_time: float | None = None
@@ -108,11 +136,19 @@ def moved(record: PickRecord) -> bool:
     return "approach" in record.phases_s
 
 
+def pick_error_m(record: PickRecord) -> float | None:
+    """The error a pick is judged by against the tube's tolerance: the true tube-to-apple error
+    where the plant told it, else the measured approach error (None: neither)."""
+    if record.tube_to_apple is not None:
+        return record.tube_to_apple.total_m
+    return record.approach_error_m
+
+
 def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: int = 0) -> Report:
     """The figures of ``records`` (see the module docstring for what each one covers)."""
     picked = [r for r in records if r.outcome == "picked"]
     cycles = [r.cycle_s for r in records if moved(r)]
-    picked_errors = [r.approach_error_m for r in picked if r.approach_error_m is not None]
+    picked_errors = [e for e in map(pick_error_m, picked) if e is not None]
     by_outcome = Counter(r.outcome for r in records)
     faults = Counter(r.fault for r in records if r.fault and r.outcome in FAULT_OUTCOMES)
     phases: dict[str, float | None] = {}
@@ -133,6 +169,8 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
         approach_error_mm=ErrorHistogram(
             Distribution.of(errors_mm), bin_mm, histogram(errors_mm, bin_mm)
         ),
+        true_error_mm=MissFigures.of([r.true_error for r in records if r.true_error]),
+        tube_to_apple_mm=MissFigures.of([r.tube_to_apple for r in records if r.tube_to_apple]),
         picked_within_20mm=(
             sum(e < TUBE_TOLERANCE_M for e in picked_errors) / len(picked_errors)
             if picked_errors
@@ -151,6 +189,13 @@ def to_json(report: Report) -> dict[str, object]:
 
 def _fmt(value: float | None, unit: str, scale: float = 1.0, digits: int = 2) -> str:
     return "-" if value is None else f"{value * scale:.{digits}f} {unit}"
+
+
+def _mm(d: Distribution) -> str:
+    return (
+        f"mean {_fmt(d.mean, 'mm', digits=1)}   p95 {_fmt(d.p95, 'mm', digits=1)}   "
+        f"max {_fmt(d.max, 'mm', digits=1)}"
+    )
 
 
 def format_text(report: Report, *, width: int = 40) -> str:
@@ -175,10 +220,19 @@ def format_text(report: Report, *, width: int = 40) -> str:
         lines.append(f"  {phase:<9}{_fmt(mean, 's', digits=3):>10}")
     e = report.approach_error_mm
     lines.append(
-        f"approach error (n={e.stats.n})   mean {_fmt(e.stats.mean, 'mm', digits=1)}   "
-        f"p95 {_fmt(e.stats.p95, 'mm', digits=1)}   max {_fmt(e.stats.max, 'mm', digits=1)}   "
+        f"approach error, measured (robot's belief) (n={e.stats.n})   {_mm(e.stats)}   "
         f"picked within 20 mm {_fmt(report.picked_within_20mm, '%', 100.0, 1)}"
     )
+    for name, figure in (
+        ("true error, true (plant)", report.true_error_mm),
+        ("tube to apple, true (plant)", report.tube_to_apple_mm),
+    ):
+        if figure.total.n:
+            lines.append(
+                f"{name} (n={figure.total.n})   {_mm(figure.total)}   "
+                f"yz max {_fmt(figure.yz.max, 'mm', digits=1)}   "
+                f"x max {_fmt(figure.x.max, 'mm', digits=1)}"
+            )
     top = max((b.count for b in e.bins), default=0)
     for b in e.bins:
         bar = "#" * (round(width * b.count / top) if top else 0)

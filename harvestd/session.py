@@ -53,7 +53,7 @@ from harvestd.fsm import (
     attach_machine,
     destination,
 )
-from harvestd.ports import Locator, PickLogWriter
+from harvestd.ports import Locator, PickLogWriter, PlantTruth
 from harvestd.records import Outcome, PickRecord, SessionRecord
 from harvestd.safety import make_safe
 from harvestd.supervisor import Supervisor
@@ -65,7 +65,8 @@ T = TypeVar("T")
 class PickSession:
     """Owns the robot's motions for one session: homing, single picks, whole harvests.
 
-    ``async with session`` runs its supervisor; the commands need it entered."""
+    ``async with session`` runs its supervisor; the commands need it entered. Given the plant's
+    ``truth`` (a simulated robot's), each pick also records its true figures (``truth.py``)."""
 
     def __init__(
         self,
@@ -77,6 +78,7 @@ class PickSession:
         on_event: Callable[[Event], None] | None = None,
         config_source: str = "(built-in)",
         record_traces: bool = False,
+        truth: PlantTruth | None = None,
     ) -> None:
         self.config = config
         self.robot = robot
@@ -88,6 +90,7 @@ class PickSession:
         self._log = log_writer
         self._on_event = on_event
         self.record_traces = record_traces
+        self.truth = truth  # the plant's ground truth: the simulated robot's only
         self.state = INITIAL
         self.fault: Fault | None = None  # what holds the session faulted or stopped
         self.reference_lost: Fault | None = None  # why the counter may not match the arm

@@ -23,6 +23,7 @@ from harvestd.config.sim import FAULT_NAMES
 from harvestd.control.laws import LAWS
 from harvestd.cycle import HarvestSummary
 from harvestd.drivers import open_robot
+from harvestd.drivers.sim.truth import plant_truth
 from harvestd.errors import DriverError, fault_of
 from harvestd.records import PHASES
 from harvestd.session import PickSession
@@ -101,7 +102,12 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
             # only cost: the summary does not use them.
             traces = log_writer is not None
             session = PickSession(
-                config, robot, locate, log_writer=log_writer, record_traces=traces
+                config,
+                robot,
+                locate,
+                log_writer=log_writer,
+                record_traces=traces,
+                truth=plant_truth(robot),
             )
             async with session:
                 harvest = await session.harvest(picks)
@@ -143,9 +149,13 @@ def _fmt(value: float | None, unit: str, scale: float = 1.0) -> str:
     return "-" if value is None else f"{value * scale:.2f} {unit}"
 
 
+def _mm(figure: dict[str, Any]) -> str:
+    """mean / p95 / max of a figure in mm."""
+    return " / ".join(_fmt(figure[k], "mm") for k in ("mean", "p95", "max"))
+
+
 def format_summary(r: dict[str, Any]) -> str:
     """The summary as a small table for a person."""
-    err = r["approach_error_mm"]
     rows = [
         ("law / seed", f"{r['law']} / {r['seed']}"),
         ("picks attempted", str(r["picks_attempted"])),
@@ -155,11 +165,17 @@ def format_summary(r: dict[str, Any]) -> str:
             "cycle mean / p95",
             f"{_fmt(r['cycle_s']['mean'], 's')} / {_fmt(r['cycle_s']['p95'], 's')}",
         ),
-        (
-            "approach error mean / p95 / max",
-            f"{_fmt(err['mean'], 'mm')} / {_fmt(err['p95'], 'mm')} / {_fmt(err['max'], 'mm')}",
-        ),
+        ("error mean / p95 / max", ""),
+        ("  measured (robot's belief)", _mm(r["approach_error_mm"])),
     ]
+    for name, key in (("  true (plant)", "true_error_mm"), ("  tube to apple", "tube_to_apple_mm")):
+        figure = r[key]
+        rows += [
+            (name, _mm(figure)),
+            ("    yz (pan, tilt)", _mm(figure["yz"])),
+            ("    x (carriage)", _mm(figure["x"])),
+        ]
+    rows.append(("phases mean", ""))
     rows += [(f"  {p}", _fmt(r["phases_s"][p], "s")) for p in PHASES]
     rows += [
         ("final state", r["final_state"]),
@@ -167,4 +183,4 @@ def format_summary(r: dict[str, Any]) -> str:
         ("simulated / wall time", f"{r['sim_time_s']:.1f} s / {r['wall_time_s']:.1f} s"),
     ]
     width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}".rstrip() for k, v in rows)

@@ -17,6 +17,7 @@ and lets the carriage sag at a slow drift.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -133,6 +134,21 @@ class Carriage:
                 x, v = hi, 0.0
             positions.append(x)
         self.position_m, self.speed_m_s = x, v
+
+    def rest_m(self, dt: float, horizon_s: float) -> float:
+        """Where the carriage comes to rest with the valve's command as it is (m): a copy run in
+        substeps of ``dt`` until it is still and the valve closed (at most ``horizon_s``: under
+        ``air-loss`` or ``valve-stuck`` it never is). This carriage is left as it is."""
+        ghost = copy.copy(self)
+        chunk = 50
+        sink: list[float] = []
+        for _ in range(math.ceil(horizon_s / (chunk * dt))):
+            drifting = ghost.air_lost or ghost.stuck
+            if ghost.speed_m_s == 0.0 and not drifting and ghost._valve_flow() == 0.0:
+                break
+            ghost.run(chunk, dt, sink)
+            sink.clear()
+        return ghost.position_m
 
     # --- the transducer ------------------------------------------------------------------
 

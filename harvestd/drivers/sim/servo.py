@@ -19,6 +19,7 @@ The inner loop is plain floats: it runs once per substep.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -169,6 +170,21 @@ class ServoAxis:
             and self.shaft_rad_s == 0.0
             and self.shaft_rad == self.received * self.rad_per_pulse
         )
+
+    def rest_joint_rad(self, dt: float, horizon_s: float) -> float:
+        """Where the joint comes to rest once the pulses stop (rad): a copy of the axis, its
+        pulses stopped, run in substeps of ``dt`` until idle (at most ``horizon_s``). The shaft
+        plays out its lag and the joint its backlash; this axis is left as it is."""
+        ghost = copy.copy(self)
+        ghost.stop()
+        chunk = 50
+        sink: list[float] = []
+        for _ in range(math.ceil(horizon_s / (chunk * dt))):
+            if ghost.is_idle():
+                break
+            ghost.run(chunk, dt, sink, sink, sink)
+            sink.clear()
+        return ghost.joint_rad
 
     # --- integration ---------------------------------------------------------------------
 

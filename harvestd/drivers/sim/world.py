@@ -20,8 +20,9 @@ The firmware's API (what the board emulators and the sim devices call; ``boards.
 ``world.counter_board`` (the Teensy):
     ``read_counts() -> (pan, tilt)``, ``zero_counts()``.
 
-Ground truth for tests: ``scene`` (apple centres current: sway, held apples at the mouth),
-``joint_truth()``, ``tube_mouth_m()`` and ``tube_axis()`` (the plant's own geometry,
+Ground truth for tests and the true figures (``truth.WorldTruth``): ``scene`` (apple centres
+current: sway, held apples at the mouth), ``joint_truth()``, ``tube_mouth_m()``,
+``rest_mouth_m()`` (where the mouth comes to rest) and ``tube_axis()`` (the plant's own geometry,
 ``geometry.ArmChain``), ``trace`` (one ``TraceSample`` per substep, bounded),
 ``vacuum.seal`` and ``vacuum.events`` (the latest 1000), ``next_tree()``. ``rng_for(name)``
 gives each subsystem its own generator, derived from ``sim.seed`` and the name only.
@@ -51,6 +52,7 @@ from harvestd.drivers.sim.vacuum import VacuumPlant
 _NAN = math.nan
 _EPS = 1e-9
 _CANDIDATES_S = 0.02  # how long a list of apples near the mouth stays valid
+REST_HORIZON_S = 2.0  # how far ahead ``rest_mouth_m`` looks for the plant at rest
 
 
 class TraceSample(NamedTuple):
@@ -371,6 +373,21 @@ class World:
     def tube_mouth_m(self) -> Position:
         """The tube mouth in the base frame (the plant's chain at the true joints), metres."""
         return Position(*self._mouth())
+
+    def rest_mouth_m(self) -> Position:
+        """Where the tube mouth comes to rest if nothing more is commanded, base frame, metres:
+        pan and tilt with their pulses stopped (the shafts' lag and the gearboxes' backlash
+        played out), the carriage with its valve as it is, forecast on copies for at most
+        ``REST_HORIZON_S``. The plant itself is not advanced; a command still on the link is
+        not in the forecast."""
+        dt, horizon = self.dt_s, REST_HORIZON_S
+        return Position(
+            *self.arm.mouth(
+                self.pan.rest_joint_rad(dt, horizon),
+                self.tilt.rest_joint_rad(dt, horizon),
+                self.carriage.rest_m(dt, horizon),
+            )
+        )
 
     def tube_axis(self) -> XYZ:
         """Unit vector along the tube, out of the mouth, base frame (at the true joints)."""
