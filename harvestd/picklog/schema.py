@@ -15,14 +15,17 @@ from harvestd.records import (
     PHASES,
     TRACE_SERIES,
     XYZ,
+    Miss,
     Outcome,
     PickRecord,
     SessionRecord,
     Trace,
+    miss_fields,
+    miss_from,
     trace_from_dict,
 )
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's lock
 COMMIT_RETRIES = 3
 COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
@@ -34,6 +37,9 @@ _DAMAGED = (ValueError, TypeError, KeyError, zlib.error, OverflowError)
 LEGACY_TRACE_SERIES = 7
 _FILE_MODE = 0o640
 _DIR_MODE = 0o750
+# The true figures (simulation only): ``PickRecord.true_error`` and ``tube_to_apple``, metres.
+_TRUE_FIGURES = ("true_error", "tube_to_apple")
+_TRUE_COLUMNS = tuple(column for name in _TRUE_FIGURES for column in miss_fields(name, None))
 # Each step from one version to the next; a log is migrated when it is opened for writing, and
 # read as it is when opened read-only.
 _MIGRATIONS: dict[int, tuple[str, ...]] = {
@@ -41,6 +47,8 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
     # 3: traces carry the mouth's x, the joints and the carriage; a NULL count with a trace is
     # an older trace, of LEGACY_TRACE_SERIES series.
     2: ("ALTER TABLE picks ADD COLUMN trace_series INTEGER",),
+    # 4: the true figures of a simulated pick (NULL in an older log, and on the real robot).
+    3: tuple(f"ALTER TABLE picks ADD COLUMN {c} REAL" for c in _TRUE_COLUMNS),
 }
 Synchronous = Literal["normal", "full"]
 
@@ -81,6 +89,7 @@ _SCHEMA = (
     trace BLOB,  -- see encode_trace, or NULL
     fault_kind TEXT,  -- a FaultKind value, or NULL (version 2)
     trace_series INTEGER,  -- how many of TRACE_SERIES the trace holds, or NULL (version 3)
+    {", ".join(f"{c} REAL" for c in _TRUE_COLUMNS)},  -- the plant's truth, or NULL (version 4)
     UNIQUE (pick_id, attempt)
 )""",
     "CREATE INDEX picks_by_session ON picks (session_id, wall_time)",
@@ -114,6 +123,7 @@ _PICK_COLUMNS = (
     "trace",
     "fault_kind",
     "trace_series",
+    *_TRUE_COLUMNS,
 )
 _SESSION_COLUMNS = (
     "session_id",
@@ -185,6 +195,8 @@ def pick_row(record: PickRecord) -> tuple[Any, ...]:
         encode_trace(record.trace) if record.trace is not None else None,
         record.fault_kind,
         len(TRACE_SERIES) if record.trace is not None else None,
+        *miss_fields("true_error", record.true_error).values(),
+        *miss_fields("tube_to_apple", record.tube_to_apple).values(),
     )
 
 
@@ -220,8 +232,18 @@ def record_from_row(row: sqlite3.Row, *, with_trace: bool) -> PickRecord:
         phases_s=phases,
         fault=row["fault"],
         fault_kind=row["fault_kind"] if "fault_kind" in row.keys() else None,  # noqa: SIM118
+        true_error=_miss(row, "true_error"),
+        tube_to_apple=_miss(row, "tube_to_apple"),
         trace=trace,
     )
+
+
+def _miss(row: sqlite3.Row, name: str) -> Miss | None:
+    """A true figure's three columns; None when NULL or absent (a log older than version 4)."""
+    columns = miss_fields(name, None)
+    if any(c not in row.keys() for c in columns):  # noqa: SIM118
+        return None
+    return miss_from(*(row[c] for c in columns))
 
 
 def session_row(session: SessionRecord) -> tuple[Any, ...]:

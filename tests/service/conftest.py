@@ -9,7 +9,7 @@ from collections.abc import Iterator
 import pytest
 import structlog
 
-from harvestd.records import Outcome, PickRecord, Trace
+from harvestd.records import Miss, Outcome, PickRecord, Trace
 
 
 def make_trace(n: int = 50, period_s: float = 0.005) -> Trace:
@@ -58,6 +58,8 @@ def make_record(
         joints_target=(7.5, -4.25, 0.31),
         joints_final=(7.48, -4.2, 0.305),
         approach_error_m=error_m,
+        true_error=Miss(0.0061, 0.0052, 0.0032),
+        tube_to_apple=Miss(0.0083, 0.0071, 0.0043),
         phases_s=dict(phases) if phases is not None else {"detect": 0.3, "approach": 2.0},
         fault=fault,
         trace=make_trace() if trace else None,

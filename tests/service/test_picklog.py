@@ -153,7 +153,15 @@ def version_2_log(path: Path, record: PickRecord) -> None:
     with closing(sqlite3.connect(path, isolation_level=None)) as conn:
         conn.execute("UPDATE picks SET trace = ?", (zlib.compress(values.tobytes()),))
         conn.execute("ALTER TABLE picks DROP COLUMN trace_series")
+        _drop_true_figures(conn)
         conn.execute("UPDATE schema_version SET version = 2")
+
+
+def _drop_true_figures(conn: sqlite3.Connection) -> None:
+    """Take a log's version-4 columns away: the true figures."""
+    for name in ("true_error", "tube_to_apple"):
+        for part in ("", "_yz", "_x"):
+            conn.execute(f"ALTER TABLE picks DROP COLUMN {name}{part}_m")
 
 
 @pytest.mark.parametrize("readonly", [True, False])
@@ -175,7 +183,7 @@ def test_a_version_2_trace_reads_with_the_series_it_lacks_as_nan(
             assert len(getattr(back, name)) == len(record.trace.t_s)
     with closing(sqlite3.connect(path)) as conn:
         versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([2] if readonly else [2, 3])  # opened for writing: migrated
+    assert versions == ([2] if readonly else [2, 3, 4])  # opened for writing: migrated
 
 
 def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
@@ -186,6 +194,49 @@ def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
         log.write_pick(record)
     with PickLog(path, readonly=True) as log:
         assert log.pick("p2") == record
+
+
+def version_3_log(path: Path, record: PickRecord) -> None:
+    """A log as version 3 wrote it: no true-figure columns."""
+    with PickLog(path) as log:
+        log.write_pick(record)
+    with closing(sqlite3.connect(path, isolation_level=None)) as conn:
+        _drop_true_figures(conn)
+        conn.execute("UPDATE schema_version SET version = 3")
+
+
+@pytest.mark.parametrize("readonly", [True, False])
+def test_a_version_3_log_reads_without_true_figures_and_migrates(
+    tmp_path: Path, readonly: bool
+) -> None:
+    path = tmp_path / "picks.db"
+    record = make_record("p1", trace=True)
+    version_3_log(path, record)
+    with PickLog(path, readonly=readonly) as log:
+        back = log.pick("p1")
+    assert back.true_error is None
+    assert back.tube_to_apple is None
+    assert back.approach_error_m == record.approach_error_m
+    assert back.trace == record.trace
+    with closing(sqlite3.connect(path)) as conn:
+        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
+    assert versions == ([3] if readonly else [3, 4])
+    if not readonly:  # migrated: a new attempt keeps its true figures
+        fresh = make_record("p2")
+        with PickLog(path) as log:
+            log.write_pick(fresh)
+            assert log.pick("p2") == fresh
+
+
+def test_a_pick_without_true_figures_stores_null(tmp_path: Path) -> None:
+    record = make_record("p1")
+    record.true_error = record.tube_to_apple = None  # the real robot: no plant truth
+    with PickLog(tmp_path / "picks.db") as log:
+        log.write_pick(record)
+        assert log.pick("p1") == record
+    with closing(sqlite3.connect(tmp_path / "picks.db")) as conn:
+        row = conn.execute("SELECT true_error_m, tube_to_apple_x_m FROM picks").fetchone()
+    assert row == (None, None)
 
 
 def test_readonly_log_cannot_write(tmp_path: Path) -> None:
