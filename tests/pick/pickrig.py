@@ -9,6 +9,7 @@ from typing import Any
 
 from harvestd.config import HarvestdConfig, parse_config
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
+from harvestd.drivers.sim.truth import plant_truth
 from harvestd.events import Event, StateEvent
 from harvestd.session import PickSession
 from harvestd.vision import PerceptionRunner
@@ -30,10 +31,15 @@ def config_from(yaml_text: str = "") -> HarvestdConfig:
 
 @asynccontextmanager
 async def rig(
-    config: HarvestdConfig, on_event: Callable[[Event], None] | None = None, **session_kwargs: Any
+    config: HarvestdConfig,
+    on_event: Callable[[Event], None] | None = None,
+    *,
+    truth: bool = False,
+    **session_kwargs: Any,
 ) -> AsyncIterator[Rig]:
     """A supervised session on the simulated robot; its events are kept in ``Rig.events``, and
-    each is passed to ``on_event`` as it happens."""
+    each is passed to ``on_event`` as it happens. With ``truth`` the session is given the
+    plant's ground truth (its records carry the true figures)."""
     async with open_sim_robot(config) as robot, PerceptionRunner(config) as locate:
         events: list[Event] = []
 
@@ -42,6 +48,8 @@ async def rig(
             if on_event is not None:
                 on_event(event)
 
+        if truth:
+            session_kwargs["truth"] = plant_truth(robot)
         session = PickSession(config, robot, locate, on_event=keep, **session_kwargs)
         async with session:
             yield Rig(robot, session, events)

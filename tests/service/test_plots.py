@@ -60,8 +60,9 @@ def test_the_report_has_its_four_panels_with_their_units() -> None:
     assert p["cycle time"].get_title(loc="left") == "cycle time (6 attempts moved the arm)"
     assert p["cycle time"].get_xlabel().startswith("s")
     assert p["approach error"].get_xlabel().startswith("mm")
-    # 4 picked, all within 20 mm (the 25 mm one did not seal).
-    assert "100.0 % of picked within 20 mm" in p["approach error"].get_title(loc="left")
+    # 4 picked, all measured within 20 mm (the 25 mm one did not seal), but one met its apple
+    # 25 mm off by the plant's truth.
+    assert "75.0 % of picked within 20 mm" in p["approach error"].get_title(loc="left")
 
 
 def test_count_axes_tick_whole_numbers() -> None:

@@ -15,7 +15,7 @@ from PIL import Image
 
 from harvestd.cli import main
 from harvestd.picklog import PickLog
-from harvestd.records import PickRecord, SessionRecord
+from harvestd.records import Miss, PickRecord, SessionRecord
 from harvestd.report import histogram, summarize
 
 from .conftest import make_record
@@ -28,7 +28,8 @@ BASE = {"detect": 0.3, "plan": 0.1, "detach": 1.0, "return": 1.0, "release": 0.5
 
 def known_records() -> list[PickRecord]:
     """Four picked (approach 2.0, 2.2, 2.4, 3.0 s -> cycles 4.9, 5.1, 5.3, 5.9 s), one no_seal
-    at 25 mm, one refused target, one fault."""
+    at 25 mm, one refused target, one fault. The true figures of the five that approached are
+    make_record's, but the last picked one met its apple 25 mm off (measured 7.2 mm)."""
     records = [
         make_record(
             f"p{i}",
@@ -60,6 +61,9 @@ def known_records() -> list[PickRecord]:
             fault="LinkLost: servo board",
         )
     )
+    records[3].tube_to_apple = Miss(0.025, 0.020, 0.015)
+    for record in records[-2:]:  # nothing approached
+        record.true_error = record.tube_to_apple = None
     return records
 
 
@@ -102,7 +106,16 @@ def test_report_json_matches_the_hand_computed_figures(
     assert cycle["p95"] == pytest.approx(5.9 + 0.75 * (9.3 - 5.9))  # rank 0.95 * 5 = 4.75
     assert (cycle["min"], cycle["max"]) == (pytest.approx(0.8), pytest.approx(9.3))
     assert r["harvest_s_per_picked"] == pytest.approx(31.3 / 4)
-    assert r["picked_within_20mm"] == 1.0
+    assert r["picked_within_20mm"] == 0.75  # by the tube-to-apple error: 3 of the 4
+    true = r["true_error_mm"]
+    assert (true["total"]["n"], true["yz"]["n"], true["x"]["n"]) == (5, 5, 5)
+    assert true["total"]["mean"] == pytest.approx(6.1)
+    assert true["yz"]["max"] == pytest.approx(5.2)
+    assert true["x"]["min"] == pytest.approx(3.2)
+    apple = r["tube_to_apple_mm"]
+    assert apple["total"]["n"] == 5
+    assert apple["total"]["mean"] == pytest.approx((4 * 8.3 + 25.0) / 5)
+    assert (apple["yz"]["max"], apple["x"]["max"]) == (pytest.approx(20.0), pytest.approx(15.0))
     # each over the attempts that ran it: approach 2.0 2.2 2.4 3.0 (picked), 9.0, 0.5
     assert r["phases_s"] == pytest.approx({**BASE, "approach": 19.1 / 6})
     err = r["approach_error_mm"]
@@ -245,6 +258,19 @@ def test_text_and_json_reports_do_not_import_matplotlib(known_db: Path) -> None:
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert done.stdout.splitlines()[-1] == "0 False"
+
+
+def test_picked_within_20mm_is_the_tube_to_apple_error_where_known() -> None:
+    def picked(measured_mm: float, tube_to_apple_mm: float | None) -> PickRecord:
+        record = make_record("p", error_m=measured_mm / 1000.0)
+        known = tube_to_apple_mm is not None
+        record.tube_to_apple = Miss(tube_to_apple_mm / 1000.0, 0.0, 0.0) if known else None
+        return record
+
+    assert summarize([picked(5.0, 25.0)]).picked_within_20mm == 0.0  # the belief is not enough
+    assert summarize([picked(25.0, 5.0)]).picked_within_20mm == 1.0
+    assert summarize([picked(25.0, None)]).picked_within_20mm == 0.0  # no truth: the measured
+    assert summarize([picked(5.0, None), picked(5.0, 21.0)]).picked_within_20mm == 0.5
 
 
 def test_histogram_bins_are_half_open() -> None:

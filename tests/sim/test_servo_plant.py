@@ -160,3 +160,24 @@ def test_slow_rates_come_from_the_postscaler_not_nothing() -> None:
     assert uno_rate(-20.0, TILT_TIMER, 50000.0) == pytest.approx(-20.0, rel=0.01)
     assert uno_rate(0.4, PAN_TIMER, 50000.0) == 0.0  # the board takes whole steps a second
     assert uno_rate(90000.0, PAN_TIMER, 50000.0) == 50000.0  # capped
+
+
+def test_the_rest_forecast_is_where_the_plant_comes_to_rest_and_leaves_it_alone() -> None:
+    world = quiet_world()
+    world.faults.inject("lost-steps", fraction=0.05, axis="both")
+    board = world.pulse_board
+    board.set_valve_setpoint(0.3)
+    board.set_step_rates(3000.0, -2500.0)
+    world.advance_to(0.4)
+    board.stop_pulses()
+    world.advance_to(0.401)  # the drives still chase their pulses, the carriage still moves
+    mouth_now = world.tube_mouth_m()
+    counts = (world.pan.generated, world.pan.received, world.tilt.received)
+    forecast = world.rest_mouth_m()
+    assert world.tube_mouth_m() == mouth_now  # the plant did not move for it
+    assert (world.pan.generated, world.pan.received, world.tilt.received) == counts
+    assert math.dist(forecast, mouth_now) > 1e-4  # the lag and backlash still to play out
+    world.advance_to(3.0)
+    assert world.pan.is_idle()
+    assert world.tilt.is_idle()
+    assert world.tube_mouth_m() == pytest.approx(forecast, abs=1e-12)
