@@ -79,7 +79,7 @@ from harvestd.logs import get_logger
 from harvestd.metrics import LiveReadings, ServiceMetrics
 from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
-from harvestd.ports import Locator, PickLogWriter
+from harvestd.ports import Locator, PickLogWriter, PlantTruth
 from harvestd.records import OUTCOMES, PickRecord, pick_to_dict
 from harvestd.session import PickSession
 from harvestd.vision import LastSight, PerceptionRunner
@@ -93,6 +93,16 @@ SIGNALS = (signal.SIGTERM, signal.SIGINT)
 _DRAIN_S = 1.0  # at shutdown, longest wait for replies still being written
 _STILL_WINDOW_PERIODS = 10  # counter readings this many periods apart show the servos still
 T = TypeVar("T")
+
+
+def _plant_truth(config: HarvestdConfig, robot: Robot) -> PlantTruth | None:
+    """The simulated plant's truth, for the true figures of each pick; None on the robot (its
+    daemon never imports the simulator)."""
+    if config.drivers.kind == "serial":
+        return None
+    from harvestd.drivers.sim.truth import plant_truth
+
+    return plant_truth(robot)
 
 
 class Service:
@@ -113,6 +123,7 @@ class Service:
         socket_path: Path,
         db_path: Path,
         last_sight: Callable[[], LastSight | None] = lambda: None,
+        truth: PlantTruth | None = None,
     ) -> None:
         self.config = config
         self.robot = robot
@@ -141,6 +152,7 @@ class Service:
             on_event=self._on_event,
             config_source=config_source,
             record_traces=True,
+            truth=truth,
         )
 
     def _on_event(self, event: Event) -> None:
@@ -465,6 +477,7 @@ class Daemon:
                 socket_path=self.socket_path,
                 db_path=self.db_path,
                 last_sight=lambda: locate.last,
+                truth=_plant_truth(config, robot),
             )
             stack.push_async_callback(service.close)
             # The session's supervisor watches the feedback, the links and the limits in every

@@ -356,6 +356,9 @@ def test_pick_at_a_reachable_target_shows_its_phases_and_is_logged(idle: DaemonP
     assert record.joints_final is not None
     assert record.trace is not None
     assert len(record.trace.t_s) > 10
+    # The daemon on the simulated robot logs where the tube truly came to rest, too.
+    assert record.true_error is not None
+    assert record.true_error.total_m < 0.02
     assert f"{record.outcome}" in summary
     after = status(idle)
     assert after["counts"]["attempts"] == before + 1
