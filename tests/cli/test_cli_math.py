@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -119,7 +120,7 @@ def test_sim_with_a_link_lost_from_the_start_exits_4_with_its_summary() -> None:
     assert "LinkLost: counter board" in fault
     table = _run("sim", "--picks", "2", "--fault", "link-loss")
     assert table.returncode == 4
-    assert "final state                      faulted" in table.stdout
+    assert re.search(r"^final state +faulted$", table.stdout, re.MULTILINE), table.stdout
     assert "bring-up: " in table.stdout
 
 
