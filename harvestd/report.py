@@ -219,13 +219,10 @@ def format_text(report: Report, *, width: int = 40) -> str:
     for phase, mean in report.phases_s.items():
         lines.append(f"  {phase:<9}{_fmt(mean, 's', digits=3):>10}")
     e = report.approach_error_mm
-    lines.append(
-        f"approach error, measured (robot's belief) (n={e.stats.n})   {_mm(e.stats)}   "
-        f"picked within 20 mm {_fmt(report.picked_within_20mm, '%', 100.0, 1)}"
-    )
+    lines.append(f"approach error, measured: the robot's belief (n={e.stats.n})   {_mm(e.stats)}")
     for name, figure in (
-        ("true error, true (plant)", report.true_error_mm),
-        ("tube to apple, true (plant)", report.tube_to_apple_mm),
+        ("true error, the plant's: mouth at rest to target", report.true_error_mm),
+        ("tube to apple, the plant's: at the detach", report.tube_to_apple_mm),
     ):
         if figure.total.n:
             lines.append(
@@ -233,6 +230,10 @@ def format_text(report: Report, *, width: int = 40) -> str:
                 f"yz max {_fmt(figure.yz.max, 'mm', digits=1)}   "
                 f"x max {_fmt(figure.x.max, 'mm', digits=1)}"
             )
+    lines.append(
+        f"picked within 20 mm {_fmt(report.picked_within_20mm, '%', 100.0, 1)} (of the apple "
+        "where the plant's truth is known, else of the target as measured)"
+    )
     top = max((b.count for b in e.bins), default=0)
     for b in e.bins:
         bar = "#" * (round(width * b.count / top) if top else 0)
