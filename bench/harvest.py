@@ -1,7 +1,7 @@
 """A long harvest on the defaults: success rate, cycle time per apple with its phase breakdown,
-and the approach-error distribution, beside the paper's 0.3 s detect, ~2.0 s approach and
-1.0 s open-loop detach (Section IV.B). Virtual time; the platform moves on when a tree section
-is picked clean.
+and the accuracy (measured: the robot's belief; true: from the plant), beside the paper's 0.3 s
+detect, ~2.0 s approach and 1.0 s open-loop detach (Section IV.B). Virtual time; the platform
+moves on when a tree section is picked clean.
 
     .venv/bin/python bench/harvest.py [--picks 200] [--seed 1] [--detector colour|learned]
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -25,6 +26,13 @@ from harvestd.config.overrides import with_overrides
 from harvestd.records import PHASES
 
 PAPER_S = {"detect": 0.3, "approach": 2.0, "detach": 1.0}
+
+
+def _mm(figure: dict[str, Any] | None) -> str:
+    """mean / p95 / max of a summary's error figure, mm ("-" where it was not measured)."""
+    if not figure or figure.get("mean") is None:
+        return "-"
+    return f"{figure['mean']:.1f} / {figure['p95']:.1f} / {figure['max']:.1f} mm"
 
 
 def main() -> None:
@@ -53,9 +61,11 @@ def main() -> None:
             ["cycle per attempt, mean / p95", f"{summary['cycle_s']['mean']:.2f} / "
              f"{summary['cycle_s']['p95']:.2f} s"],
             ["harvest time per picked apple", f"{summary['harvest_s_per_picked']:.2f} s"],
-            ["approach error, mean / p95 / max", f"{err['mean']:.1f} / {err['p95']:.1f} / "
-             f"{err['max']:.1f} mm"],
-            ["picked within 20 mm", f"{(summary['picked_within_20mm'] or 0) * 100:.0f} %"],
+            ["approach error, measured (robot's belief), mean / p95 / max", _mm(err)],
+            ["true error (plant: mouth at rest to target)", _mm(summary["true_error_mm"])],
+            ["tube to apple (plant: at the detach)", _mm(summary["tube_to_apple_mm"])],
+            ["picked within 20 mm of the apple",
+             f"{(summary['picked_within_20mm'] or 0) * 100:.0f} %"],
         ],
     )  # fmt: skip
     phases = summary["phases_s"]

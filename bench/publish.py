@@ -209,8 +209,11 @@ def load_results(directory: Path = RESULTS) -> dict[str, dict[str, Any]]:
     results = {}
     for bench in BENCHES:
         path = directory / f"{bench.name}.json"
-        if not bench.elsewhere and path.is_file():
-            results[bench.name] = json.loads(path.read_text())
+        if bench.elsewhere or not path.is_file():
+            continue
+        result = json.loads(path.read_text())
+        if "tables" in result:  # an older script's JSON holds no tables to show: kept as it was
+            results[bench.name] = result
     return results
 
 

@@ -119,3 +119,12 @@ def test_what_a_benchmark_shows_is_what_it_saves(tmp_path: Path) -> None:
     assert saved["command"].endswith(f".venv/bin/python {script} --ticks 5")
     assert saved["machine"]["cpus"] >= 1
     assert len(saved["machine"]["load_at_start"]) == 3
+
+
+def test_an_older_json_without_tables_is_left_out(tmp_path: Path) -> None:
+    """A JSON an older script wrote (its own figures, no printed tables) would blank its
+    section: it is not loaded, so the section keeps what the doc holds."""
+    (tmp_path / "sim_speed.json").write_text(json.dumps(result()))
+    older = {k: v for k, v in result("A harvest").items() if k not in ("tables", "lines")}
+    (tmp_path / "harvest.json").write_text(json.dumps(older))
+    assert set(load_results(tmp_path)) == {"sim_speed"}
