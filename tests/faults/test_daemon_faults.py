@@ -20,12 +20,8 @@ DEAD_CAMERA = CONFIG + "  faults: [{name: camera-timeout}]\ncamera: {capture_tim
 
 @pytest.fixture
 def dead_camera_daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
-    d = DaemonProcess(tmp_path_factory.mktemp("hd-fault"), DEAD_CAMERA)
-    try:
-        d.wait_listening()
+    with DaemonProcess(tmp_path_factory.mktemp("hd-fault"), DEAD_CAMERA) as d:
         yield d
-    finally:
-        d.close()
 
 
 def test_a_dead_camera_faults_the_pick_and_the_daemon_answers(

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Self
 
 import pytest
 
@@ -156,6 +156,18 @@ class DaemonProcess:
     def log_tail(self, n: int = 30) -> str:
         return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
 
+    def __enter__(self) -> Self:
+        """Once it listens; closed (SIGTERM, then waited for) on the way out, however left."""
+        try:
+            self.wait_listening()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
@@ -273,12 +285,8 @@ def at_args(point: tuple[float, float, float]) -> list[str]:
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DaemonProcess]:
-    d = DaemonProcess(tmp_path_factory.mktemp("hd"), CONFIG)
-    try:
-        d.wait_listening()
+    with DaemonProcess(tmp_path_factory.mktemp("hd"), CONFIG) as d:
         yield d
-    finally:
-        d.close()
 
 
 @pytest.fixture

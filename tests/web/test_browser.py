@@ -63,12 +63,8 @@ def browser() -> Iterator[Browser]:
 
 @pytest.fixture
 def daemon(tmp_path: Path) -> Iterator[HttpDaemon]:
-    d = HttpDaemon(tmp_path)
-    try:
-        d.wait_listening()
+    with HttpDaemon(tmp_path) as d:
         yield d
-    finally:
-        d.close()
 
 
 def open_page(browser: Browser, url: str, errors: list[str]) -> Page:

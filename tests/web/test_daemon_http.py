@@ -20,12 +20,8 @@ from tests.web.served import HttpDaemon
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HttpDaemon]:
-    d = HttpDaemon(tmp_path_factory.mktemp("hw"))
-    try:
-        d.wait_listening()
+    with HttpDaemon(tmp_path_factory.mktemp("hw")) as d:
         yield d
-    finally:
-        d.close()
 
 
 @pytest.fixture
