@@ -90,10 +90,10 @@ bench: $(STAMP) $(if $(filter firmware,$(BENCH_RUN)),firmware)
 	if [ -n "$$failed" ]; then echo "bench: failed:$$failed (their sections are as they were)" >&2; \
 	  exit 1; fi
 
-# The learned apple detector, trained from scratch on the CPU (about 90 min on 2 cores) with the
+# The learned apple detector, trained from scratch on the CPU (about 130 min on 2 cores) with the
 # recipe of the shipped model, then copied into the package. Needs ../shared/data/applebbch81.
 # The train extra (torch, CPU build) is installed here only: `make test` never installs it.
-DETECTOR_ARGS ?= --minutes 88 --steps 100000 --threads 1
+DETECTOR_ARGS ?= --minutes 128 --steps 100000 --threads 1
 detector: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[train]'
 	nice -n 5 $(BIN)/python -m harvestd.training.train --out build/detector $(DETECTOR_ARGS)

@@ -69,7 +69,7 @@ perception:
   learned:                          # harvestd/perception/models/MODEL_CARD.md: data, figures
     model_path: null                # null: the model shipped in the package
     input_scale: 0.75               # network px per image px: 1280x720 runs as 960x544
-    score_threshold: 0.3            # heatmap peaks scoring less are no apple (0..1)
+    score_threshold: 0.255          # heatmap peaks scoring less are no apple (0..1)
     nms_iou: 0.5                    # of two boxes overlapping more, the weaker is dropped
     nms_contained: 0.9              # of two, one this much inside the other: the weaker too
     threads: 2                      # ONNX Runtime threads in the perception worker

@@ -277,7 +277,7 @@ perception:
     # network pixels per image pixel: the image is scaled by this, padded to a multiple of 32 and run whole (the shipped model was trained at 0.75: apples must look as large as in training, 20-100 px after scaling) (> 0.05, <= 4.0)
     input_scale: 0.75
     # a heatmap peak scoring less is no apple (0..1; lower: more apples found and more false ones) (>= 0.0, <= 1.0)
-    score_threshold: 0.3
+    score_threshold: 0.255
     # non-maximum suppression: of two boxes overlapping more than this (intersection over union, 0..1) the lower-scoring one is dropped (> 0.0, <= 1.0)
     nms_iou: 0.5
     # non-maximum suppression: of two boxes one of which lies inside the other by this share of the smaller's area (0..1) the lower-scoring one is dropped too: the fragment of an apple a branch or a stem crosses (1: only a box wholly inside) (> 0.0, <= 1.0)

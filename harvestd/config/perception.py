@@ -69,7 +69,7 @@ class LearnedDetectorConfig(Section):
         "as large as in training, 20-100 px after scaling)",
     )
     score_threshold: float = Field(
-        0.3,
+        0.255,
         ge=0.0,
         le=1.0,
         description="a heatmap peak scoring less is no apple (0..1; lower: more apples found "
