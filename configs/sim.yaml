@@ -238,6 +238,22 @@ camera:
     depth_dropout: 0.02
     # band of missing depth around each depth discontinuity (>= 0, <= 20)
     edge_hole_px: 2
+# The end-effector's fiducial marker (paper, Section IV: a code on the end-effector seen
+marker:
+  # a marker is fixed on the end-effector
+  fitted: true
+  # OpenCV ArUco dictionary the marker is from
+  dictionary: DICT_4X4_50
+  # the marker's id in its dictionary (>= 0, <= 586)
+  id: 7
+  # side of the black square (the marker's outer edge) (> 0.005, <= 0.5)
+  size_m: 0.08
+  # plate centre along the tube axis from the mouth (>= -1.0, <= 1.0)
+  x_m: -0.12
+  # plate centre, tube frame y (>= -1.0, <= 1.0)
+  y_m: 0.0
+  # plate centre above the tube axis (>= -1.0, <= 1.0)
+  z_m: 0.08
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
   # learned: the trained network (perception.learned); colour: red, round blobs (perception.colour, with masks)

@@ -9,6 +9,7 @@ from harvestd.config.camera import CameraConfig
 from harvestd.config.control import ControlConfig
 from harvestd.config.daemon import DaemonConfig
 from harvestd.config.drivers import DriversConfig
+from harvestd.config.marker import MarkerConfig
 from harvestd.config.perception import PerceptionConfig
 from harvestd.config.pick import PickConfig
 from harvestd.config.planner import PlannerConfig
@@ -26,6 +27,7 @@ class HarvestdConfig(Section):
     planner: PlannerConfig = PlannerConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
     camera: CameraConfig = CameraConfig()
+    marker: MarkerConfig = MarkerConfig()
     perception: PerceptionConfig = PerceptionConfig()
     vision: VisionConfig = VisionConfig()
     drivers: DriversConfig = DriversConfig()
