@@ -70,13 +70,12 @@ def _exit_with(parent: BaseProcess) -> None:
 
 def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
     """Detect and localise the apples in ``frame``; pure, picklable, CPU-bound."""
-    radius = config.perception.apple_radius_m
     return [
         Sighting(
             found.centre_camera_m,
             found.centre_base_m,
             found.score,
-            radius,
+            found.radius_m,
             found.detection.box(),
         )
         for found in locate(

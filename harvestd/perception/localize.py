@@ -49,12 +49,29 @@ def localize(
     silhouette: SilhouetteConfig | None = None,
 ) -> F64 | None:
     """The apple's centre (3,) in the optical frame, or None if the box holds no depth."""
+    found = localize_sphere(depth_m, intrinsics, detection, method, radius_m, silhouette)
+    return None if found is None else found[0]
+
+
+def localize_sphere(
+    depth_m: npt.NDArray[np.float32],
+    intrinsics: Intrinsics,
+    detection: Detection,
+    method: Method = "surface",
+    radius_m: float = 0.04,
+    silhouette: SilhouetteConfig | None = None,
+) -> tuple[F64, float] | None:
+    """The apple's centre (3,) in the optical frame and its radius (metres): the radius the
+    silhouette fit settled on (``surface``), else the assumed ``radius_m``; None if the box
+    holds no depth."""
     if method == "paper":
-        return localize_paper(depth_m, intrinsics, detection)
-    if method == "centroid":
-        return localize_centroid(depth_m, intrinsics, detection, radius_m)
-    fix = localize_surface(depth_m, intrinsics, detection, radius_m, silhouette)
-    return None if fix is None else fix.centre_m
+        centre = localize_paper(depth_m, intrinsics, detection)
+    elif method == "centroid":
+        centre = localize_centroid(depth_m, intrinsics, detection, radius_m)
+    else:
+        fix = localize_surface(depth_m, intrinsics, detection, radius_m, silhouette)
+        return None if fix is None else (fix.centre_m, fix.radius_m)
+    return None if centre is None else (centre, radius_m)
 
 
 def localize_surface(

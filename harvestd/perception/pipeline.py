@@ -21,18 +21,19 @@ from harvestd.perception.colour import ColourDetector
 from harvestd.perception.detection import Detection, Detector
 from harvestd.perception.geometry import camera_to_base
 from harvestd.perception.learned import LearnedDetector, ModelError, shipped_model
-from harvestd.perception.localize import localize
+from harvestd.perception.localize import localize_sphere
 
 XYZ = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True)
 class Located:
-    """One detected apple and its centre in the optical and base frames (metres)."""
+    """One detected apple, its centre in the optical and base frames and its radius (metres)."""
 
     detection: Detection
     centre_camera_m: XYZ
     centre_base_m: XYZ
+    radius_m: float
 
     @property
     def score(self) -> float:
@@ -77,7 +78,7 @@ def locate(
     to_base = camera_to_base(extrinsics)
     out = []
     for detection in make_detector(config).detect(rgb):
-        centre = localize(
+        found = localize_sphere(
             depth_m,
             intrinsics,
             detection,
@@ -85,14 +86,16 @@ def locate(
             config.apple_radius_m,
             config.silhouette,
         )
-        if centre is None:
+        if found is None:
             continue
+        centre, radius = found
         base = to_base.apply(centre)
         out.append(
             Located(
                 detection,
                 (float(centre[0]), float(centre[1]), float(centre[2])),
                 (float(base[0]), float(base[1]), float(base[2])),
+                radius,
             )
         )
     return out
