@@ -1,5 +1,6 @@
-"""What the robot senses of its own arm: pan and tilt from the step-pulse counter, the carriage
-from its transducer when one is fitted.
+"""What the robot senses of its own arm: pan and tilt from the step-pulse counter (corrected for
+the gearboxes' backlash, ``control/backlash.py``), the carriage from its transducer when one is
+fitted.
 
 One reader with one staleness bound (``control.feedback_timeout_periods`` control periods):
 the velocity loop, the supervisor and the systemd watchdog all read through it. A reading that
@@ -15,6 +16,7 @@ import math
 
 from harvestd.config import HarvestdConfig
 from harvestd.config.arm import ArmConfig
+from harvestd.control.backlash import BacklashEstimate
 from harvestd.control.kinematics import ArmModel, Joints
 from harvestd.drivers import CounterReading, Robot
 from harvestd.errors import DeviceTimeout, DriverError, Fault, FaultKind, LinkLost
@@ -46,6 +48,8 @@ class Feedback:
         self.joints: Joints | None = None
         self.error: str | None = None
         self.readings = 0
+        self._no_backlash_seen = BacklashEstimate(arm.pan.backlash_rad, arm.tilt.backlash_rad)
+        self.backlash = self._no_backlash_seen
         # Without a transducer the carriage is where it was last sent (the carriage object
         # keeps this current).
         self.carriage_setpoint_m = home.prismatic_m
@@ -60,14 +64,17 @@ class Feedback:
             await self._robot.counter.zero()
         except DriverError as exc:
             raise Fault(FaultKind.COUNTER_LOST, f"zero: {type(exc).__name__}: {exc}") from exc
+        # Which side of the gap the joints sit on is not known at a declared home.
+        self.backlash = self._no_backlash_seen
 
     def joints_from(self, reading: CounterReading) -> tuple[float, float]:
-        """(pan, tilt) in radians for a counter reading."""
+        """(pan, tilt) counted, in radians, for a counter reading (no backlash correction)."""
         return counted_joints(self._arm, reading.pan_counts, reading.tilt_counts)
 
     async def revolute(self, now_s: float) -> tuple[float, float]:
-        """(pan, tilt) in radians, checked fresh: a ``Fault`` if the reading does not come
-        within the bound (a dead link must not leave the servos blind for a whole
+        """(pan, tilt) in radians: the counted angles corrected for the backlash by the last
+        drive direction (``backlash``, updated), checked fresh. A ``Fault`` if the reading does
+        not come within the bound (a dead link must not leave the servos blind for a whole
         reply-and-retry budget), is older than it, or the counter's link failed."""
         try:
             # asyncio.timeout, not wait_for: on 3.11 wait_for can swallow a cancel (an e-stop)
@@ -93,7 +100,8 @@ class Feedback:
         self.last_good_s = now_s
         self.error = None
         self.readings += 1
-        return self.joints_from(reading)
+        self.backlash = self.backlash.update(*self.joints_from(reading))
+        return self.backlash.believed
 
     def _failed(self, fault: Fault) -> Fault:
         self.error = fault.reason

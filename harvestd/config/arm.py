@@ -26,6 +26,13 @@ class RevoluteJointConfig(Section):
     )
     gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
     counts_per_rev: int = Field(800, ge=100, le=51200, description="step pulses per motor turn")
+    backlash_deg: float = Field(
+        0.10,
+        ge=0.0,
+        le=5.0,
+        description="gearbox backlash, joint side: the counted angle is corrected for it by the "
+        "last drive direction (docs/control.md)",
+    )
 
     @model_validator(mode="after")
     def _min_below_max(self) -> Self:
@@ -50,6 +57,10 @@ class RevoluteJointConfig(Section):
         return math.radians(self.max_acceleration_deg_s2)
 
     @property
+    def backlash_rad(self) -> float:
+        return math.radians(self.backlash_deg)
+
+    @property
     def counts_per_rad(self) -> float:
         """Step pulses per radian of the joint (output side of the gearbox)."""
         return self.counts_per_rev * self.gear_ratio / (2.0 * math.pi)
@@ -65,6 +76,13 @@ class TiltJointConfig(RevoluteJointConfig):
     """Tilt (theta): an 80:1 worm gearbox."""
 
     gear_ratio: float = Field(80.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
+    backlash_deg: float = Field(
+        0.20,
+        ge=0.0,
+        le=5.0,
+        description="worm gearbox backlash, joint side: the counted angle is corrected for it "
+        "by the last drive direction (docs/control.md)",
+    )
 
 
 class PrismaticPIConfig(Section):
