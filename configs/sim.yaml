@@ -22,6 +22,8 @@ arm:
     gear_ratio: 45.0
     # step pulses per motor turn (>= 100, <= 51200)
     counts_per_rev: 800
+    # gearbox backlash, joint side: the counted angle is corrected for it by the last drive direction (docs/control.md) (>= 0.0, <= 5.0)
+    backlash_deg: 0.1
   # Tilt (theta): an 80:1 worm gearbox.
   tilt:
     # lower position limit (>= -90.0, <= 90.0)
@@ -36,6 +38,8 @@ arm:
     gear_ratio: 80.0
     # step pulses per motor turn (>= 100, <= 51200)
     counts_per_rev: 800
+    # worm gearbox backlash, joint side: the counted angle is corrected for it by the last drive direction (docs/control.md) (>= 0.0, <= 5.0)
+    backlash_deg: 0.2
   # The pneumatic rodless cylinder carrying the pan-tilt module (stroke 0.61 m).
   prismatic:
     # carriage retracted end (>= 0.0, <= 2.0)
@@ -80,21 +84,27 @@ control:
   rate_hz: 200.0
   # lyapunov (eq. 8), open_loop (eq. 9), position
   law: lyapunov
-  # gain on e_y in eq. 8 (> 0.0, <= 1000.0)
-  k1_per_s: 8.0
-  # gain on e_z in eq. 8 (> 0.0, <= 1000.0)
-  k2_per_s: 8.0
+  # gain on e_y in eq. 8 (docs/control.md: why 30) (> 0.0, <= 1000.0)
+  k1_per_s: 30.0
+  # gain on e_z in eq. 8 (docs/control.md: why 30) (> 0.0, <= 1000.0)
+  k2_per_s: 30.0
+  # a servo command's latency from the host's write to the pulses changing (USB frame + the pulse board's loop); eq. 8's feed-forward is taken this plus half a period ahead, when the command acts (>= 0.0, <= 0.1)
+  command_latency_s: 0.003
   # The quintic reference (eq. 3-4) from the start (y, z) to the target (y, z).
   trajectory:
     # fixed t_f in seconds, or 'fastest': the shortest t_f within the joint limits
     duration_s: fastest
     # floor for 'fastest' (> 0.0, <= 30.0)
     min_duration_s: 0.3
-  # (y, z) error that ends an approach once t >= t_f (> 0.0, <= 0.1)
+    # share of each joint's velocity and acceleration limits a 'fastest' reference may use; the rest is left for the feedback term of eq. 8 (docs/control.md) (> 0.0, <= 1.0)
+    headroom: 0.8
+  # (y, z) error under which a move has settled once t >= t_f: the reference holds at the target and the loop regulates until then (with the carriage arrived) (> 0.0, <= 0.1)
+  settle_tolerance_m: 0.0005
+  # (y, z) error within which a move that has not settled when settle_timeout_s runs out is still accepted (reported unsettled) (> 0.0, <= 0.1)
   tolerance_m: 0.003
   # carriage error that ends its move (> 0.0, <= 0.2)
   prismatic_tolerance_m: 0.004
-  # time after t_f to reach tolerance before giving up (> 0.0, <= 30.0)
+  # time after t_f to settle before the move ends anyway (> 0.0, <= 30.0)
   settle_timeout_s: 1.0
   # carriage settle limit (> 0.0, <= 30.0)
   prismatic_timeout_s: 2.0

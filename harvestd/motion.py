@@ -11,6 +11,8 @@ import asyncio
 import math
 from dataclasses import dataclass
 
+import structlog
+
 from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, forward, forward_yz, solve
@@ -22,11 +24,17 @@ from harvestd.errors import Fault, FaultKind
 from harvestd.feedback import Feedback
 from harvestd.records import Trace
 
+log = structlog.get_logger(__name__)
+
 
 @dataclass(frozen=True, slots=True)
 class MotionResult:
     """How a move ended. ``error_m`` is the tube mouth's distance from the target as measured
-    (pan/tilt from the counter, carriage from the transducer or else its set-point)."""
+    (pan/tilt from the counter corrected for backlash, carriage from the transducer or else its
+    set-point). ``settled``: it ended with the carriage arrived and (y, z) within its law's end
+    tolerance (eq. 8: ``control.settle_tolerance_m``; the baselines: ``tolerance_m``).
+    ``accepted``: settled, or when ``settle_timeout_s`` ran out, the carriage arrived and (y, z)
+    within ``control.tolerance_m``; a move that is not goes on all the same, as measured."""
 
     target: Point
     joints_target: Joints
@@ -35,6 +43,7 @@ class MotionResult:
     yz_error_m: float
     duration_s: float
     settled: bool
+    accepted: bool
     trace: Trace | None
     timing: dict[str, float]  # the control loop's tick timing over the move (LoopStats.summary)
 
@@ -45,10 +54,17 @@ def reference_for(
     """The quintic (y, z) reference a move from (pan, tilt) to ``target`` tracks: its duration
     configured, or the fastest the joint limits allow."""
     y0, z0 = forward_yz(model.links, pan, tilt)
-    duration = config.control.trajectory.duration_s
+    trajectory = config.control.trajectory
+    duration = trajectory.duration_s
     if duration == "fastest":
         duration = fastest_duration(
-            model, y0, z0, target.y_m, target.z_m, floor_s=config.control.trajectory.min_duration_s
+            model,
+            y0,
+            z0,
+            target.y_m,
+            target.z_m,
+            floor_s=trajectory.min_duration_s,
+            headroom=trajectory.headroom,
         )
     return QuinticYZ(y0, z0, target.y_m, target.z_m, duration)
 
@@ -62,9 +78,12 @@ def _law(
     y: float,
     z: float,
     ref: ReferenceSample,
+    acts: ReferenceSample,
 ) -> JointVelocity | None:
-    """The joint velocities the law wants this tick (None: the servos' own position move);
-    ``tracking_error`` if (y, z) is off the reference beyond its bound."""
+    """The joint velocities the law wants this tick (None: the servos' own position move):
+    ``ref`` is the reference now, ``acts`` when the command will act (eq. 8's feed-forward;
+    open loop, the paper's baseline, keeps ``ref``'s). ``tracking_error`` if (y, z) is off the
+    reference beyond its bound."""
     control = config.control
     if law == "position":
         return None
@@ -76,7 +95,7 @@ def _law(
             f"(limit {control.tracking_error_limit_m * 1e3:.0f} mm)",
         )
     if law == "lyapunov":
-        return lyapunov(model.links, pan, tilt, ref, control.k1_per_s, control.k2_per_s)
+        return lyapunov(model.links, pan, tilt, ref, control.k1_per_s, control.k2_per_s, acts)
     return open_loop(model.links, pan, tilt, ref)
 
 
@@ -107,6 +126,10 @@ async def move_to(
     reference = reference_for(config, model, pan, tilt, target)
     duration = reference.duration_s
     trace = Trace() if record_trace else None
+    # Eq. 8 regulates (y, z) to the settle tolerance; the baselines have no feedback to do that
+    # with and end, as the paper's did, within the looser acceptance.
+    end_tolerance = control.settle_tolerance_m if law == "lyapunov" else control.tolerance_m
+    lead = control.command_latency_s + 0.5 * control.period_s
     command = JointVelocity(0.0, 0.0)
     settled = False
     carriage_done = False
@@ -122,7 +145,10 @@ async def move_to(
                 pan, tilt = await feedback.revolute(tick.now_s)
                 ref = reference.sample(t)
                 y, z = forward_yz(model.links, pan, tilt)
-                wanted = _law(config, model, law, pan, tilt, y, z, ref)
+                # The command acts from command_latency_s after now for one period: eq. 8's
+                # feed-forward is the reference's velocity in the middle of that.
+                acts = reference.sample(t + lead)
+                wanted = _law(config, model, law, pan, tilt, y, z, ref, acts)
                 if wanted is not None:
                     command = saturate(
                         model.pan, model.tilt, pan, tilt, wanted, command, control.period_s
@@ -142,7 +168,9 @@ async def move_to(
                         w_tilt=command.tilt_rad_s,
                     )
                 if t >= duration:
-                    if yz_error <= control.tolerance_m and carriage_done:
+                    # The reference holds at the target; the move ends once both ends are in:
+                    # the carriage arrived and (y, z) within the law's end tolerance.
+                    if carriage_done and yz_error <= end_tolerance:
                         settled = True
                         break
                     if t >= duration + control.settle_timeout_s:
@@ -155,6 +183,9 @@ async def move_to(
     final = Joints(pan, tilt, carriage.position_m if carriage.measured else carriage.target_m)
     reached = forward(model.links, final)
     error = math.dist((reached.x_m, reached.y_m, reached.z_m), (target.x_m, target.y_m, target.z_m))
+    accepted = settled or yz_error <= control.tolerance_m
+    if not settled:
+        log.warning("move_unsettled", yz_error_mm=round(yz_error * 1e3, 2), accepted=accepted)
     return MotionResult(
         target=target,
         joints_target=joints_target,
@@ -163,6 +194,7 @@ async def move_to(
         yz_error_m=yz_error,
         duration_s=loop.time() - t0,
         settled=settled,
+        accepted=accepted,
         trace=trace,
         timing=ticker.stats.summary(),
     )

@@ -46,11 +46,22 @@ def _decouple(links: Links, pan_rad: float, tilt_rad: float, vy: float, vz: floa
 
 
 def lyapunov(
-    links: Links, pan_rad: float, tilt_rad: float, ref: ReferenceSample, k1: float, k2: float
+    links: Links,
+    pan_rad: float,
+    tilt_rad: float,
+    ref: ReferenceSample,
+    k1: float,
+    k2: float,
+    feedforward: ReferenceSample | None = None,
 ) -> JointVelocity:
-    """Eq. 8: feed-forward of (y_r', z_r') plus feedback -k1 e_y, -k2 e_z, so dV/dt <= 0."""
+    """Eq. 8: feed-forward of (y_r', z_r') plus feedback -k1 e_y, -k2 e_z, so dV/dt <= 0.
+
+    The error is taken against ``ref`` (the reference when the joints were read); the
+    feed-forward velocity is ``feedforward``'s (default ``ref``'s), which may be sampled later,
+    when the command will act."""
+    ff = ref if feedforward is None else feedforward
     e_y, e_z = tracking_error(links, pan_rad, tilt_rad, ref)
-    return _decouple(links, pan_rad, tilt_rad, -k1 * e_y + ref.vy_m_s, -k2 * e_z + ref.vz_m_s)
+    return _decouple(links, pan_rad, tilt_rad, -k1 * e_y + ff.vy_m_s, -k2 * e_z + ff.vz_m_s)
 
 
 def open_loop(links: Links, pan_rad: float, tilt_rad: float, ref: ReferenceSample) -> JointVelocity:

@@ -108,14 +108,24 @@ def joint_path_peaks(
 
 
 def fastest_duration(
-    model: ArmModel, y0_m: float, z0_m: float, y1_m: float, z1_m: float, floor_s: float = 0.0
+    model: ArmModel,
+    y0_m: float,
+    z0_m: float,
+    y1_m: float,
+    z1_m: float,
+    floor_s: float = 0.0,
+    headroom: float = 1.0,
 ) -> float:
-    """The shortest t_f whose peak pan and tilt velocity and acceleration are within limits."""
+    """The shortest t_f (s) whose peak pan and tilt velocity and acceleration are within
+    ``headroom`` (0 < headroom <= 1) of the joint limits; the rest of each limit is left for the
+    feedback term of the law, which ``saturate`` would otherwise clip."""
+    if not 0.0 < headroom <= 1.0:
+        raise ValueError(f"headroom must be in (0, 1], got {headroom}")
     (v_pan, v_tilt), (a_pan, a_tilt) = joint_path_peaks(model, y0_m, z0_m, y1_m, z1_m)
     return max(
         floor_s,
-        v_pan / model.pan.max_velocity,
-        v_tilt / model.tilt.max_velocity,
-        math.sqrt(a_pan / model.pan.max_acceleration),
-        math.sqrt(a_tilt / model.tilt.max_acceleration),
+        v_pan / (headroom * model.pan.max_velocity),
+        v_tilt / (headroom * model.tilt.max_velocity),
+        math.sqrt(a_pan / (headroom * model.pan.max_acceleration)),
+        math.sqrt(a_tilt / (headroom * model.tilt.max_acceleration)),
     )

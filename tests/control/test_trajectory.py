@@ -113,3 +113,23 @@ def test_duration_must_be_positive() -> None:
     with pytest.raises(ValueError, match="duration_s"):
         QuinticYZ(0.0, 0.0, 1.0, 1.0, 0.0)
     assert math.isfinite(QuinticYZ(0, 0, 1, 1, 1.0).sample(5.0).y_m)
+
+
+@pytest.mark.parametrize("headroom", [0.8, 0.5])
+def test_fastest_duration_leaves_the_headroom_of_every_limit(headroom: float) -> None:
+    """With a headroom h the peaks reach h of one limit and no more of any: t_f grows by 1/h
+    where a velocity binds and by 1/sqrt(h) where an acceleration does."""
+    start, end = (0.0889, 0.0635), (0.30, -0.15)
+    tf = fastest_duration(MODEL, *start, *end, headroom=headroom)
+    v_peaks, a_peaks = _joint_peaks(QuinticYZ(*start, *end, tf))
+    ratios = [
+        v_peaks[0] / MODEL.pan.max_velocity,
+        v_peaks[1] / MODEL.tilt.max_velocity,
+        a_peaks[0] / MODEL.pan.max_acceleration,
+        a_peaks[1] / MODEL.tilt.max_acceleration,
+    ]
+    assert headroom * 0.99 <= max(ratios) <= headroom * (1.0 + 1e-3)
+    full = fastest_duration(MODEL, *start, *end)
+    assert full / headroom**0.5 - 1e-9 <= tf <= full / headroom + 1e-9
+    with pytest.raises(ValueError, match="headroom"):
+        fastest_duration(MODEL, *start, *end, headroom=0.0)
