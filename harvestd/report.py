@@ -17,9 +17,9 @@ compact view of it (``harvestd.summary``). Definitions, so the numbers mean one 
 - ``faults``: the reasons of the attempts that ended in a fault or a state timeout, by count (a
   refused target or an operator's stop is an outcome, not a fault).
 - ``approach_error_mm``, measured (the robot's belief): the tube mouth by forward kinematics of
-  the counted pulses and the carriage's reading, against the target, at the end of the
-  approach; over every attempt that measured one, whatever its outcome; the histogram has
-  half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm.
+  the counted pulses (backlash-corrected) and the carriage's reading, against the target, at
+  the end of the approach; over every attempt that measured one, whatever its outcome; the
+  histogram has half-open bins ``[lo, hi)`` of ``bin_mm`` from 0 mm.
 - ``true_error_mm`` and ``tube_to_apple_mm``, true (the plant; simulation only, ``truth.py``
   defines them): over every attempt that has them, whatever its outcome, each in all and split
   into ``yz`` (pan and tilt) and ``x`` (the carriage). A log of the real robot has none (n 0).
