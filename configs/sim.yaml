@@ -451,8 +451,10 @@ sim:
     stem_hold_sigma: 0.3
   # Timing of the simulated USB-serial links (the watchdog, heartbeat and reply timeout are
   link:
-    # host write until the board acts on it (>= 0.0, <= 0.5)
+    # host write until the board acts on it (at least: with sim.disturbances.link_jitter, up to command_latency_spread_s more) (>= 0.0, <= 0.5)
     command_latency_s: 0.003
+    # extra latency of each command, seeded, uniform in [0, this): the USB full-speed frame (1 ms) the write waits for and where in the Uno's loop pass (~0.5 ms) it lands; a command never acts before the one written ahead of it on its line (>= 0.0, <= 0.5)
+    command_latency_spread_s: 0.0015
     # request until the reply is back at the host; 0: the boards stream their readings and a read returns the newest at once (>= 0.0, <= 0.5)
     read_latency_s: 0.0
   # Pulse generation on the Uno, the ClearPath following it, the gearbox after it.
@@ -487,9 +489,11 @@ sim:
     s2_gain_per_s: 8.0
     # S2 closes the valve within this of its goal (>= 0.0, <= 0.05)
     s2_deadband_m: 0.003
-    # steady error, in the direction of travel (>= 0.0, <= 0.1)
-    s2_overrun_m: 0.013
-    # uniform spread of the steady error per move (>= 0.0, <= 0.05)
+    # the S2's overrun past its set-point, in the direction of travel, that does not depend on speed (spool overlap, seal friction at the stop) (>= 0.0, <= 0.1)
+    s2_overrun_m: 0.008
+    # overrun per m/s of the leg's peak speed (the exhaust side's air cushion: the carriage's momentum compresses it past the goal); the peak speed is min(max_speed_m_s, sqrt(max_accel_m_s2 x travel)), so the overrun grows with travel and saturates beyond ~0.17 m (>= 0.0, <= 0.5)
+    s2_overrun_per_speed_s: 0.005
+    # uniform spread of the overrun per move (>= 0.0, <= 0.05)
     s2_overrun_spread_m: 0.0015
     # valve voltage that holds (>= -10.0, <= 10.0)
     null_v: 5.0
@@ -529,6 +533,42 @@ sim:
     slip_rate_per_s: 0.003
     # release within this of home lands in the bin (> 0.0, <= 1.0)
     home_radius_m: 0.06
+  # The simulated OS scheduler: how late a timer wakes its task on virtual time (a seeded
+  scheduler:
+    # the least lateness: the kernel's wake-up path (>= 0.0, <= 0.01)
+    floor_s: 2.0e-05
+    # mean of the exponential lateness beyond the floor (with the floor: p50 0.05 ms, p99 0.2 ms, a timerfd-woken loop on an unloaded Linux machine) (>= 0.0, <= 0.01)
+    mean_s: 4.0e-05
+    # share of wake-ups delayed by another task holding the CPU (>= 0.0, <= 1.0)
+    spike_probability: 0.003
+    # longest such spike (uniform from 0) (>= 0.0, <= 0.1)
+    spike_max_s: 0.003
+  # When the simulated camera's frames arrive, and how far its true pose is from the
+  camera:
+    # exposure to the frame at the host, at least (readout, USB transfer) (>= 0.0, <= 1.0)
+    frame_latency_s: 0.015
+    # mean of the seeded exponential lateness beyond frame_latency_s (>= 0.0, <= 1.0)
+    late_mean_s: 0.008
+    # share of frames lost on the way (capture waits for the next exposure) (>= 0.0, <= 0.5)
+    drop_probability: 0.02
+    # 1-sigma error of the camera's true position against camera.extrinsics, per axis (one seeded draw per world) (>= 0.0, <= 0.1)
+    extrinsics_sigma_m: 0.003
+    # 1-sigma error of its true roll, pitch and yaw, each (>= 0.0, <= 10.0)
+    extrinsics_sigma_deg: 0.3
+  # The switchboard of the seeded disturbances (docs/simulation.md, Disturbances): each
+  disturbances:
+    # false: every disturbance below is off
+    enabled: true
+    # timers wake late on virtual time (sim.scheduler)
+    wake_jitter: true
+    # commands take up to link.command_latency_spread_s more
+    link_jitter: true
+    # frames arrive late and some are dropped (sim.camera)
+    camera_frames: true
+    # the camera's true pose is off camera.extrinsics (sim.camera)
+    camera_extrinsics: true
+    # the S2's overrun grows with the leg's travel and speed; false: always its full-speed value (s2_overrun_m + s2_overrun_per_speed_s x max_speed_m_s)
+    carriage_overrun: true
   # faults on a schedule, by name (a YAML list)
   faults: []
 # ``harvestd run`` and the clients that talk to it.

@@ -1,6 +1,11 @@
 """The pneumatic carriage (the prismatic joint D): its set-point, the S2's learnt overrun, the
 hold reference the supervisor checks, and the one rule for when it has arrived.
 
+The S2 overruns a long leg more than a short one (the carriage comes in faster), so the overrun
+is learnt per band of travel (``OVERRUN_BANDS_M``): each measured leg teaches its band, and a
+leg uses its band's figure, else the nearest band's that has one, else
+``arm.prismatic.s2_overrun_prior_m``.
+
 Arrival, for every move (approach, return, detach's pull-back, homing): with a transducer, the
 carriage is within ``control.prismatic_tolerance_m`` of its target and still (its readings
 spread less than ``CARRIAGE_STILL_M`` over ``CARRIAGE_STILL_WINDOW_S``); in S2 set-point mode,
@@ -27,13 +32,47 @@ CARRIAGE_STILL_M = 0.002
 CARRIAGE_STILL_WINDOW_S = 0.1
 # S2 legs after the first, when the transducer shows the carriage stopped off its target.
 _SETPOINT_TRIMS = 2
+# Upper edges of the travel bands the overrun is learnt in, metres (the last band is open).
+OVERRUN_BANDS_M = (0.02, 0.05, 0.1, 0.2)
+
+
+class OverrunTable:
+    """The S2's overrun (m, in the direction of travel) learnt per band of travel (m)."""
+
+    def __init__(self, prior_m: float, bound_m: float) -> None:
+        self._prior_m = prior_m
+        self._bound_m = bound_m
+        self._learnt: dict[int, float] = {}
+
+    @staticmethod
+    def band(travel_m: float) -> int:
+        """The index of the band of a leg ``travel_m`` long (either sign)."""
+        return sum(1 for edge in OVERRUN_BANDS_M if abs(travel_m) > edge)
+
+    def overrun_m(self, travel_m: float) -> float:
+        """The overrun to allow for on a leg ``travel_m`` long: its band's, else the nearest
+        learnt band's (the shorter on a tie), else the prior."""
+        if not self._learnt:
+            return self._prior_m
+        band = self.band(travel_m)
+        nearest = min(self._learnt, key=lambda b: (abs(b - band), b))
+        return self._learnt[nearest]
+
+    def learn(self, travel_m: float, overrun_m: float) -> None:
+        """A leg ``travel_m`` long stopped ``overrun_m`` past its set-point (clamped to the
+        bound: more is a disturbance, not the valve's steady error)."""
+        bound = self._bound_m
+        self._learnt[self.band(travel_m)] = min(max(overrun_m, -bound), bound)
+
+    def forget(self) -> None:
+        self._learnt.clear()
 
 
 class Carriage:
     """The carriage of one session. ``hold_m``: where it must stay while it holds (set when a
-    move arrives, with a transducer; None while it moves or is unmeasured). ``overrun_m``: how
-    far past its set-point the S2 stopped on its last measured leg, in the direction of travel;
-    the next set-points allow for it."""
+    move arrives, with a transducer; None while it moves or is unmeasured). ``overruns``: how
+    far past its set-point the S2 stopped on its latest measured leg of each band of travel, in
+    the direction of travel; the next set-points allow for it."""
 
     def __init__(self, config: HarvestdConfig, robot: Robot, feedback: Feedback) -> None:
         self._robot = robot
@@ -51,7 +90,7 @@ class Carriage:
         self.target_m = config.arm.home.prismatic_m
         self.position_m = self.target_m
         self.hold_m: float | None = None
-        self.overrun_m = axis.s2_overrun_prior_m
+        self.overruns = OverrunTable(axis.s2_overrun_prior_m, axis.s2_overrun_max_m)
 
     @property
     def measured(self) -> bool:
@@ -67,7 +106,7 @@ class Carriage:
         """Forget what a fault may have taught: the hold and the learnt overrun (a stuck valve
         teaches up to the bound)."""
         self.hold_m = None
-        self.overrun_m = self._axis.s2_overrun_prior_m
+        self.overruns.forget()
 
     def release_hold(self) -> None:
         """The carriage is about to be moved by something else (a pull-back): stop checking it."""
@@ -102,7 +141,7 @@ class Carriage:
         command = s2_setpoint(
             self.target_m,
             self.position_m,
-            self.overrun_m,
+            self.overruns.overrun_m(self.target_m - self.position_m),
             axis.s2_min_leg_m,
             axis.min_m,
             axis.max_m,
@@ -123,9 +162,7 @@ class Carriage:
         )
         if abs(travel) < axis.s2_min_leg_m or at_an_end:
             return  # no move, or one the stroke's end stopped
-        overrun = math.copysign(1.0, travel) * (self.position_m - command)
-        bound = axis.s2_overrun_max_m
-        self.overrun_m = min(max(overrun, -bound), bound)
+        self.overruns.learn(travel, math.copysign(1.0, travel) * (self.position_m - command))
 
     async def tick(self, now_s: float, dt_s: float) -> bool:
         """One control period of the move; whether the carriage has now arrived (see the

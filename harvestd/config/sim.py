@@ -61,7 +61,19 @@ class LinkSimConfig(Section):
     ``drivers.link``: the host configures the boards with them, simulated or real)."""
 
     command_latency_s: float = Field(
-        0.003, ge=0.0, le=0.5, description="host write until the board acts on it"
+        0.003,
+        ge=0.0,
+        le=0.5,
+        description="host write until the board acts on it (at least: with "
+        "sim.disturbances.link_jitter, up to command_latency_spread_s more)",
+    )
+    command_latency_spread_s: float = Field(
+        0.0015,
+        ge=0.0,
+        le=0.5,
+        description="extra latency of each command, seeded, uniform in [0, this): the USB "
+        "full-speed frame (1 ms) the write waits for and where in the Uno's loop pass (~0.5 ms) "
+        "it lands; a command never acts before the one written ahead of it on its line",
     )
     read_latency_s: float = Field(
         0.0,
@@ -111,10 +123,23 @@ class CarriageSimConfig(Section):
         0.003, ge=0.0, le=0.05, description="S2 closes the valve within this of its goal"
     )
     s2_overrun_m: float = Field(
-        0.013, ge=0.0, le=0.1, description="steady error, in the direction of travel"
+        0.008,
+        ge=0.0,
+        le=0.1,
+        description="the S2's overrun past its set-point, in the direction of travel, that "
+        "does not depend on speed (spool overlap, seal friction at the stop)",
+    )
+    s2_overrun_per_speed_s: float = Field(
+        0.005,
+        ge=0.0,
+        le=0.5,
+        description="overrun per m/s of the leg's peak speed (the exhaust side's air "
+        "cushion: the carriage's momentum compresses it past the goal); the peak speed is "
+        "min(max_speed_m_s, sqrt(max_accel_m_s2 x travel)), so the overrun grows with travel "
+        "and saturates beyond ~0.17 m",
     )
     s2_overrun_spread_m: float = Field(
-        0.0015, ge=0.0, le=0.05, description="uniform spread of the steady error per move"
+        0.0015, ge=0.0, le=0.05, description="uniform spread of the overrun per move"
     )
     null_v: float = Field(5.0, ge=-10.0, le=10.0, description="valve voltage that holds")
     volts_deadband_v: float = Field(0.25, ge=0.0, le=5.0, description="no flow within this")
@@ -128,6 +153,98 @@ class CarriageSimConfig(Section):
     air_loss_sag_m_s: float = Field(
         -0.02, ge=-1.0, le=1.0, description="drift without air (negative: toward the base)"
     )
+
+
+class SchedulerSimConfig(Section):
+    """The simulated OS scheduler: how late a timer wakes its task on virtual time (a seeded
+    draw per timer). Lateness = ``floor_s`` + an exponential of mean ``mean_s`` + with
+    probability ``spike_probability`` a uniform spike up to ``spike_max_s``."""
+
+    floor_s: float = Field(
+        2.0e-5, ge=0.0, le=0.01, description="the least lateness: the kernel's wake-up path"
+    )
+    mean_s: float = Field(
+        4.0e-5,
+        ge=0.0,
+        le=0.01,
+        description="mean of the exponential lateness beyond the floor (with the floor: p50 "
+        "0.05 ms, p99 0.2 ms, a timerfd-woken loop on an unloaded Linux machine)",
+    )
+    spike_probability: float = Field(
+        0.003,
+        ge=0.0,
+        le=1.0,
+        description="share of wake-ups delayed by another task holding the CPU",
+    )
+    spike_max_s: float = Field(
+        0.003, ge=0.0, le=0.1, description="longest such spike (uniform from 0)"
+    )
+
+
+class CameraSimConfig(Section):
+    """When the simulated camera's frames arrive, and how far its true pose is from the
+    configured ``camera.extrinsics`` (with ``sim.disturbances.camera_frames`` and
+    ``camera_extrinsics``)."""
+
+    frame_latency_s: float = Field(
+        0.015,
+        ge=0.0,
+        le=1.0,
+        description="exposure to the frame at the host, at least (readout, USB transfer)",
+    )
+    late_mean_s: float = Field(
+        0.008,
+        ge=0.0,
+        le=1.0,
+        description="mean of the seeded exponential lateness beyond frame_latency_s",
+    )
+    drop_probability: float = Field(
+        0.02,
+        ge=0.0,
+        le=0.5,
+        description="share of frames lost on the way (capture waits for the next exposure)",
+    )
+    extrinsics_sigma_m: float = Field(
+        0.003,
+        ge=0.0,
+        le=0.1,
+        description="1-sigma error of the camera's true position against camera.extrinsics, "
+        "per axis (one seeded draw per world)",
+    )
+    extrinsics_sigma_deg: float = Field(
+        0.3,
+        ge=0.0,
+        le=10.0,
+        description="1-sigma error of its true roll, pitch and yaw, each",
+    )
+
+
+class DisturbancesConfig(Section):
+    """The switchboard of the seeded disturbances (docs/simulation.md, Disturbances): each
+    on by default at its realistic size; ``enabled: false`` turns them all off at once."""
+
+    enabled: bool = Field(True, description="false: every disturbance below is off")
+    wake_jitter: bool = Field(True, description="timers wake late on virtual time (sim.scheduler)")
+    link_jitter: bool = Field(
+        True, description="commands take up to link.command_latency_spread_s more"
+    )
+    camera_frames: bool = Field(
+        True, description="frames arrive late and some are dropped (sim.camera)"
+    )
+    camera_extrinsics: bool = Field(
+        True, description="the camera's true pose is off camera.extrinsics (sim.camera)"
+    )
+    carriage_overrun: bool = Field(
+        True,
+        description="the S2's overrun grows with the leg's travel and speed; false: always "
+        "its full-speed value (s2_overrun_m + s2_overrun_per_speed_s x max_speed_m_s)",
+    )
+
+    def on(self, name: str) -> bool:
+        """Whether disturbance ``name`` (a field of this section) is on."""
+        if name == "enabled" or name not in type(self).model_fields:
+            raise ValueError(f"no disturbance named {name!r}")
+        return self.enabled and bool(getattr(self, name))
 
 
 class VacuumSimConfig(Section):
@@ -275,6 +392,9 @@ class SimConfig(Section):
     servos: ServoSimConfig = ServoSimConfig()
     carriage: CarriageSimConfig = CarriageSimConfig()
     vacuum: VacuumSimConfig = VacuumSimConfig()
+    scheduler: SchedulerSimConfig = SchedulerSimConfig()
+    camera: CameraSimConfig = CameraSimConfig()
+    disturbances: DisturbancesConfig = DisturbancesConfig()
     faults: tuple[FaultConfig, ...] = Field(
         (), strict=False, description="faults on a schedule, by name (a YAML list)"
     )

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from harvestd.config import HarvestdConfig
-from harvestd.config.camera import CameraConfig, RenderConfig
+from harvestd.config.camera import CameraConfig, ExtrinsicsConfig, RenderConfig
 from harvestd.drivers.interfaces import check_frame
 from harvestd.drivers.sim.camera import SimCamera
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
@@ -39,6 +39,7 @@ class StubWorld:
     scene: Scene
     faults: Faults = field(default_factory=Faults)
     advanced: list[float] = field(default_factory=list)
+    camera_extrinsics: ExtrinsicsConfig = CFG.camera.extrinsics  # calibrated perfectly
 
     def advance_to(self, t_s: float) -> None:
         self.advanced.append(t_s)

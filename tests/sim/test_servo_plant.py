@@ -46,17 +46,25 @@ def test_constant_velocity_moves_the_joint_after_the_latency_at_the_quantised_ra
 
     world, t0, counts = clock.run(main(), realtime=False)
     latency = CFG.sim.link.command_latency_s
+    spread = CFG.sim.link.command_latency_spread_s  # the link's jitter (on by default)
+    dt = CFG.sim.substep_s
     requested = round(0.2 * CPR_PAN)  # the board takes whole steps a second
     rate = uno_rate(requested, PAN_TIMER, 50000.0)  # pan: Timer1, as the firmware
     assert rate != requested  # the timer cannot make the exact rate
     samples = list(world.trace)
-    assert all(s.pan_pulse_hz == 0.0 for s in samples if s.t_s < t0 + latency - 1e-9)
-    during = [s for s in samples if t0 + latency + 1e-9 < s.t_s < t0 + 1.0]
-    assert during
-    assert all(s.pan_pulse_hz == rate for s in during)
-    # Pulses for exactly 1 s (the stop has the same latency), then the joint settles one half
-    # backlash short of the counted angle (it was driven forward).
-    assert abs(counts - rate * 1.0) <= 1
+    pulsing = [s for s in samples if s.pan_pulse_hz != 0.0]
+    assert pulsing
+    # The pulses start one latency (and at most its spread) after the command, run at the
+    # quantised rate and stop one latency after the stop, about 1 s later.
+    assert t0 + latency - 1e-9 <= pulsing[0].t_s - dt <= t0 + latency + spread + 1e-9
+    assert all(s.pan_pulse_hz == rate for s in pulsing)
+    assert [s.t_s for s in pulsing] == [
+        s.t_s for s in samples if pulsing[0].t_s <= s.t_s <= pulsing[-1].t_s
+    ]
+    assert len(pulsing) * dt == pytest.approx(1.0, abs=spread + 0.002)
+    # Every pulse counted; the joint settles one half backlash short of the counted angle (it
+    # was driven forward).
+    assert abs(counts - rate * dt * len(pulsing)) <= 1
     assert world.pan.joint_rad == pytest.approx(counts / CPR_PAN - HALF_BACKLASH_PAN, abs=1e-6)
     assert world.tilt.joint_rad == 0.0
 

@@ -35,11 +35,14 @@ def test_closing_the_robot_sends_the_safe_state_one_link_latency_later() -> None
         return world, closed_at
 
     world, closed_at = clock.run(main(), realtime=False)
-    # The close sent the safe state: the pulses stopped one link latency after it (a substep
-    # of resolution), long before the board's watchdog would have acted.
+    # The close sent the safe state: the pulses stopped one link latency after it (and at most
+    # its seeded spread more; a substep of resolution either side), long before the board's
+    # watchdog would have acted.
     latency = config.sim.link.command_latency_s
+    spread = config.sim.link.command_latency_spread_s
+    dt = config.sim.substep_s
     moving = [s.t_s for s in world.trace if s.pan_pulse_hz != 0.0 or s.tilt_pulse_hz != 0.0]
-    assert closed_at + latency - config.sim.substep_s <= moving[-1] <= closed_at + latency
+    assert closed_at + latency - dt <= moving[-1] <= closed_at + latency + spread + dt
     soon = closed_at + 2 * latency
     after = [s for s in world.trace if s.t_s >= soon]
     assert all(s.vacuum_on is False for s in after)  # pick.vacuum.safe_state: off
@@ -74,7 +77,9 @@ def test_the_platform_moves_on_to_a_new_tree() -> None:
             assert robot.platform is not None
             t0 = loop.time()
             await robot.platform.advance()
-            assert loop.time() - t0 == pytest.approx(config.sim.platform_move_s)
+            # It takes the move's time; the wake-up after it is late by the scheduler's jitter.
+            late = loop.time() - t0 - config.sim.platform_move_s
+            assert 0.0 <= late <= config.sim.scheduler.spike_max_s + 0.001
             after = {a.apple_id for a in robot.world.scene.apples}
             assert after
             assert not (before & after)

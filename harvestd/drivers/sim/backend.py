@@ -3,7 +3,9 @@
 ``open_sim_robot(config)`` yields a ``SimRobot``: the ``Robot`` bundle with every device open,
 plus ``world``, the plant behind them (ground truth, the firmware API, faults) for tests,
 benchmarks and the ``harvestd sim`` command. The world starts at the loop's time when the
-robot is opened, so the same code runs on virtual time and on the wall clock.
+robot is opened, so the same code runs on virtual time and on the wall clock. On virtual time
+it installs the simulated OS scheduler's wake-up jitter on the loop while it is open
+(``scheduler.WakeJitter``, ``sim.disturbances.wake_jitter``): the wall clock has its own.
 
 Its camera is the simulated one, rendering this world: ``camera.kind: realsense`` is refused with
 a ``ConfigError`` (a real camera would not see the simulated tree; ``kind: emulated`` or
@@ -17,6 +19,7 @@ from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass, field
 
+from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.robot import Robot, open_devices
 from harvestd.drivers.sim.camera import SimCamera
@@ -28,6 +31,7 @@ from harvestd.drivers.sim.devices import (
     SimServos,
     SimVacuum,
 )
+from harvestd.drivers.sim.scheduler import WakeJitter
 from harvestd.drivers.sim.world import World
 from harvestd.errors import ConfigError
 
@@ -70,8 +74,12 @@ def build_sim_robot(config: HarvestdConfig, world: World) -> SimRobot:
 @asynccontextmanager
 async def open_sim_robot(config: HarvestdConfig) -> AsyncIterator[SimRobot]:
     """A world starting now and the robot on it, every device open; all closed on exit."""
-    world = World(config, start_s=asyncio.get_running_loop().time())
+    loop = asyncio.get_running_loop()
+    world = World(config, start_s=loop.time())
     robot = build_sim_robot(config, world)
     async with AsyncExitStack() as stack:
+        if clock.is_virtual(loop) and config.sim.disturbances.on("wake_jitter"):
+            jitter = WakeJitter(config.sim.scheduler, world.rng_for("scheduler"))
+            stack.enter_context(jitter.installed(loop))
         await open_devices(stack, robot)
         yield robot

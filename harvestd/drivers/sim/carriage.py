@@ -5,8 +5,11 @@ Metres along the stroke from the base end; speeds m/s. The valve sets a wanted c
 
 - ``setpoint`` (S2 positioning): the S2 drives toward its goal at a speed proportional to the
   error, capped; it closes the valve once inside its dead band and reopens beyond twice that.
-  The goal overruns the command by a steady error in the direction of travel (the paper
-  measured 0.111 / 0.208 / 0.311 m for 0.1 / 0.2 / 0.3 m commands).
+  The goal overruns the command in the direction of travel (the paper measured 0.111 / 0.208 /
+  0.311 m for 0.1 / 0.2 / 0.3 m commands) by ``overrun_m(travel)``: a part that does not depend
+  on speed (spool overlap, seal friction at the stop) and one proportional to the leg's peak
+  speed (the exhaust side's air cushion, compressed by the carriage's momentum: a mass on an air
+  spring overshoots in proportion to its speed), so short legs overrun less than long ones.
 - ``volts`` (host PI): the speed follows the voltage's distance from the null, beyond a dead
   band, capped.
 - ``hold``: the valve is centred; the carriage stops.
@@ -33,9 +36,16 @@ class Carriage:
     """The plant. ``run(n, dt)`` integrates n substeps with the present valve command."""
 
     def __init__(
-        self, config: CarriageSimConfig, min_m: float, max_m: float, rng: np.random.Generator
+        self,
+        config: CarriageSimConfig,
+        min_m: float,
+        max_m: float,
+        rng: np.random.Generator,
+        *,
+        travel_overrun: bool = True,
     ) -> None:
         self.cfg = config
+        self.travel_overrun = travel_overrun
         self.min_m = min_m
         self.max_m = max_m
         self._rng = rng
@@ -61,9 +71,21 @@ class Carriage:
             self.goal_m = self.setpoint_m
             self.valve_open = False
             return
-        overrun = cfg.s2_overrun_m + cfg.s2_overrun_spread_m * float(self._rng.uniform(-1.0, 1.0))
+        overrun = self.overrun_m(abs(travel))
+        overrun += cfg.s2_overrun_spread_m * float(self._rng.uniform(-1.0, 1.0))
         self.goal_m = self.setpoint_m + math.copysign(overrun, travel)
         self.valve_open = True
+
+    def overrun_m(self, travel_m: float) -> float:
+        """The S2's mean overrun (m) past a set-point ``travel_m`` (m) away: ``s2_overrun_m`` +
+        ``s2_overrun_per_speed_s`` x the leg's peak speed, min(``max_speed_m_s``,
+        sqrt(``max_accel_m_s2`` x travel)) m/s (a leg accelerating half-way, braking the other
+        half); without ``travel_overrun``, the full-speed value for every leg."""
+        cfg = self.cfg
+        speed = cfg.max_speed_m_s
+        if self.travel_overrun:
+            speed = min(speed, math.sqrt(cfg.max_accel_m_s2 * max(travel_m, 0.0)))
+        return cfg.s2_overrun_m + cfg.s2_overrun_per_speed_s * speed
 
     def set_volts(self, volts: float) -> None:
         self.mode = VOLTS

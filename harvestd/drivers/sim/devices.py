@@ -3,10 +3,12 @@
 The interfaces' public methods check, clamp and convert every command
 (``harvestd.drivers.interfaces``); the hooks here only talk to the plant's boards. Each call
 first advances the world to the running loop's time. Commands reach the board
-``sim.link.command_latency_s`` later (they are written and the call returns, as on a serial
-line); readings are sampled now and returned ``sim.link.read_latency_s`` later, stamped with
-their sampling time. While a pulse-board device is open, its ``HostLink`` keeps the line alive
-with the serial host's own ``KeepAlive`` (a PING when nothing else was written for
+``sim.link.command_latency_s`` later, plus with ``sim.disturbances.link_jitter`` a seeded
+spread up to ``command_latency_spread_s``, never before the command written ahead of them on
+the same line (they are written and the call returns, as on a serial line); readings are
+sampled now and returned ``sim.link.read_latency_s`` later, stamped with their sampling time.
+While a pulse-board device is open, its ``HostLink`` keeps the line alive with the serial
+host's own ``KeepAlive`` (a PING when nothing else was written for
 ``drivers.link.heartbeat_ms``), so an idle healthy link never trips the board's watchdog (one
 ``HostLink`` per line: pass the same one to the servos, the carriage and the vacuum).
 
@@ -19,6 +21,7 @@ raises.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -46,7 +49,13 @@ class HostLink:
 
     def __init__(self, world: World, config: HarvestdConfig) -> None:
         self._world = world
-        self._latency_s = config.sim.link.command_latency_s
+        link = config.sim.link
+        self._latency_s = link.command_latency_s
+        self._spread_s = (
+            link.command_latency_spread_s if config.sim.disturbances.on("link_jitter") else 0.0
+        )
+        self._rng = world.rng_for("link.pulse")
+        self._last_acts_s = -math.inf  # when the latest command written acts at the board
         self.keepalive = KeepAlive("sim pulse board", config.drivers.link, self._ping)
         self._users = 0
         self._task: asyncio.Task[None] | None = None
@@ -56,9 +65,15 @@ class HostLink:
         return self.keepalive.last_sent_s
 
     def send(self, now: float, action: Callable[[], None]) -> None:
-        """Write a frame at ``now``: it acts at the board after the link latency."""
+        """Write a frame at ``now``: it acts at the board after the link latency (and its
+        seeded spread), in the order written."""
         self.keepalive.sent(now)
-        self._world.schedule(now + self._latency_s, action)
+        acts = now + self._latency_s
+        if self._spread_s > 0.0:
+            acts += self._spread_s * float(self._rng.random())
+        acts = max(acts, self._last_acts_s)
+        self._last_acts_s = acts
+        self._world.schedule(acts, action)
 
     def acquire(self) -> None:
         self._users += 1

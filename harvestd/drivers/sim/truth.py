@@ -1,12 +1,14 @@
 """The simulated robot's ground truth for the session (``ports.PlantTruth`` over its ``World``):
 the true figures of ``harvestd.truth``. Every reading first advances the world to the running
-loop's time, as the devices do."""
+loop's time, as the devices do. ``camera_extrinsics()`` is where the camera truly is (the
+configured pose plus the seeded calibration error), for a calibration to be checked against."""
 
 from __future__ import annotations
 
 import asyncio
 import math
 
+from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.drivers import Robot
 from harvestd.drivers.sim.backend import SimRobot
 from harvestd.drivers.sim.scene import AppleState
@@ -30,6 +32,10 @@ class WorldTruth:
 
     def rest_mouth_m(self) -> XYZ:
         return self._now().rest_mouth_m()
+
+    def camera_extrinsics(self) -> ExtrinsicsConfig:
+        """The camera's true pose in the base frame (it does not move)."""
+        return self.world.camera_extrinsics
 
     def apple_near(self, point: XYZ, within_m: float) -> TrueApple | None:
         world = self._now()

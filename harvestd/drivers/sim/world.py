@@ -22,10 +22,12 @@ The firmware's API (what the board emulators and the sim devices call; ``boards.
 
 Ground truth for tests and the true figures (``truth.WorldTruth``): ``scene`` (apple centres
 current: sway, held apples at the mouth), ``joint_truth()``, ``tube_mouth_m()``,
-``rest_mouth_m()`` (where the mouth comes to rest) and ``tube_axis()`` (the plant's own geometry,
-``geometry.ArmChain``), ``trace`` (one ``TraceSample`` per substep, bounded),
-``vacuum.seal`` and ``vacuum.events`` (the latest 1000), ``next_tree()``. ``rng_for(name)``
-gives each subsystem its own generator, derived from ``sim.seed`` and the name only.
+``rest_mouth_m()`` (where the mouth comes to rest) and ``tube_axis()`` (the plant's own
+geometry, ``geometry.ArmChain``), ``camera_extrinsics`` (where the camera truly is:
+``camera.extrinsics`` plus the seeded calibration error of ``sim.camera``), ``trace`` (one
+``TraceSample`` per substep, bounded), ``vacuum.seal`` and ``vacuum.events`` (the latest 1000),
+``next_tree()``. ``rng_for(name)`` gives each subsystem its own generator, derived from
+``sim.seed`` and the name only.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ from typing import NamedTuple
 import numpy as np
 
 from harvestd.config import HarvestdConfig
+from harvestd.config.camera import ExtrinsicsConfig
+from harvestd.config.sim import CameraSimConfig
 from harvestd.drivers.sim.boards import CounterBoard, PulseBoard
 from harvestd.drivers.sim.carriage import SETPOINT, VOLTS, Carriage
 from harvestd.drivers.sim.faults import FaultSet
@@ -85,6 +89,30 @@ class _Candidates(NamedTuple):
     clearance_m: float  # how far the mouth must move before it can seal on any of them
 
 
+def true_extrinsics(
+    configured: ExtrinsicsConfig, sim: CameraSimConfig, rng: np.random.Generator
+) -> ExtrinsicsConfig:
+    """The camera's true pose: ``configured`` plus one seeded Gaussian draw per axis, of sigma
+    ``sim.extrinsics_sigma_m`` on x, y, z (m) and ``sim.extrinsics_sigma_deg`` on roll, pitch,
+    yaw (deg), base frame. The perception keeps the configured pose: the difference is the
+    calibration error."""
+    dx, dy, dz = (float(v) for v in rng.normal(0.0, sim.extrinsics_sigma_m, 3))
+    dr, dp, dw = (float(v) for v in rng.normal(0.0, sim.extrinsics_sigma_deg, 3))
+    c = configured
+
+    def turn(deg: float) -> float:  # roll and yaw wrap at +-180 deg
+        return (deg + 180.0) % 360.0 - 180.0
+
+    return ExtrinsicsConfig(
+        x_m=c.x_m + dx,
+        y_m=c.y_m + dy,
+        z_m=c.z_m + dz,
+        roll_deg=turn(c.roll_deg + dr),
+        pitch_deg=min(max(c.pitch_deg + dp, -90.0), 90.0),
+        yaw_deg=turn(c.yaw_deg + dw),
+    )
+
+
 class World:
     """The plant of the simulated robot. ``start_s`` is the loop time it starts at."""
 
@@ -121,7 +149,11 @@ class World:
         self.pan = axis("pan")
         self.tilt = axis("tilt")
         self.carriage = Carriage(
-            sim.carriage, arm.prismatic.min_m, arm.prismatic.max_m, self.rng_for("carriage")
+            sim.carriage,
+            arm.prismatic.min_m,
+            arm.prismatic.max_m,
+            self.rng_for("carriage"),
+            travel_overrun=sim.disturbances.on("carriage_overrun"),
         )
         self.carriage.position_m = arm.home.prismatic_m
         self.home_mouth: XYZ = self.arm.mouth(
@@ -129,6 +161,11 @@ class World:
         )
         self.vacuum = VacuumPlant(sim.vacuum, self.home_mouth, self.rng_for("vacuum"))
         self._scene = generate_scene(sim.scene, self.rng_for("scene"))
+        self.camera_extrinsics = (
+            true_extrinsics(config.camera.extrinsics, sim.camera, self.rng_for("camera.pose"))
+            if sim.disturbances.on("camera_extrinsics")
+            else config.camera.extrinsics
+        )
         self._scene_k = -1
         self._candidate_cache: _Candidates | None = None
         self._sway_fault: tuple[float, float] | None = None  # amplitude m, Hz
