@@ -4,6 +4,7 @@ documented size, each switches off, and ``sim.disturbances.enabled: false`` turn
 from __future__ import annotations
 
 import asyncio
+import itertools
 import statistics
 
 import numpy as np
@@ -246,7 +247,7 @@ def _stop_past(travel_m: float, *, travel_overrun: bool) -> float:
 def test_the_s2_overruns_a_long_leg_more_than_a_short_one() -> None:
     travels = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3)
     past = [_stop_past(t, travel_overrun=True) for t in travels]
-    assert all(b > a - 1e-6 for a, b in zip(past, past[1:], strict=False))  # grows ...
+    assert all(b > a - 1e-6 for a, b in itertools.pairwise(past))  # grows ...
     assert past[-1] == pytest.approx(past[-2], abs=1e-4)  # ... until full speed
     assert past[-1] - past[0] > 0.003
     # The paper's 0.111 / 0.208 / 0.311 m for 0.1 / 0.2 / 0.3 m: about 1 cm past, never short.
