@@ -216,9 +216,13 @@ class SimCounter(PulseCounter):
     async def _zero(self) -> None:
         """Acknowledged: the counts read zero once this returns."""
         now = await self._port.link()
-        latency = self._port.latency_s
-        self._world.schedule(now + latency, self._world.counter_board.zero_counts)
-        await asyncio.sleep(latency)
+        world = self._world
+        acts_s = world.acts_at(now + self._port.latency_s)
+        world.schedule(acts_s, world.counter_board.zero_counts)
+        # Until the plant has reached the zero's substep (a late wake-up may pass it, never
+        # fall short of it), then the plant is brought there so the zero has acted.
+        await asyncio.sleep(acts_s - asyncio.get_running_loop().time())
+        world.advance_to(asyncio.get_running_loop().time())
 
 
 class SimPrismatic(PrismaticAxis):

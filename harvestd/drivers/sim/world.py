@@ -196,6 +196,10 @@ class World:
         """The first substep at or after loop time ``t_s``."""
         return math.ceil((t_s - self.start_s) / self.dt_s - _EPS)
 
+    def acts_at(self, t_s: float) -> float:
+        """The loop time at which an action scheduled for ``t_s`` runs: its substep's start."""
+        return self.start_s + self._k_at(t_s) * self.dt_s
+
     def schedule(self, t_s: float, action: Callable[[], None]) -> None:
         """Run ``action`` when the plant reaches loop time ``t_s`` (now if that has passed)."""
         k = self._k_at(t_s)
