@@ -66,6 +66,8 @@ arm:
     s2_overrun_prior_m: 0.01
     # a learnt overrun beyond this is a disturbance, not the valve's steady error (> 0.0, <= 0.2)
     s2_overrun_max_m: 0.05
+    # the learnt overrun of a band of travel is the mean of its latest this many legs (1: the latest leg alone, which carries its spread into the next) (>= 1, <= 1000)
+    s2_overrun_legs: 8
     # the S2 makes no move for a set-point change within its dead band: the shortest leg sent (> 0.0, <= 0.1)
     s2_min_leg_m: 0.005
   # Where the arm waits between picks and releases the apple.

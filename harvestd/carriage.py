@@ -37,12 +37,17 @@ OVERRUN_BANDS_M = (0.02, 0.05, 0.1, 0.2)
 
 
 class OverrunTable:
-    """The S2's overrun (m, in the direction of travel) learnt per band of travel (m)."""
+    """The S2's overrun (m, in the direction of travel) learnt per band of travel (m): the mean
+    of the latest ``legs`` measured legs of each band, so one leg's spread (the valve's
+    repeatability) is averaged out rather than carried into the next leg."""
 
-    def __init__(self, prior_m: float, bound_m: float) -> None:
+    def __init__(self, prior_m: float, bound_m: float, legs: int = 1) -> None:
+        if legs < 1:
+            raise ValueError(f"legs must be >= 1, got {legs}")
         self._prior_m = prior_m
         self._bound_m = bound_m
-        self._learnt: dict[int, float] = {}
+        self._legs = legs
+        self._learnt: dict[int, deque[float]] = {}
 
     @staticmethod
     def band(travel_m: float) -> int:
@@ -56,13 +61,15 @@ class OverrunTable:
             return self._prior_m
         band = self.band(travel_m)
         nearest = min(self._learnt, key=lambda b: (abs(b - band), b))
-        return self._learnt[nearest]
+        seen = self._learnt[nearest]
+        return sum(seen) / len(seen)
 
     def learn(self, travel_m: float, overrun_m: float) -> None:
         """A leg ``travel_m`` long stopped ``overrun_m`` past its set-point (clamped to the
         bound: more is a disturbance, not the valve's steady error)."""
         bound = self._bound_m
-        self._learnt[self.band(travel_m)] = min(max(overrun_m, -bound), bound)
+        seen = self._learnt.setdefault(self.band(travel_m), deque(maxlen=self._legs))
+        seen.append(min(max(overrun_m, -bound), bound))
 
     def forget(self) -> None:
         self._learnt.clear()
@@ -71,8 +78,8 @@ class OverrunTable:
 class Carriage:
     """The carriage of one session. ``hold_m``: where it must stay while it holds (set when a
     move arrives, with a transducer; None while it moves or is unmeasured). ``overruns``: how
-    far past its set-point the S2 stopped on its latest measured leg of each band of travel, in
-    the direction of travel; the next set-points allow for it."""
+    far past its set-point the S2 stopped on its latest measured legs of each band of travel, in
+    the direction of travel (their mean); the next set-points allow for it."""
 
     def __init__(self, config: HarvestdConfig, robot: Robot, feedback: Feedback) -> None:
         self._robot = robot
@@ -90,7 +97,9 @@ class Carriage:
         self.target_m = config.arm.home.prismatic_m
         self.position_m = self.target_m
         self.hold_m: float | None = None
-        self.overruns = OverrunTable(axis.s2_overrun_prior_m, axis.s2_overrun_max_m)
+        self.overruns = OverrunTable(
+            axis.s2_overrun_prior_m, axis.s2_overrun_max_m, axis.s2_overrun_legs
+        )
 
     @property
     def measured(self) -> bool:

@@ -128,6 +128,13 @@ class PrismaticConfig(Section):
         le=0.2,
         description="a learnt overrun beyond this is a disturbance, not the valve's steady error",
     )
+    s2_overrun_legs: int = Field(
+        8,
+        ge=1,
+        le=1000,
+        description="the learnt overrun of a band of travel is the mean of its latest this "
+        "many legs (1: the latest leg alone, which carries its spread into the next)",
+    )
     s2_min_leg_m: float = Field(
         0.005,
         gt=0.0,

@@ -38,12 +38,15 @@ def _home_tolerance_m() -> float:
 
 
 def _pulse_board_host_bound_s(result: CaseResult) -> float:
-    """When the host must be in ``faulted`` after losing the pulse board: the supervisor's
-    next transducer read times out (all retries), then each of the safe state's three steps
-    waits out the reply budget on the dead link."""
+    """When the host must be in ``faulted`` after losing the pulse board: a request already on
+    the link when it went (the approach's carriage read, the servos' stop after it) waits out
+    the reply budget ahead of the supervisor's next transducer read, which times out too (all
+    retries), then each of the safe state's three steps waits out the budget on the dead
+    link."""
     link = CONFIG.drivers.link
     budget = link.reply_timeout_ms / 1000.0 * (1 + link.retries)
-    return result.inject_s + result.supervisor_period_s + budget + 3 * budget + 2 * PERIOD_S
+    ahead = budget
+    return result.inject_s + result.supervisor_period_s + ahead + budget + 3 * budget + 2 * PERIOD_S
 
 
 def test_the_matrix_covers_every_named_fault_of_the_simulator() -> None:

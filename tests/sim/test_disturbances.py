@@ -274,6 +274,18 @@ def test_the_overrun_table_learns_per_band_of_travel() -> None:
     assert table.overrun_m(0.3) == 0.010
 
 
+def test_the_overrun_table_averages_a_bands_latest_legs() -> None:
+    table = OverrunTable(prior_m=0.010, bound_m=0.05, legs=3)
+    for overrun in (0.020, 0.008, 0.011, 0.014):  # the first falls out of the window
+        table.learn(0.3, overrun)
+    assert table.overrun_m(0.3) == pytest.approx((0.008 + 0.011 + 0.014) / 3)
+    table.learn(0.015, 0.004)  # another band keeps its own legs
+    assert table.overrun_m(0.01) == pytest.approx(0.004)
+    assert table.overrun_m(0.3) == pytest.approx(0.011)
+    with pytest.raises(ValueError, match="legs"):
+        OverrunTable(prior_m=0.010, bound_m=0.05, legs=0)
+
+
 def test_the_host_lands_short_and_long_moves_within_tolerance() -> None:
     config = make_config()
     tolerance = config.control.prismatic_tolerance_m
