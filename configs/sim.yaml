@@ -108,6 +108,16 @@ control:
 pick:
   # home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage
   release_carriage: home
+  # after each approach, before the detach: off; check: measure the tube mouth by the marker, record its error and fault on a mismatch with the counters; correct: check, then a final move by the marker's error (docs/marker.md)
+  measure: 'off'
+  # What a marker measurement takes and what it tolerates (``pick.measure``, ``harvestd
+  marker_check:
+    # frames averaged per measurement (each frame's noise is its own) (>= 1, <= 30)
+    frames: 3
+    # a tube mouth by the marker this far from the counters' is a fault (marker_mismatch: steps lost, or the camera moved); home must then be declared (> 0.0, <= 0.2)
+    mismatch_limit_m: 0.008
+    # correct: a correction larger than this is a fault (marker_correction), not a move (> 0.0, <= 0.2)
+    max_correction_m: 0.015
   # How the apple is taken off the tree once the tube mouth is on it.
   detach:
     # vacuum for hold_s (paper), or judged from the pressure trace
@@ -238,6 +248,8 @@ camera:
     depth_dropout: 0.02
     # band of missing depth around each depth discontinuity (>= 0, <= 20)
     edge_hole_px: 2
+    # colour noise on the end-effector's marker plate, drawn afresh each frame: standard deviation in 0-255 levels (>= 0.0, <= 50.0)
+    marker_noise_std: 3.0
 # The end-effector's fiducial marker (paper, Section IV: a code on the end-effector seen
 marker:
   # a marker is fixed on the end-effector
@@ -248,12 +260,14 @@ marker:
   id: 7
   # side of the black square (the marker's outer edge) (> 0.005, <= 0.5)
   size_m: 0.08
+  # white border of the plate around the black square, each side (the detector needs a light margin; the depth of the whole plate fixes its facing) (>= 0.0, <= 0.2)
+  border_m: 0.02
   # plate centre along the tube axis from the mouth (>= -1.0, <= 1.0)
-  x_m: -0.12
+  x_m: -0.08
   # plate centre, tube frame y (>= -1.0, <= 1.0)
   y_m: 0.0
   # plate centre above the tube axis (>= -1.0, <= 1.0)
-  z_m: 0.08
+  z_m: 0.13
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
   # learned: the trained network (perception.learned); colour: red, round blobs (perception.colour, with masks)
@@ -324,6 +338,8 @@ perception:
 vision:
   # virtual time charged per frame (paper: 0.3 s) (>= 0.0, <= 10.0)
   modeled_latency_s: 0.3
+  # virtual time charged per frame searched for the end-effector's marker (measured: ~15-30 ms of detection and pose on this machine, plus the frame's wait) (>= 0.0, <= 10.0)
+  marker_latency_s: 0.05
 # ``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial
 drivers:
   kind: sim

@@ -20,9 +20,11 @@ from harvestd.control.kinematics import Joints, Point, forward, solve
 from harvestd.control.loop import LoopCounts
 from harvestd.detach import detach, holding
 from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
+from harvestd.measure import judge
 from harvestd.motion import MotionResult, move_to
+from harvestd.perception.marker import MarkerNotSeen
 from harvestd.planner import Plan, Sighting, Target, plan
-from harvestd.records import XYZ, PickRecord, SessionRecord
+from harvestd.records import XYZ, Miss, PickRecord, SessionRecord
 from harvestd.truth import POINT_REACH_M, true_error, tube_to_apple
 
 if TYPE_CHECKING:
@@ -248,6 +250,8 @@ class PickCycle:
             record.joints_final = _joints_tuple(motion.joints_final)
             record.approach_error_m = motion.error_m
             record.trace = motion.trace
+            if s.config.pick.measure != "off":
+                await self._timed(record, "marker", self._marker_check(point, record))
             await s.fire("arrived")
             if s.truth is not None:  # the detach starts now
                 record.true_error = true_error(s.truth, (point.x_m, point.y_m, point.z_m))
@@ -271,6 +275,20 @@ class PickCycle:
                 return
             record.outcome = outcome  # no_seal or slipped
             log.info("pick_retry", outcome=outcome, attempt=attempt)
+
+    async def _marker_check(self, point: Point, record: PickRecord) -> None:
+        """``pick.measure``: the tube mouth by the marker, its error against ``point`` into
+        ``record``, then ``measure.judge``'s verdict: a fault, a final move, or nothing. A
+        marker not seen (a leaf in front of it) leaves the error unknown and the pick going."""
+        found = await self.s.measure_tube()
+        if isinstance(found, MarkerNotSeen):
+            log.info("marker_not_seen", reason=found.reason)
+            return
+        wanted = (point.x_m, point.y_m, point.z_m)
+        record.marker_error = Miss.between(found.by_marker_m, wanted)
+        shifted = judge(found, wanted, self.s.config.pick)
+        if shifted is not None:
+            await self._move_arm(Point(*shifted))
 
     async def _release(self) -> None:
         await self.s.robot.vacuum.set(False)

@@ -79,7 +79,7 @@ from harvestd.logs import get_logger
 from harvestd.metrics import LiveReadings, ServiceMetrics
 from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
-from harvestd.ports import Locator, PickLogWriter, PlantTruth
+from harvestd.ports import Locator, MarkerFinder, PickLogWriter, PlantTruth
 from harvestd.records import OUTCOMES, PickRecord, pick_to_dict
 from harvestd.session import PickSession
 from harvestd.vision import LastSight, PerceptionRunner
@@ -124,6 +124,7 @@ class Service:
         db_path: Path,
         last_sight: Callable[[], LastSight | None] = lambda: None,
         truth: PlantTruth | None = None,
+        find_marker: MarkerFinder | None = None,
     ) -> None:
         self.config = config
         self.robot = robot
@@ -153,6 +154,7 @@ class Service:
             config_source=config_source,
             record_traces=True,
             truth=truth,
+            find_marker=find_marker,
         )
 
     def _on_event(self, event: Event) -> None:
@@ -478,6 +480,7 @@ class Daemon:
                 db_path=self.db_path,
                 last_sight=lambda: locate.last,
                 truth=_plant_truth(config, robot),
+                find_marker=locate.find_marker,
             )
             stack.push_async_callback(service.close)
             # The session's supervisor watches the feedback, the links and the limits in every

@@ -60,6 +60,9 @@ class FaultKind(StrEnum):
     SERVO_FAULT = "servo_fault"  # a servo's HLFB line reports a fault (it may not follow)
     OVERRUN = "overrun"  # the control loop missed its deadlines
     UNREACHABLE = "unreachable"  # a target refused inside a motion
+    # Seen by the marker check (``pick.measure``).
+    MARKER_MISMATCH = "marker_mismatch"  # the marker and the counters disagree on the mouth
+    MARKER_CORRECTION = "marker_correction"  # the marker's correction is beyond its limit
     # A device's link or reading.
     LINK_LOST = "link_lost"
     DEVICE_TIMEOUT = "device_timeout"
@@ -111,6 +114,7 @@ _LOSES_REFERENCE = frozenset(
         FaultKind.JOINT_LIMIT,
         FaultKind.TRACKING_ERROR,
         FaultKind.SERVO_FAULT,
+        FaultKind.MARKER_MISMATCH,
     }
 )
 

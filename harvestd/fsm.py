@@ -82,6 +82,7 @@ COMMAND_SOURCES: dict[str, frozenset[str]] = {
     "home": sources("go_home"),
     "declare_home": sources("declare_home") | sources("clear"),
     "reset": sources("clear") | sources("go_home"),
+    "measure": frozenset({"idle"}),  # moves nothing: the arm at rest, homed
 }
 
 

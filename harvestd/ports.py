@@ -7,6 +7,7 @@ from __future__ import annotations
 from typing import NamedTuple, Protocol
 
 from harvestd.drivers import Frame
+from harvestd.perception.marker import MarkerResult
 from harvestd.planner import Sighting
 from harvestd.records import XYZ, PickRecord, SessionRecord
 
@@ -15,6 +16,13 @@ class Locator(Protocol):
     """Frame -> sighted apples (base and camera frames); runs perception off the event loop."""
 
     async def __call__(self, frame: Frame) -> list[Sighting]: ...
+
+
+class MarkerFinder(Protocol):
+    """Frame -> the end-effector's marker and the tube mouth (``perception.marker``), or why it
+    is not seen; runs off the event loop."""
+
+    async def __call__(self, frame: Frame) -> MarkerResult: ...
 
 
 class PickLogWriter(Protocol):

@@ -112,6 +112,10 @@ class PickRecord:
     # the mouth to where it should be on the true apple when the detach starts.
     true_error: Miss | None = None
     tube_to_apple: Miss | None = None
+    # Measured by the end-effector's marker (``pick.measure``: check or correct), on the real
+    # robot as in simulation: the mouth by the camera to the target, after the approach and
+    # before any correction; None when not measured or the marker was not seen.
+    marker_error: Miss | None = None
     phases_s: dict[str, float] = field(default_factory=dict)
     fault: str | None = None  # what ended it, for people
     fault_kind: str | None = None  # a ``FaultKind`` value: what ended it, for programs
@@ -198,6 +202,7 @@ def pick_to_dict(record: PickRecord, *, include_trace: bool = True) -> dict[str,
         "approach_error_m": record.approach_error_m,
         **miss_fields("true_error", record.true_error),
         **miss_fields("tube_to_apple", record.tube_to_apple),
+        **miss_fields("marker_error", record.marker_error),
         "phases_s": dict(record.phases_s),
         "cycle_s": record.cycle_s,
         "fault": record.fault,

@@ -23,6 +23,12 @@ compact view of it (``harvestd.summary``). Definitions, so the numbers mean one 
 - ``true_error_mm`` and ``tube_to_apple_mm``, true (the plant; simulation only, ``truth.py``
   defines them): over every attempt that has them, whatever its outcome, each in all and split
   into ``yz`` (pan and tilt) and ``x`` (the carriage). A log of the real robot has none (n 0).
+- ``marker_error_mm``, measured by the end-effector's marker (``pick.measure``: check or
+  correct; the real robot's as the simulator's): the tube mouth by the camera to the target
+  after the approach, before any correction; over every attempt that has it, in all, ``yz``
+  and ``x``.
+- ``phases_s`` also has ``marker`` (the marker check, and the correction move) when any
+  attempt ran it.
 - ``picked_within_20mm``: the share of picked attempts within the tube's ~2 cm tolerance: by
   their tube-to-apple error where it is known, else by their measured approach error.
 """
@@ -40,6 +46,8 @@ from harvestd.records import OUTCOMES, PHASES, Miss, PickRecord
 
 # Outcomes whose ``fault`` is a fault's reason (a refused target's or a stop's is not).
 FAULT_OUTCOMES = ("fault", "timeout")
+# Phases only some attempts run, reported when any did: the marker check (``pick.measure``).
+OPTIONAL = ("marker",)
 # The vacuum tube tolerates about 2 cm of approach error (paper, Section II).
 TUBE_TOLERANCE_M = 0.02
 
@@ -113,6 +121,7 @@ class Report:
     approach_error_mm: ErrorHistogram
     true_error_mm: MissFigures
     tube_to_apple_mm: MissFigures
+    marker_error_mm: MissFigures
     picked_within_20mm: float | None = None
     sessions: int = 0
     first_wall_time: float | None = None
@@ -152,7 +161,8 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
     by_outcome = Counter(r.outcome for r in records)
     faults = Counter(r.fault for r in records if r.fault and r.outcome in FAULT_OUTCOMES)
     phases: dict[str, float | None] = {}
-    for phase in PHASES:
+    extra = sorted({p for r in records for p in r.phases_s if p not in PHASES and p in OPTIONAL})
+    for phase in (*PHASES, *extra):
         durations = [r.phases_s[phase] for r in records if phase in r.phases_s]
         phases[phase] = float(np.mean(durations)) if durations else None
     errors_mm = [r.approach_error_m * 1000.0 for r in records if r.approach_error_m is not None]
@@ -171,6 +181,7 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
         ),
         true_error_mm=MissFigures.of([r.true_error for r in records if r.true_error]),
         tube_to_apple_mm=MissFigures.of([r.tube_to_apple for r in records if r.tube_to_apple]),
+        marker_error_mm=MissFigures.of([r.marker_error for r in records if r.marker_error]),
         picked_within_20mm=(
             sum(e < TUBE_TOLERANCE_M for e in picked_errors) / len(picked_errors)
             if picked_errors
@@ -223,6 +234,7 @@ def format_text(report: Report, *, width: int = 40) -> str:
     for name, figure in (
         ("true error, the plant's: mouth at rest to target", report.true_error_mm),
         ("tube to apple, the plant's: at the detach", report.tube_to_apple_mm),
+        ("marker error, by the camera: mouth to target", report.marker_error_mm),
     ):
         if figure.total.n:
             lines.append(

@@ -53,7 +53,9 @@ from harvestd.fsm import (
     attach_machine,
     destination,
 )
-from harvestd.ports import Locator, PickLogWriter, PlantTruth
+from harvestd.measure import TubeMeasurement, measure_tube
+from harvestd.perception.marker import MarkerNotSeen
+from harvestd.ports import Locator, MarkerFinder, PickLogWriter, PlantTruth
 from harvestd.records import Outcome, PickRecord, SessionRecord
 from harvestd.safety import make_safe
 from harvestd.supervisor import Supervisor
@@ -79,6 +81,7 @@ class PickSession:
         config_source: str = "(built-in)",
         record_traces: bool = False,
         truth: PlantTruth | None = None,
+        find_marker: MarkerFinder | None = None,
     ) -> None:
         self.config = config
         self.robot = robot
@@ -87,6 +90,7 @@ class PickSession:
         self.carriage = Carriage(config, robot, self.feedback)
         self.supervisor = Supervisor(config, self.feedback, self.carriage, self._trip)
         self.locate = locate
+        self.find_marker = find_marker  # the end-effector's marker (``measure``, ``pick.measure``)
         self._log = log_writer
         self._on_event = on_event
         self.record_traces = record_traces
@@ -433,6 +437,30 @@ class PickSession:
                 await self.cycle.home()
 
         await self.exclusive("reset", work)
+
+    async def measure(self) -> TubeMeasurement:
+        """The tube mouth by the marker against the counters', the arm at rest (``measure``):
+        only when idle, and ``NotReady`` (nothing moved) if no marker is fitted or none is seen."""
+
+        async def work() -> TubeMeasurement:
+            if not self.config.marker.fitted:
+                raise NotReady("no marker is fitted on the end-effector (marker.fitted: false)")
+            if self.find_marker is None:
+                raise NotReady("this session has no marker finder")
+            found = await self.measure_tube()
+            if isinstance(found, MarkerNotSeen):
+                raise NotReady(f"cannot measure the tube: {found.reason}")
+            return found
+
+        return await self.exclusive("measure", work)
+
+    async def measure_tube(self) -> TubeMeasurement | MarkerNotSeen:
+        """One marker measurement where the arm is now (``measure.measure_tube``)."""
+        if self.find_marker is None:
+            return MarkerNotSeen("this session has no marker finder")
+        return await measure_tube(
+            self.config, self.robot, self.feedback, self.model.links, self.find_marker, self.truth
+        )
 
     async def pick_at(self, point: Point) -> PickRecord:
         """One pick with the tube mouth sent to ``point`` (base frame)."""

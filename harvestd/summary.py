@@ -35,6 +35,7 @@ def summarize(records: Sequence[PickRecord]) -> dict[str, Any]:
         "approach_error_mm": _brief(report.approach_error_mm.stats),
         "true_error_mm": _miss(report.true_error_mm),
         "tube_to_apple_mm": _miss(report.tube_to_apple_mm),
+        "marker_error_mm": _miss(report.marker_error_mm),
         "picked_within_20mm": report.picked_within_20mm,
         "phases_s": dict(report.phases_s),
         "outcomes": dict(report.outcomes),

@@ -29,6 +29,7 @@ import numpy as np
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Frame, Intrinsics
+from harvestd.perception.marker import MarkerResult, find_marker
 from harvestd.perception.pipeline import locate, make_detector
 from harvestd.planner import Sighting
 
@@ -85,6 +86,13 @@ def sight_apples(frame: Frame, config: HarvestdConfig) -> list[Sighting]:
     ]
 
 
+def find_tube_marker(frame: Frame, config: HarvestdConfig) -> MarkerResult:
+    """The end-effector's marker and the tube mouth in ``frame``; pure, picklable, CPU-bound."""
+    return find_marker(
+        frame.rgb, frame.depth_m, frame.intrinsics, config.marker, config.camera.extrinsics
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class _SharedFrame:
     """Where a frame lies in the shared file: RGB (H, W, 3) uint8, then depth (H, W) float32."""
@@ -104,14 +112,24 @@ class _SharedFrame:
         return self.rgb_bytes + self.height * self.width * 4
 
 
-def _sight_shared(shared: _SharedFrame) -> list[Sighting]:
-    """Worker side: map the shared frame and sight the apples in it."""
-    assert _worker_config is not None, "worker started without its configuration"
+def _mapped(shared: _SharedFrame) -> Frame:
+    """Worker side: the shared frame, copied out of the file."""
     raw = np.memmap(shared.path, dtype=np.uint8, mode="r", shape=(shared.size,))
     rgb = raw[: shared.rgb_bytes].reshape(shared.height, shared.width, 3)
     depth = raw[shared.rgb_bytes :].view(np.float32).reshape(shared.height, shared.width)
-    frame = Frame(np.array(rgb), np.array(depth), shared.intrinsics, shared.stamp_s)
-    return sight_apples(frame, _worker_config)
+    return Frame(np.array(rgb), np.array(depth), shared.intrinsics, shared.stamp_s)
+
+
+def _sight_shared(shared: _SharedFrame) -> list[Sighting]:
+    """Worker side: map the shared frame and sight the apples in it."""
+    assert _worker_config is not None, "worker started without its configuration"
+    return sight_apples(_mapped(shared), _worker_config)
+
+
+def _marker_shared(shared: _SharedFrame) -> MarkerResult:
+    """Worker side: map the shared frame and find the marker in it."""
+    assert _worker_config is not None, "worker started without its configuration"
+    return find_tube_marker(_mapped(shared), _worker_config)
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,3 +226,16 @@ class PerceptionRunner:
                 sightings = await loop.run_in_executor(self._pool, _sight_shared, shared)
         self.last = LastSight(frame, tuple(sightings), taken_s)
         return sightings
+
+    async def find_marker(self, frame: Frame) -> MarkerResult:
+        """The end-effector's marker in ``frame`` (``perception.marker``), off the loop as the
+        apples are: in the worker on the wall clock, inline and charged
+        ``vision.marker_latency_s`` on virtual time."""
+        if self._pool is None:
+            found = find_tube_marker(frame, self._config)
+            await asyncio.sleep(self._config.vision.marker_latency_s)
+            return found
+        loop = asyncio.get_running_loop()
+        async with self._lock:
+            shared = await self._share(frame)
+            return await loop.run_in_executor(self._pool, _marker_shared, shared)

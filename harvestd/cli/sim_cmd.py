@@ -108,6 +108,7 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
                 log_writer=log_writer,
                 record_traces=traces,
                 truth=plant_truth(robot),
+                find_marker=locate.find_marker,
             )
             async with session:
                 harvest = await session.harvest(picks)
@@ -168,7 +169,11 @@ def format_summary(r: dict[str, Any]) -> str:
         ("error mean / p95 / max", ""),
         ("  measured (robot's belief)", _mm(r["approach_error_mm"])),
     ]
-    for name, key in (("  true (plant)", "true_error_mm"), ("  tube to apple", "tube_to_apple_mm")):
+    for name, key in (
+        ("  true (plant)", "true_error_mm"),
+        ("  tube to apple", "tube_to_apple_mm"),
+        ("  by the marker", "marker_error_mm"),
+    ):
         figure = r[key]
         rows += [
             (name, _mm(figure)),
@@ -176,7 +181,9 @@ def format_summary(r: dict[str, Any]) -> str:
             ("    x (carriage)", _mm(figure["x"])),
         ]
     rows.append(("phases mean", ""))
-    rows += [(f"  {p}", _fmt(r["phases_s"][p], "s")) for p in PHASES]
+    rows += [(f"  {p}", _fmt(r["phases_s"][p], "s")) for p in r["phases_s"] if p in PHASES]
+    if r["phases_s"].get("marker") is not None:
+        rows.append(("  marker", _fmt(r["phases_s"]["marker"], "s")))
     rows += [
         ("final state", r["final_state"]),
         ("faults", "; ".join(r["faults"]) or "none"),

@@ -68,6 +68,13 @@ class RenderConfig(Section):
     edge_hole_px: int = Field(
         2, ge=0, le=20, description="band of missing depth around each depth discontinuity"
     )
+    marker_noise_std: float = Field(
+        3.0,
+        ge=0.0,
+        le=50.0,
+        description="colour noise on the end-effector's marker plate, drawn afresh each frame: "
+        "standard deviation in 0-255 levels",
+    )
 
 
 class CameraConfig(Section):

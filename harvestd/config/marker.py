@@ -6,17 +6,29 @@ zero pan and tilt, the tube frame's axes are the base frame's: x forward, y left
 plate faces back along the tube, toward the camera, upright: its normal is the tube frame's -x,
 its "up" edge (OpenCV's marker y) the tube frame's +z, its "right" edge as the camera sees it
 (OpenCV's marker x) the tube frame's -y. Metres.
+
+The default pose (8 cm behind the mouth, 13 cm above the axis) keeps the whole plate in the
+camera's view over the workspace (pan and tilt +-25 deg, carriage 0..0.61 m: 19 px from the
+picture's edge at the worst, tilt 25 deg down with the carriage in) and the camera's sight lines
+to it 45 mm clear of the tube (``tests/perception/test_marker_view.py``).
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Self
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from harvestd.config.base import Section
 
 MarkerDictionary = Literal["DICT_4X4_50", "DICT_5X5_50", "DICT_6X6_50", "DICT_APRILTAG_36h11"]
+# How many markers each dictionary holds (ids 0 .. n-1).
+DICTIONARY_SIZES: dict[str, int] = {
+    "DICT_4X4_50": 50,
+    "DICT_5X5_50": 50,
+    "DICT_6X6_50": 50,
+    "DICT_APRILTAG_36h11": 587,
+}
 
 
 class MarkerConfig(Section):
@@ -31,8 +43,22 @@ class MarkerConfig(Section):
     size_m: float = Field(
         0.08, gt=0.005, le=0.5, description="side of the black square (the marker's outer edge)"
     )
+    border_m: float = Field(
+        0.02,
+        ge=0.0,
+        le=0.2,
+        description="white border of the plate around the black square, each side (the "
+        "detector needs a light margin; the depth of the whole plate fixes its facing)",
+    )
     x_m: float = Field(
-        -0.12, ge=-1.0, le=1.0, description="plate centre along the tube axis from the mouth"
+        -0.08, ge=-1.0, le=1.0, description="plate centre along the tube axis from the mouth"
     )
     y_m: float = Field(0.0, ge=-1.0, le=1.0, description="plate centre, tube frame y")
-    z_m: float = Field(0.08, ge=-1.0, le=1.0, description="plate centre above the tube axis")
+    z_m: float = Field(0.13, ge=-1.0, le=1.0, description="plate centre above the tube axis")
+
+    @model_validator(mode="after")
+    def _id_in_dictionary(self) -> Self:
+        size = DICTIONARY_SIZES[self.dictionary]
+        if self.id >= size:
+            raise ValueError(f"id {self.id} is not in {self.dictionary} (ids 0..{size - 1})")
+        return self

@@ -52,6 +52,32 @@ class PhaseTimeoutsConfig(Section):
     releasing_s: float = Field(5.0, gt=0.0, le=120.0)
 
 
+class MarkerCheckConfig(Section):
+    """What a marker measurement takes and what it tolerates (``pick.measure``, ``harvestd
+    measure``; docs/marker.md)."""
+
+    frames: int = Field(
+        3,
+        ge=1,
+        le=30,
+        description="frames averaged per measurement (each frame's noise is its own)",
+    )
+    mismatch_limit_m: float = Field(
+        0.008,
+        gt=0.0,
+        le=0.2,
+        description="a tube mouth by the marker this far from the counters' is a fault "
+        "(marker_mismatch: steps lost, or the camera moved); home must then be declared",
+    )
+    max_correction_m: float = Field(
+        0.015,
+        gt=0.0,
+        le=0.2,
+        description="correct: a correction larger than this is a fault (marker_correction), "
+        "not a move",
+    )
+
+
 class PickConfig(Section):
     """The harvest loop."""
 
@@ -60,6 +86,13 @@ class PickConfig(Section):
         description="home: return the whole arm home to release (paper); stay: pan and tilt go "
         "home and the carriage stays, for a bin that rides the carriage",
     )
+    measure: Literal["off", "check", "correct"] = Field(
+        "off",
+        description="after each approach, before the detach: off; check: measure the tube "
+        "mouth by the marker, record its error and fault on a mismatch with the counters; "
+        "correct: check, then a final move by the marker's error (docs/marker.md)",
+    )
+    marker_check: MarkerCheckConfig = MarkerCheckConfig()
     detach: DetachConfig = DetachConfig()
     vacuum: VacuumConfig = VacuumConfig()
     timeouts: PhaseTimeoutsConfig = PhaseTimeoutsConfig()

@@ -15,3 +15,10 @@ class VisionConfig(Section):
     modeled_latency_s: float = Field(
         0.3, ge=0.0, le=10.0, description="virtual time charged per frame (paper: 0.3 s)"
     )
+    marker_latency_s: float = Field(
+        0.05,
+        ge=0.0,
+        le=10.0,
+        description="virtual time charged per frame searched for the end-effector's marker "
+        "(measured: ~15-30 ms of detection and pose on this machine, plus the frame's wait)",
+    )

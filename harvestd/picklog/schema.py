@@ -25,7 +25,7 @@ from harvestd.records import (
     trace_from_dict,
 )
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's lock
 COMMIT_RETRIES = 3
 COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
@@ -40,6 +40,8 @@ _DIR_MODE = 0o750
 # The true figures (simulation only): ``PickRecord.true_error`` and ``tube_to_apple``, metres.
 _TRUE_FIGURES = ("true_error", "tube_to_apple")
 _TRUE_COLUMNS = tuple(column for name in _TRUE_FIGURES for column in miss_fields(name, None))
+# The marker's measured error (``PickRecord.marker_error``, metres).
+_MARKER_COLUMNS = tuple(miss_fields("marker_error", None))
 # Each step from one version to the next; a log is migrated when it is opened for writing, and
 # read as it is when opened read-only.
 _MIGRATIONS: dict[int, tuple[str, ...]] = {
@@ -49,6 +51,8 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
     2: ("ALTER TABLE picks ADD COLUMN trace_series INTEGER",),
     # 4: the true figures of a simulated pick (NULL in an older log, and on the real robot).
     3: tuple(f"ALTER TABLE picks ADD COLUMN {c} REAL" for c in _TRUE_COLUMNS),
+    # 5: the error the end-effector's marker measured (NULL in an older log, and unmeasured).
+    4: tuple(f"ALTER TABLE picks ADD COLUMN {c} REAL" for c in _MARKER_COLUMNS),
 }
 Synchronous = Literal["normal", "full"]
 
@@ -90,6 +94,7 @@ _SCHEMA = (
     fault_kind TEXT,  -- a FaultKind value, or NULL (version 2)
     trace_series INTEGER,  -- how many of TRACE_SERIES the trace holds, or NULL (version 3)
     {", ".join(f"{c} REAL" for c in _TRUE_COLUMNS)},  -- the plant's truth, or NULL (version 4)
+    {", ".join(f"{c} REAL" for c in _MARKER_COLUMNS)},  -- by the marker, or NULL (version 5)
     UNIQUE (pick_id, attempt)
 )""",
     "CREATE INDEX picks_by_session ON picks (session_id, wall_time)",
@@ -124,6 +129,7 @@ _PICK_COLUMNS = (
     "fault_kind",
     "trace_series",
     *_TRUE_COLUMNS,
+    *_MARKER_COLUMNS,
 )
 _SESSION_COLUMNS = (
     "session_id",
@@ -197,6 +203,7 @@ def pick_row(record: PickRecord) -> tuple[Any, ...]:
         len(TRACE_SERIES) if record.trace is not None else None,
         *miss_fields("true_error", record.true_error).values(),
         *miss_fields("tube_to_apple", record.tube_to_apple).values(),
+        *miss_fields("marker_error", record.marker_error).values(),
     )
 
 
@@ -234,12 +241,14 @@ def record_from_row(row: sqlite3.Row, *, with_trace: bool) -> PickRecord:
         fault_kind=row["fault_kind"] if "fault_kind" in row.keys() else None,  # noqa: SIM118
         true_error=_miss(row, "true_error"),
         tube_to_apple=_miss(row, "tube_to_apple"),
+        marker_error=_miss(row, "marker_error"),
         trace=trace,
     )
 
 
 def _miss(row: sqlite3.Row, name: str) -> Miss | None:
-    """A true figure's three columns; None when NULL or absent (a log older than version 4)."""
+    """A figure's three columns; None when NULL or absent (a log older than the version that
+    added them: 4 for the true figures, 5 for the marker's)."""
     columns = miss_fields(name, None)
     if any(c not in row.keys() for c in columns):  # noqa: SIM118
         return None

@@ -50,6 +50,8 @@ async def rig(
 
         if truth:
             session_kwargs["truth"] = plant_truth(robot)
-        session = PickSession(config, robot, locate, on_event=keep, **session_kwargs)
+        session = PickSession(
+            config, robot, locate, on_event=keep, find_marker=locate.find_marker, **session_kwargs
+        )
         async with session:
             yield Rig(robot, session, events)

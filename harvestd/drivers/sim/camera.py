@@ -1,8 +1,9 @@
 """The simulated RGB-D camera: renders the world's tree as a D435i would see it.
 
-It reads only a small part of the simulated world (``CameraWorld``): the scene, the clock hook,
-the fault switchboard and a per-subsystem random generator. Frames are stamped on the running
-loop's clock, so they are the same on virtual and on real time.
+It reads only a small part of the simulated world (``CameraWorld``): the scene, the clock
+hook, the fault switchboard, a per-subsystem random generator, and the arm's true joints and
+chain, which place the end-effector's marker plate (``marker:``) in the picture. Frames are
+stamped on the running loop's clock, so they are the same on virtual and on real time.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import Camera, Frame, Intrinsics
+from harvestd.drivers.sim.geometry import ArmChain, JointTruth, marker_on_tube
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
 from harvestd.drivers.sim.scene import Scene
 from harvestd.errors import DeviceTimeout
@@ -37,6 +39,11 @@ class CameraWorld(Protocol):
 
     def rng_for(self, name: str) -> np.random.Generator: ...
 
+    @property
+    def arm(self) -> ArmChain: ...
+
+    def joint_truth(self) -> JointTruth: ...
+
 
 class SimCamera(Camera):
     """``capture()`` advances the world to now and renders it. ``last_truth`` holds the truth
@@ -45,7 +52,8 @@ class SimCamera(Camera):
     def __init__(self, world: CameraWorld, config: HarvestdConfig) -> None:
         self._world = world
         self._timeout_s = config.camera.capture_timeout_s
-        self._renderer = Renderer(config.camera, world.rng_for("camera"))
+        self._renderer = Renderer(config.camera, world.rng_for("camera"), config.marker)
+        self._marker_on_tube = marker_on_tube(config.marker) if config.marker.fitted else None
         self.last_rendering: Rendering | None = None
 
     @property
@@ -69,13 +77,17 @@ class SimCamera(Camera):
         loop = asyncio.get_running_loop()
         now = loop.time()
         self._world.advance_to(now)
+        marker = None
+        if self._marker_on_tube is not None:  # the plate where the arm truly is
+            marker = self._world.arm.mouth_frame(*self._world.joint_truth()) @ self._marker_on_tube
         if clock.is_virtual(loop):
-            rendering = self._renderer.render(self._world.scene)  # deterministic, charged no time
+            # Deterministic, charged no time.
+            rendering = self._renderer.render(self._world.scene, marker)
         else:
             # On the wall clock a render (up to ~0.6 s for a new scene) must not stall the loop:
             # the boards' watchdogs and the control loop keep running meanwhile, as they would
             # beside a real camera's SDK thread.
-            rendering = await asyncio.to_thread(self._renderer.render, self._world.scene)
+            rendering = await asyncio.to_thread(self._renderer.render, self._world.scene, marker)
         self.last_rendering = rendering
         return Frame(
             rgb=rendering.rgb,

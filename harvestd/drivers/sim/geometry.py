@@ -43,6 +43,7 @@ import numpy.typing as npt
 
 from harvestd.config.arm import ArmConfig
 from harvestd.config.camera import CameraConfig
+from harvestd.config.marker import MarkerConfig
 from harvestd.drivers.interfaces import Intrinsics
 
 F64 = npt.NDArray[np.float64]
@@ -168,6 +169,22 @@ class ArmChain:
         mouths = [(x, y, z) for x, y, z in m[:, :3, 3].tolist()]
         axes = [(x, y, z) for x, y, z in m[:, :3, 0].tolist()]
         return mouths, axes
+
+
+# --- the marker -----------------------------------------------------------------------------
+
+# The marker frame's axes (columns x, y, z) in the tube frame, ``config/marker.py``'s
+# convention: x (the pattern's right as the camera sees it) = tube -y, y (its up) = tube +z,
+# z (out of the face, toward the camera) = tube -x.
+_MARKER_AXES_ON_TUBE = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def marker_on_tube(marker: MarkerConfig) -> F64:
+    """The marker frame in the tube (mouth) frame, (4, 4): origin at the plate's centre, x to
+    the pattern's right, y up the pattern, z out of its face (OpenCV's marker frame)."""
+    out = translation(marker.x_m, marker.y_m, marker.z_m)
+    out[:3, :3] = _MARKER_AXES_ON_TUBE
+    return out
 
 
 # --- the camera -----------------------------------------------------------------------------

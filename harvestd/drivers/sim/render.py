@@ -6,7 +6,9 @@ capsules), leaves (pointed ellipses at depths in front of and among the apples),
 apples (ray-traced spheres: Lambert shading, a specular highlight, a ground-colour patch and
 blush stripes).
 The first three are static: they are built once per scene and cached. Apples are traced only
-inside their bounding boxes, and the whole clean picture is reused while no apple moved.
+inside their bounding boxes, and the whole clean picture is reused while no apple moved. The
+end-effector's marker plate moves with the arm: it is drawn per frame over copies of the clean
+picture (``marker_plate.py``), so the cache stays the scene's alone.
 
 The depth map then gets the D435's errors: Gaussian noise with sigma growing as z^2, a band of
 missing pixels around each depth discontinuity, random dropouts, and nothing outside the
@@ -19,12 +21,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from harvestd.config.camera import CameraConfig, RenderConfig
+from harvestd.config.marker import MarkerConfig
 from harvestd.drivers.interfaces import Intrinsics
 from harvestd.drivers.sim.foliage import (
     Leaf,
@@ -35,6 +38,7 @@ from harvestd.drivers.sim.foliage import (
     smooth_noise,
 )
 from harvestd.drivers.sim.geometry import CameraGeometry
+from harvestd.drivers.sim.marker_plate import PlateView, draw_plate, marker_pattern, plate_corners
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene
 
 F32 = npt.NDArray[np.float32]
@@ -85,15 +89,29 @@ class AppleTruth:
 
 
 @dataclass(frozen=True, slots=True)
+class MarkerTruth:
+    """The drawn marker: its frame in the optical frame (4, 4: origin at the plate's centre, x
+    to the pattern's right, y up it, z out of its face), where the black square's corners
+    project (4, 2: (u, v) pixels, OpenCV's order: top-left, top-right, bottom-right,
+    bottom-left) and how many pixels of its plate are the nearest surface (0: hidden)."""
+
+    pose_cam: F64
+    corners_px: F64
+    visible_px: int
+
+
+@dataclass(frozen=True, slots=True)
 class Rendering:
     """One picture. ``rgb`` (H, W, 3) uint8 and ``clean_depth_m`` (H, W) float32 (the true
     optical-frame z, 0 where nothing is hit) are read-only and may be shared between frames;
-    ``depth_m`` is the measured depth (noise, holes = 0) and belongs to the caller."""
+    ``depth_m`` is the measured depth (noise, holes = 0) and belongs to the caller. ``marker``:
+    the end-effector's marker, when one was drawn (in front of the camera)."""
 
     rgb: U8
     depth_m: F32
     clean_depth_m: F32
     truth: tuple[AppleTruth, ...]
+    marker: MarkerTruth | None = None
 
 
 @dataclass(slots=True)
@@ -129,11 +147,16 @@ class _Clean:
 
 
 class Renderer:
-    """Renders a ``Scene`` as the configured camera sees it. Deterministic for a given ``rng``
-    and sequence of calls."""
+    """Renders a ``Scene`` as the configured camera sees it, with the ``marker`` (when one is
+    fitted) wherever ``render`` is told it is. Deterministic for a given ``rng`` and sequence
+    of calls."""
 
-    def __init__(self, camera: CameraConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self, camera: CameraConfig, rng: np.random.Generator, marker: MarkerConfig | None = None
+    ) -> None:
         self._camera = camera
+        self._marker = marker if marker is not None and marker.fitted else None
+        self._pattern: U8 | None = marker_pattern(self._marker) if self._marker else None
         self._cfg: RenderConfig = camera.render
         self.geometry = CameraGeometry(camera)  # the plant's own camera model (geometry.py)
         self.intrinsics: Intrinsics = self.geometry.intrinsics
@@ -153,11 +176,13 @@ class Renderer:
         self._static_scene: Scene | None = None
         self._clean: _Clean | None = None
         self._looks: dict[int, _Look] = {}
+        self._marker_noise = np.random.default_rng([self._seed, 4])
 
     # -- public ------------------------------------------------------------------------------
 
-    def render(self, scene: Scene) -> Rendering:
-        """The picture of ``scene`` now: apples on the tree or held by the tube."""
+    def render(self, scene: Scene, marker_base: F64 | None = None) -> Rendering:
+        """The picture of ``scene`` now: apples on the tree or held by the tube, and the marker
+        plate (if one is fitted) with its frame at ``marker_base`` (4, 4, base frame)."""
         if scene is not self._static_scene or self._static is None:
             self._static = self._build_static(scene)
             self._static_scene = scene
@@ -169,11 +194,61 @@ class Renderer:
         )
         if self._clean is None or self._clean.signature != signature:
             self._clean = self._compose(signature, drawn, self._static)
+        if self._marker is not None and marker_base is not None:
+            return self._with_marker(self._clean, marker_base)
         return Rendering(
             rgb=self._clean.rgb,
             depth_m=self._measure(self._clean),
             clean_depth_m=self._clean.depth,
             truth=self._clean.truth,
+        )
+
+    # -- the marker (per frame) --------------------------------------------------------------
+
+    def _with_marker(self, clean: _Clean, marker_base: F64) -> Rendering:
+        """The clean picture with the marker plate drawn over copies of its layers."""
+        assert self._marker is not None
+        assert self._pattern is not None
+        size = self._marker.size_m
+        pose = self.geometry.base_to_optical @ marker_base
+        rgb, depth = clean.rgb.copy(), clean.depth.copy()
+        view = draw_plate(
+            pose,
+            size,
+            self._marker.border_m,
+            self._pattern,
+            self.intrinsics,
+            rgb,
+            depth,
+            (self._cfg.ambient, _SUN),
+            self._grain,
+            self._marker_noise,
+            self._cfg.marker_noise_std,
+        )
+        if view is None:
+            return Rendering(clean.rgb, self._measure(clean), clean.depth, clean.truth)
+        holes = clean.holes.copy()
+        pad = self._cfg.edge_hole_px + 1
+        h, w = depth.shape
+        u0, v0, u1, v1 = view.box
+        eu0, ev0, eu1, ev1 = max(u0 - pad, 0), max(v0 - pad, 0), min(u1 + pad, w), min(v1 + pad, h)
+        holes[ev0:ev1, eu0:eu1] |= edge_band(depth[ev0:ev1, eu0:eu1], self._cfg.edge_hole_px)
+        k = np.float32(self._cfg.depth_noise_m_per_m2)
+        rgb.flags.writeable = False
+        depth.flags.writeable = False
+        drawn = _Clean(clean.signature, rgb, depth, holes, clean.truth, k * depth)
+        corners = plate_corners(pose, size / 2.0)
+        truth = MarkerTruth(
+            pose_cam=pose,
+            corners_px=np.array([self.geometry.pixel(c) for c in corners]),
+            visible_px=int(np.count_nonzero(view.wins)),
+        )
+        return Rendering(
+            rgb=rgb,
+            depth_m=self._measure(drawn),
+            clean_depth_m=depth,
+            truth=tuple(_hidden_by(a, view) for a in clean.truth),
+            marker=truth,
         )
 
     # -- the apples (per layout) -------------------------------------------------------------
@@ -476,3 +551,29 @@ class Renderer:
         rgb = np.clip(leaf.colour * shade[..., None], 0, 255).astype(np.uint8)
         zbuf[wins] = z[wins]
         layer.rgb[v0:v1, u0:u1][wins] = rgb[wins]
+
+
+def _hidden_by(apple: AppleTruth, plate: PlateView) -> AppleTruth:
+    """``apple``'s truth with the pixels the marker plate won taken out of its mask."""
+    x0, y0 = apple.mask_origin
+    mh, mw = apple.mask.shape
+    u0, v0, u1, v1 = plate.box
+    cu0, cv0, cu1, cv1 = max(u0, x0), max(v0, y0), min(u1, x0 + mw), min(v1, y0 + mh)
+    if cu0 >= cu1 or cv0 >= cv1:
+        return apple
+    lost = plate.wins[cv0 - v0 : cv1 - v0, cu0 - u0 : cu1 - u0]
+    if not lost.any():
+        return apple
+    mask = apple.mask.copy()
+    mask[cv0 - y0 : cv1 - y0, cu0 - x0 : cu1 - x0] &= ~lost
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    bbox = None
+    if rows.size:
+        bbox = (
+            x0 + int(cols[0]),
+            y0 + int(rows[0]),
+            x0 + int(cols[-1]) + 1,
+            y0 + int(rows[-1]) + 1,
+        )
+    return replace(apple, mask=mask, visible_px=int(np.count_nonzero(mask)), bbox=bbox)
