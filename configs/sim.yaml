@@ -338,8 +338,8 @@ perception:
 vision:
   # virtual time charged per frame (paper: 0.3 s) (>= 0.0, <= 10.0)
   modeled_latency_s: 0.3
-  # virtual time charged per frame searched for the end-effector's marker (measured: ~15-30 ms of detection and pose on this machine, plus the frame's wait) (>= 0.0, <= 10.0)
-  marker_latency_s: 0.05
+  # virtual time charged per frame searched for the end-effector's marker (measured: ~0.1 s of detection and pose a 1280x720 frame on 2 shared cores) (>= 0.0, <= 10.0)
+  marker_latency_s: 0.1
 # ``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial
 drivers:
   kind: sim

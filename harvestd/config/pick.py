@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from harvestd.config.base import Section
 
@@ -93,6 +93,12 @@ class PickConfig(Section):
         "correct: check, then a final move by the marker's error (docs/marker.md)",
     )
     marker_check: MarkerCheckConfig = MarkerCheckConfig()
+
+    @field_validator("measure", mode="before")
+    @classmethod
+    def _yaml_off(cls, value: object) -> object:
+        return "off" if value is False else value  # YAML 1.1 reads a bare off as false
+
     detach: DetachConfig = DetachConfig()
     vacuum: VacuumConfig = VacuumConfig()
     timeouts: PhaseTimeoutsConfig = PhaseTimeoutsConfig()

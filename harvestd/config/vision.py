@@ -16,9 +16,9 @@ class VisionConfig(Section):
         0.3, ge=0.0, le=10.0, description="virtual time charged per frame (paper: 0.3 s)"
     )
     marker_latency_s: float = Field(
-        0.05,
+        0.1,
         ge=0.0,
         le=10.0,
         description="virtual time charged per frame searched for the end-effector's marker "
-        "(measured: ~15-30 ms of detection and pose on this machine, plus the frame's wait)",
+        "(measured: ~0.1 s of detection and pose a 1280x720 frame on 2 shared cores)",
     )

@@ -13,7 +13,11 @@ camera's extrinsics in; a ``MarkerSeen`` or a ``MarkerNotSeen`` (with the reason
    with that plane, and the marker frame is the rigid fit (Kabsch) of the model's corners to
    those four points. The depth fixes the marker's distance and its facing, which a corner
    fit alone resolves worst; the corners still fix where it is across the image.
-4. The tube mouth is where ``MarkerConfig`` puts it from the marker, taken to the base frame by
+4. A finding is refused (``MarkerNotSeen``, with the reason) when a quarter of the plate has
+   more than ``_HIDDEN_MAX`` of its depth off the plane (something in front of it), or when
+   the corners lie more than ``MAX_REPROJECTION_PX`` (RMS) from the posed square (a corner
+   hidden or misread): a wrong measurement would be worse than none.
+5. The tube mouth is where ``MarkerConfig`` puts it from the marker, taken to the base frame by
    the extrinsics.
 
 Frames: the marker frame is OpenCV's (origin at the square's centre, x to the pattern's right,
@@ -38,6 +42,7 @@ from harvestd.perception.geometry import RigidTransform, camera_to_base
 FloatArray = npt.NDArray[np.float64]
 XYZ = tuple[float, float, float]
 
+MAX_REPROJECTION_PX = 1.0  # corners farther (RMS) from the posed square: one is hidden
 MIN_DEPTH_POINTS = 30  # fewer valid depth pixels inside the square: the corners' pose alone
 _INSET_PX = 3.0  # the depth is read this far inside the plate's edge (its holes, its blur)
 _PLANE_TOL_M = 0.003  # depth this close to the corners' plane is always the plate's
@@ -302,6 +307,11 @@ def find_marker(
         ]
     )
     rms = float(np.sqrt(np.mean(np.sum((reprojected - corners) ** 2, axis=1))))
+    if rms > MAX_REPROJECTION_PX:
+        return MarkerNotSeen(
+            f"marker corners do not fit its square ({rms:.1f} px RMS, limit "
+            f"{MAX_REPROJECTION_PX:.1f}): one is hidden or misread"
+        )
     mouth_cam = pose.apply(mouth_in_marker(marker))
     mouth_base = camera_to_base(extrinsics).apply(mouth_cam)
     return MarkerSeen(

@@ -23,7 +23,7 @@ import structlog
 from harvestd.errors import PickLogError
 from harvestd.picklog import SCHEMA_VERSION, PickLog, ThreadedPickLog
 from harvestd.picklog.schema import LEGACY_TRACE_SERIES
-from harvestd.records import OUTCOMES, PHASES, TRACE_SERIES, PickRecord, SessionRecord
+from harvestd.records import OUTCOMES, PHASES, TRACE_SERIES, Miss, PickRecord, SessionRecord
 
 from .conftest import make_record
 
@@ -158,10 +158,17 @@ def version_2_log(path: Path, record: PickRecord) -> None:
 
 
 def _drop_true_figures(conn: sqlite3.Connection) -> None:
-    """Take a log's version-4 columns away: the true figures."""
+    """Take a log's version-4 columns away, the true figures, and the later ones."""
+    _drop_marker_figures(conn)
     for name in ("true_error", "tube_to_apple"):
         for part in ("", "_yz", "_x"):
             conn.execute(f"ALTER TABLE picks DROP COLUMN {name}{part}_m")
+
+
+def _drop_marker_figures(conn: sqlite3.Connection) -> None:
+    """Take a log's version-5 columns away: the marker's measured error."""
+    for part in ("", "_yz", "_x"):
+        conn.execute(f"ALTER TABLE picks DROP COLUMN marker_error{part}_m")
 
 
 @pytest.mark.parametrize("readonly", [True, False])
@@ -183,7 +190,7 @@ def test_a_version_2_trace_reads_with_the_series_it_lacks_as_nan(
             assert len(getattr(back, name)) == len(record.trace.t_s)
     with closing(sqlite3.connect(path)) as conn:
         versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([2] if readonly else [2, 3, 4])  # opened for writing: migrated
+    assert versions == ([2] if readonly else [2, 3, 4, 5])  # opened for writing: migrated
 
 
 def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
@@ -220,12 +227,40 @@ def test_a_version_3_log_reads_without_true_figures_and_migrates(
     assert back.trace == record.trace
     with closing(sqlite3.connect(path)) as conn:
         versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([3] if readonly else [3, 4])
+    assert versions == ([3] if readonly else [3, 4, 5])
     if not readonly:  # migrated: a new attempt keeps its true figures
         fresh = make_record("p2")
         with PickLog(path) as log:
             log.write_pick(fresh)
             assert log.pick("p2") == fresh
+
+
+@pytest.mark.parametrize("readonly", [True, False])
+def test_a_version_4_log_reads_without_the_marker_error_and_migrates(
+    tmp_path: Path, readonly: bool
+) -> None:
+    path = tmp_path / "picks.db"
+    record = make_record("p1")
+    record.marker_error = Miss(0.003, 0.002, 0.001)
+    with PickLog(path) as log:
+        log.write_pick(record)
+    with closing(sqlite3.connect(path, isolation_level=None)) as conn:
+        _drop_marker_figures(conn)
+        conn.execute("UPDATE schema_version SET version = 4")
+    with PickLog(path, readonly=readonly) as log:
+        back = log.pick("p1")
+    assert back.marker_error is None
+    assert back.true_error == record.true_error
+    with closing(sqlite3.connect(path)) as conn:
+        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
+    assert versions == ([4] if readonly else [4, 5])
+    if not readonly:  # migrated: a new attempt keeps the marker's error
+        measured = make_record("p2")
+        measured.marker_error = Miss(0.004, 0.003, 0.002)
+        with PickLog(path) as log:
+            log.write_pick(measured)
+        with PickLog(path, readonly=True) as log:
+            assert log.pick("p2") == measured
 
 
 def test_a_pick_without_true_figures_stores_null(tmp_path: Path) -> None:
