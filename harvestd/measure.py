@@ -4,7 +4,7 @@
 marker in each (``perception.marker``) and averages the mouth it gives; beside it, the mouth by
 forward kinematics of the counted pan and tilt and the carriage's reading (``control.
 kinematics.forward``), read at each frame and averaged too, and, on the simulated robot, the
-plant's true mouth. Base frame, metres. It moves nothing: ``harvestd measure`` calls it at rest,
+plant's true mouth. Base frame, metres. It moves nothing: ``PickSession.measure`` calls it at rest,
 the pick cycle after an approach (``pick.measure``).
 """
 
@@ -130,27 +130,4 @@ def judge(m: TubeMeasurement, target: XYZ, pick: PickConfig) -> XYZ | None:
     return (target[0] + shift[0], target[1] + shift[1], target[2] + shift[2])
 
 
-def measurement_to_dict(m: TubeMeasurement) -> dict[str, object]:
-    """``m`` as JSON-ready values, millimetres for the differences (``harvestd measure``)."""
-
-    def mm(a: XYZ, b: XYZ) -> dict[str, float]:
-        miss = Miss.between(a, b)
-        return {"total": miss.total_m * 1e3, "yz": miss.yz_m * 1e3, "x": miss.x_m * 1e3}
-
-    return {
-        "by_marker_m": list(m.by_marker_m),
-        "by_counters_m": list(m.by_counters_m),
-        "marker_vs_counters_mm": mm(m.by_marker_m, m.by_counters_m),
-        "true_m": list(m.true_m) if m.true_m is not None else None,
-        "marker_vs_true_mm": mm(m.by_marker_m, m.true_m) if m.true_m is not None else None,
-        "counters_vs_true_mm": mm(m.by_counters_m, m.true_m) if m.true_m is not None else None,
-        "frames": m.frames,
-        "seen": m.seen,
-        "spread_mm": m.spread_m * 1e3,
-        "corners_px": m.last.corners_px.tolist(),
-        "reprojection_px": m.last.reprojection_px,
-        "depth_points": m.last.depth_points,
-    }
-
-
-__all__ = ["TubeMeasurement", "judge", "measure_tube", "measurement_to_dict"]
+__all__ = ["TubeMeasurement", "judge", "measure_tube"]
