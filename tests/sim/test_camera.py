@@ -14,6 +14,7 @@ from harvestd.config import HarvestdConfig
 from harvestd.config.camera import CameraConfig, RenderConfig
 from harvestd.drivers.interfaces import check_frame
 from harvestd.drivers.sim.camera import SimCamera
+from harvestd.drivers.sim.geometry import ArmChain, JointTruth
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
 from harvestd.drivers.sim.scene import Apple, AppleState, Scene, generate_scene
 from harvestd.errors import DeviceTimeout, DriverError, SensorFault
@@ -34,11 +35,16 @@ class Faults:
 
 @dataclass
 class StubWorld:
-    """A scene with real apples and a clock hook that records what it was asked."""
+    """A scene with real apples and a clock hook that records what it was asked; the arm at
+    its home pose (where the end-effector's marker plate is drawn)."""
 
     scene: Scene
     faults: Faults = field(default_factory=Faults)
     advanced: list[float] = field(default_factory=list)
+    arm: ArmChain = field(default_factory=lambda: ArmChain.from_config(CFG.arm))
+
+    def joint_truth(self) -> JointTruth:
+        return JointTruth(0.0, 0.0, 0.0)
 
     def advance_to(self, t_s: float) -> None:
         self.advanced.append(t_s)
