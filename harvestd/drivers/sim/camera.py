@@ -1,10 +1,11 @@
 """The simulated RGB-D camera: renders the world's tree as a D435i would see it.
 
 It reads only a small part of the simulated world (``CameraWorld``): the scene, the clock hook,
-the fault switchboard, the camera's true pose and a per-subsystem random generator. It renders
-from the true pose (``world.camera_extrinsics``), which the perception does not know: it keeps
-``camera.extrinsics``. Frames are stamped on the running loop's clock, so they are the same on
-virtual and on real time.
+the fault switchboard, the camera's true pose, a per-subsystem random generator, and the arm's
+true joints and chain, which place the end-effector's marker plate (``marker:``) in the
+picture. It renders from the true pose (``world.camera_extrinsics``), which the perception does
+not know: it keeps ``camera.extrinsics``. Frames are stamped on the running loop's clock, so
+they are the same on virtual and on real time.
 
 With ``sim.disturbances.camera_frames`` the camera exposes on its own grid of ``camera.fps``
 (seeded phase): ``capture()`` waits for the next exposure, a frame is lost with
@@ -26,6 +27,7 @@ from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.drivers.interfaces import Camera, Frame, Intrinsics
+from harvestd.drivers.sim.geometry import ArmChain, JointTruth, marker_on_tube
 from harvestd.drivers.sim.render import AppleTruth, Renderer, Rendering
 from harvestd.drivers.sim.scene import Scene
 from harvestd.errors import DeviceTimeout
@@ -51,6 +53,11 @@ class CameraWorld(Protocol):
 
     def rng_for(self, name: str) -> np.random.Generator: ...
 
+    @property
+    def arm(self) -> ArmChain: ...
+
+    def joint_truth(self) -> JointTruth: ...
+
 
 class SimCamera(Camera):
     """``capture()`` advances the world to now and renders it. ``last_truth`` holds the truth
@@ -60,7 +67,8 @@ class SimCamera(Camera):
         self._world = world
         self._timeout_s = config.camera.capture_timeout_s
         true_camera = config.camera.model_copy(update={"extrinsics": world.camera_extrinsics})
-        self._renderer = Renderer(true_camera, world.rng_for("camera"))
+        self._renderer = Renderer(true_camera, world.rng_for("camera"), config.marker)
+        self._marker_on_tube = marker_on_tube(config.marker) if config.marker.fitted else None
         self._frames = config.sim.camera if config.sim.disturbances.on("camera_frames") else None
         self._frame_s = 1.0 / config.camera.fps
         self._timing_rng = world.rng_for("camera.timing")
@@ -99,13 +107,17 @@ class SimCamera(Camera):
             arrives = now + frames.frame_latency_s + late
             await asyncio.sleep(now - loop.time())
         self._world.advance_to(now)
+        marker = None
+        if self._marker_on_tube is not None:  # the plate where the arm truly is
+            marker = self._world.arm.mouth_frame(*self._world.joint_truth()) @ self._marker_on_tube
         if clock.is_virtual(loop):
-            rendering = self._renderer.render(self._world.scene)  # deterministic, charged no time
+            # Deterministic, charged no time.
+            rendering = self._renderer.render(self._world.scene, marker)
         else:
             # On the wall clock a render (up to ~0.6 s for a new scene) must not stall the loop:
             # the boards' watchdogs and the control loop keep running meanwhile, as they would
             # beside a real camera's SDK thread.
-            rendering = await asyncio.to_thread(self._renderer.render, self._world.scene)
+            rendering = await asyncio.to_thread(self._renderer.render, self._world.scene, marker)
         self.last_rendering = rendering
         if arrives > loop.time():
             await asyncio.sleep(arrives - loop.time())
