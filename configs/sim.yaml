@@ -254,6 +254,42 @@ marker:
   y_m: 0.0
   # plate centre above the tube axis (>= -1.0, <= 1.0)
   z_m: 0.08
+# The camera-to-base calibration from the end-effector's marker (docs/operations.md,
+calibration:
+  # poses the arm visits (>= 3, <= 100)
+  poses: 12
+  # the poses keep this far inside the pan limits (>= 0.0, <= 45.0)
+  pan_margin_deg: 3.0
+  # the poses keep this far inside the tilt limits (>= 0.0, <= 45.0)
+  tilt_margin_deg: 3.0
+  # nearest carriage position of a pose (>= 0.0, <= 2.0)
+  carriage_min_m: 0.05
+  # farthest carriage position of a pose (keep the tube clear of the canopy) (>= 0.0, <= 2.0)
+  carriage_max_m: 0.3
+  # a pose is used only if the marker's normal is within this of the camera (> 0.0, < 90.0)
+  max_view_angle_deg: 60.0
+  # the marker's corners keep this far inside the image (>= 0.0, <= 500.0)
+  image_margin_px: 20.0
+  # rest at each pose before the frame is taken, seconds (>= 0.0, <= 30.0)
+  settle_s: 0.5
+  # frames taken at each pose; the marker's corners are averaged over them (>= 1, <= 30)
+  frames_per_pose: 4
+  # also solve the marker's position on the tube (marker.x_m/y_m/z_m)
+  solve_marker: true
+  # corner residual past which the robust (soft L1) loss grows linearly, px (> 0.0, <= 100.0)
+  loss_scale_px: 1.0
+  # fewer poses with the marker found is no solution (>= 3, <= 100)
+  min_poses_seen: 6
+  # corner residual RMS above this is refused, px (> 0.0, <= 100.0)
+  max_rms_px: 1.0
+  # one pose's corner RMS above this is an outlier, px (> 0.0, <= 100.0)
+  max_pose_rms_px: 3.0
+  # refused if the camera position's 1-sigma uncertainty exceeds this, mm (> 0.0, <= 100.0)
+  max_sigma_mm: 1.0
+  # refused if the camera angles' 1-sigma uncertainty exceeds this, degrees (> 0.0, <= 10.0)
+  max_sigma_deg: 0.1
+  # the file the result is written to, relative to the configuration file's directory (the working directory without one)
+  output: calibration.yaml
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
   # learned: the trained network (perception.learned); colour: red, round blobs (perception.colour, with masks)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from harvestd.config.arm import ArmConfig
 from harvestd.config.base import Section
+from harvestd.config.calibration import CalibrationConfig
 from harvestd.config.camera import CameraConfig
 from harvestd.config.control import ControlConfig
 from harvestd.config.daemon import DaemonConfig
@@ -28,6 +29,7 @@ class HarvestdConfig(Section):
     supervisor: SupervisorConfig = SupervisorConfig()
     camera: CameraConfig = CameraConfig()
     marker: MarkerConfig = MarkerConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
     perception: PerceptionConfig = PerceptionConfig()
     vision: VisionConfig = VisionConfig()
     drivers: DriversConfig = DriversConfig()

@@ -31,6 +31,9 @@ class Point:
     z_m: float
 
 
+XYZRow = tuple[float, float, float]  # one row of a 3x3 rotation
+
+
 @dataclass(frozen=True, slots=True)
 class Links:
     """Link lengths of eq. 1, metres."""
@@ -96,6 +99,17 @@ def tube_axis(q: Joints) -> tuple[float, float, float]:
     """Unit vector along the tube, out of the mouth, base frame (d/d3 of eq. 1)."""
     c_pan = math.cos(q.pan_rad)
     return (math.cos(q.tilt_rad) * c_pan, math.sin(q.pan_rad), -math.sin(q.tilt_rad) * c_pan)
+
+
+def tube_rotation(q: Joints) -> tuple[XYZRow, XYZRow, XYZRow]:
+    """The tube frame's axes in the base frame, as the rows of the rotation ``Ry(tilt) @
+    Rz(pan)`` (tilt about the centre's y, then pan about the tilted z; docs/simulation.md
+    "Geometry"). Its columns are the tube frame's x (the tube's axis, ``tube_axis``), y and z;
+    at zero pan and tilt they are the base frame's. The frame's origin is the mouth
+    (``forward``)."""
+    cp, sp = math.cos(q.pan_rad), math.sin(q.pan_rad)
+    ct, st = math.cos(q.tilt_rad), math.sin(q.tilt_rad)
+    return ((ct * cp, -ct * sp, st), (sp, cp, 0.0), (-st * cp, st * sp, ct))
 
 
 def forward_yz(links: Links, pan_rad: float, tilt_rad: float) -> tuple[float, float]:

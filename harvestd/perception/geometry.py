@@ -64,15 +64,18 @@ def body_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArr
     return out
 
 
+def optical_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
+    """The optical frame's axes (columns) in the base frame, for the body's roll, pitch, yaw."""
+    out: FloatArray = body_rotation(roll_rad, pitch_rad, yaw_rad) @ _OPTICAL_IN_BODY
+    return out
+
+
 def camera_to_base(extrinsics: ExtrinsicsConfig) -> RigidTransform:
     """Optical-frame points to base-frame points."""
-    rotation = (
-        body_rotation(
-            math.radians(extrinsics.roll_deg),
-            math.radians(extrinsics.pitch_deg),
-            math.radians(extrinsics.yaw_deg),
-        )
-        @ _OPTICAL_IN_BODY
+    rotation = optical_rotation(
+        math.radians(extrinsics.roll_deg),
+        math.radians(extrinsics.pitch_deg),
+        math.radians(extrinsics.yaw_deg),
     )
     translation = np.array([extrinsics.x_m, extrinsics.y_m, extrinsics.z_m], dtype=np.float64)
     return RigidTransform(rotation, translation)

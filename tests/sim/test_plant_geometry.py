@@ -17,7 +17,7 @@ import pytest
 
 from harvestd.config import HarvestdConfig
 from harvestd.config.camera import CameraConfig, ExtrinsicsConfig
-from harvestd.control.kinematics import Joints, Links, forward, tube_axis
+from harvestd.control.kinematics import Joints, Links, forward, tube_axis, tube_rotation
 from harvestd.drivers.sim.geometry import ArmChain, CameraGeometry
 from harvestd.perception.geometry import (
     camera_to_base,
@@ -50,6 +50,13 @@ def test_the_chain_puts_the_mouth_where_eq_1_does() -> None:
         p = forward(LINKS, q)
         assert mouth == pytest.approx((p.x_m, p.y_m, p.z_m), abs=1e-12)
         assert axis == pytest.approx(tube_axis(q), abs=1e-12)
+
+
+def test_the_chain_turns_the_tube_frame_as_the_controller_does() -> None:
+    """The whole tube frame (the marker rides it), not only its axis."""
+    for q in _random_joints(np.random.default_rng(3), 2000):
+        frame = CHAIN.mouth_frame(q.pan_rad, q.tilt_rad, q.prismatic_m)
+        assert np.array(tube_rotation(q)) == pytest.approx(frame[:3, :3], abs=1e-12)
 
 
 def test_the_chain_along_a_path_is_the_chain_at_each_point() -> None:
