@@ -10,6 +10,11 @@
 # (about 50,000 steps/s for one axis; `harvestd check-config` refuses a config that exceeds
 # arm.max_step_rate_hz).
 
+# The camera's extrinsics and the marker's offset as `harvestd calibrate` measured them, laid
+# over what this file says (docs/operations.md, "Calibrating the camera"). Absent until the
+# first calibration: then the values below (or the defaults) hold.
+include_optional: [calibration.yaml]
+
 drivers:
   kind: serial                      # the boards, over docs/protocol.md
 

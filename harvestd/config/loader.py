@@ -1,5 +1,13 @@
 """Reading a YAML file into ``HarvestdConfig``, with every error reported as
-``file:line: field.path: message`` at once."""
+``file:line: field.path: message`` at once.
+
+A file may include others: a top-level ``include: [a.yaml, ...]`` (each must exist) and
+``include_optional: [calibration.yaml]`` (each is skipped while absent), paths relative to the
+including file's directory. Each included file is a configuration of its own (checked, its
+errors named by its own file and line, and it may include further files; a loop is an error);
+its values are laid over the including file's, key by key, in the order listed,
+``include`` before ``include_optional``: what a calibration writes wins over what the robot's
+file says."""
 
 from __future__ import annotations
 
@@ -7,7 +15,7 @@ import os
 import stat
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import yaml
 from pydantic import ValidationError
@@ -61,7 +69,61 @@ def _keys(lines: dict[Loc, int]) -> set[str | int]:
 
 
 def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
-    """Validate YAML ``text``; ``source`` names it in error messages."""
+    """Validate YAML ``text``; ``source`` names it in error messages. Includes are resolved
+    relative to the working directory."""
+    return _resolve(text, source, Path.cwd(), ())
+
+
+MAX_INCLUDE_DEPTH = 8  # files including files; past this it is an error, not a stack overflow
+INCLUDE_KEYS = ("include", "include_optional")
+
+
+def _resolve(text: str, source: str, base: Path, chain: tuple[Path, ...]) -> HarvestdConfig:
+    """The configuration of ``text`` (read from ``source``) with its includes laid over it;
+    ``chain``: the files that include it, outermost first."""
+    data, lines = _yaml(text, source)
+    included = [(key, data.pop(key)) for key in INCLUDE_KEYS if key in data]
+    own = _validated(data, lines, source)  # its own errors first, named by its own lines
+    if not included:
+        return own
+    merged = dict(data)
+    for key, paths in included:
+        line = lines.get((key,), 1)
+        if not isinstance(paths, list) or not all(isinstance(p, str) and p for p in paths):
+            raise ConfigError([f"{source}:{line}: {key}: expected a list of file paths"])
+        for name in paths:
+            file = (base / name).resolve()
+            if file in chain:
+                loop = " -> ".join(str(f) for f in (*chain, file))
+                raise ConfigError([f"{source}:{line}: {key}: include loop ({loop})"])
+            if len(chain) >= MAX_INCLUDE_DEPTH:
+                raise ConfigError(
+                    [f"{source}:{line}: {key}: includes nested deeper than {MAX_INCLUDE_DEPTH}"]
+                )
+            if key == "include_optional" and not file.exists():
+                continue
+            if not file.exists():
+                raise ConfigError([f"{source}:{line}: {key}: {name}: no such file ({file})"])
+            inner = _resolve(_read_text(file), str(file), file.parent, (*chain, file))
+            merged = _laid_over(merged, inner.model_dump(mode="json", exclude_unset=True))
+    return _validated(merged, lines, source)
+
+
+def _laid_over(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``under`` with ``over``'s values in place of its own, mapping by mapping."""
+    out = dict(under)
+    for key, value in over.items():
+        below = out.get(key)
+        out[key] = (
+            _laid_over(below, value)
+            if isinstance(below, dict) and isinstance(value, dict)
+            else value
+        )
+    return out
+
+
+def _yaml(text: str, source: str) -> tuple[dict[str, Any], dict[Loc, int]]:
+    """The top-level mapping of YAML ``text``, and the line of each key path in it."""
     try:
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             # A configuration has no use for aliases, and they can nest into a document that
@@ -96,6 +158,11 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
     if not isinstance(data, dict):
         raise ConfigError([f"{source}:1: (top level): expected a mapping of sections"])
     lines = dict(_node_lines(root)) if root is not None else {}
+    return data, lines
+
+
+def _validated(data: dict[str, Any], lines: dict[Loc, int], source: str) -> HarvestdConfig:
+    """``data`` as the model; every error named ``source:line: path``."""
     try:
         return HarvestdConfig.model_validate(data)
     except ValidationError as exc:
@@ -135,7 +202,7 @@ def load_config(path: str | Path | None = None) -> HarvestdConfig:
     if path is None:
         return HarvestdConfig()
     file = Path(path)
-    return parse_config(_read_text(file), str(file))
+    return _resolve(_read_text(file), str(file), file.resolve().parent, (file.resolve(),))
 
 
 def load_config_from(stream: BinaryIO, source: str = STDIN) -> HarvestdConfig:
