@@ -149,6 +149,8 @@ pick:
     returning_s: 10.0
     # (> 0.0, <= 120.0)
     releasing_s: 5.0
+    # one calibration pose: the move, the rest and the frames (harvestd calibrate) (> 0.0, <= 120.0)
+    calibrating_s: 20.0
   # failed picks (each with its detach retries) before an apple is left (>= 1, <= 10)
   max_attempts_per_apple: 1
   # a harvest stops after this many (>= 1, <= 100000)

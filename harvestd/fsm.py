@@ -25,6 +25,7 @@ ACTIVE_STATES = (
     "detaching",
     "returning",
     "releasing",
+    "calibrating",
 )
 HALTED_STATES = ("faulted", "stopped")
 STATES = ("unhomed", "idle", *ACTIVE_STATES, *HALTED_STATES)
@@ -54,6 +55,8 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition("detach_done", ("detaching",), "returning"),
     Transition("returned", ("returning",), "releasing"),
     Transition("released", ("releasing",), "idle"),
+    Transition("calibrate", ("idle",), "calibrating"),
+    Transition("calibrated", ("calibrating",), "idle"),
     Transition("fault", ("unhomed", "idle", *ACTIVE_STATES, "stopped"), "faulted"),
     Transition("halt", ACTIVE_STATES, "stopped"),
     # A stop between two picks of a command (idle, with the command under way) ends it too.
@@ -82,6 +85,7 @@ COMMAND_SOURCES: dict[str, frozenset[str]] = {
     "home": sources("go_home"),
     "declare_home": sources("declare_home") | sources("clear"),
     "reset": sources("clear") | sources("go_home"),
+    "calibrate": sources("calibrate"),  # homed first: the poses are joint angles
 }
 
 

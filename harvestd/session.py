@@ -22,16 +22,17 @@ import itertools
 import time
 import uuid
 from collections import deque
-from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Sequence
 from types import TracebackType
 from typing import Any, Self, TypeVar
 
 import structlog
 from transitions import MachineError
 
+from harvestd.calibration.sweep import MarkerFinder, Sweep, sweep
 from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, Point
+from harvestd.control.kinematics import ArmModel, Joints, Point
 from harvestd.cycle import HarvestSummary, PickCycle
 from harvestd.drivers import Robot
 from harvestd.errors import (
@@ -437,6 +438,11 @@ class PickSession:
     async def pick_at(self, point: Point) -> PickRecord:
         """One pick with the tube mouth sent to ``point`` (base frame)."""
         return await self.exclusive("pick", lambda: self.cycle.pick_at(point))
+
+    async def calibrate(self, poses: Sequence[Joints], find: MarkerFinder) -> Sweep:
+        """Visit the calibration ``poses`` and look for the marker at each (``calibration
+        .sweep``); from ``idle`` only (homed, not faulted)."""
+        return await self.exclusive("calibrate", lambda: sweep(self, poses, find))
 
     async def pick_seen(self) -> HarvestSummary:
         """Pick what the camera sees now: one survey, its queue in order."""

@@ -50,6 +50,12 @@ class PhaseTimeoutsConfig(Section):
     detaching_s: float = Field(10.0, gt=0.0, le=120.0)
     returning_s: float = Field(10.0, gt=0.0, le=120.0)
     releasing_s: float = Field(5.0, gt=0.0, le=120.0)
+    calibrating_s: float = Field(
+        20.0,
+        gt=0.0,
+        le=120.0,
+        description="one calibration pose: the move, the rest and the frames (harvestd calibrate)",
+    )
 
 
 class PickConfig(Section):
