@@ -51,7 +51,7 @@ def register(sub: Any) -> None:
         "--poses", type=at_least_one, metavar="N", help="poses to visit (default: config)"
     )
     p.add_argument("--output", metavar="FILE", help="where to write (default: calibration.output)")
-    p.add_argument("--dry-run", action="store_true", help="solve and report, but write nothing")
+    p.add_argument("--preview", action="store_true", help="solve and report, but write nothing")
     add_json_option(p)
     p.set_defaults(func=_calibrate)
 
@@ -126,7 +126,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             code = EXIT_REFUSED
         else:
             report["solution"] = solution_json(solution, config.camera.extrinsics)
-            if not args.dry_run:
+            if not args.preview:
                 write_result(out, result_yaml(solution, f"{len(result.seen_at)} poses seen"))
                 report["written"] = str(out)
     if args.json:
