@@ -106,7 +106,15 @@ control:
   feedback_timeout_periods: 3
 # The harvest loop.
 pick:
-  # home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage
+  # hold_and_return: hold the apple at the mouth and release it at home (paper); tube: the apple goes down the tube to the bin and the arm goes on to the next apple (needs the pressure sensor)
+  release: hold_and_return
+  # Through-tube release (release: tube): the apple down the tube, the arm on to the next.
+  tube:
+    # carriage pull-back from the apple after the detach (metres, toward the base): clear of the canopy, and past the stem's stretch to pull the apple off (> 0.0, <= 0.6)
+    clear_m: 0.1
+    # from the detach's end: the tube still closed after this is a blocked tube (fault tube_blocked) (> 0.0, <= 30.0)
+    transit_timeout_s: 1.5
+  # hold_and_return: home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage
   release_carriage: home
   # How the apple is taken off the tree once the tube mouth is on it.
   detach:
@@ -149,6 +157,8 @@ pick:
     returning_s: 10.0
     # (> 0.0, <= 120.0)
     releasing_s: 5.0
+    # release: tube: the carriage clearing, the tube clear (> 0.0, <= 120.0)
+    transiting_s: 5.0
   # failed picks (each with its detach retries) before an apple is left (>= 1, <= 10)
   max_attempts_per_apple: 1
   # a harvest stops after this many (>= 1, <= 100000)
@@ -529,6 +539,10 @@ sim:
     slip_rate_per_s: 0.003
     # release within this of home lands in the bin (> 0.0, <= 1.0)
     home_radius_m: 0.06
+    # through-tube end-effector (pick.release: tube): a detached apple's travel down the tube to the bin (> 0.0, <= 10.0)
+    transit_s: 0.35
+    # uniform spread (+/-) of transit_s per apple (>= 0.0, <= 10.0)
+    transit_spread_s: 0.1
   # faults on a schedule, by name (a YAML list)
   faults: []
 # ``harvestd run`` and the clients that talk to it.

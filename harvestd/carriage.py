@@ -1,7 +1,8 @@
 """The pneumatic carriage (the prismatic joint D): its set-point, the S2's learnt overrun, the
 hold reference the supervisor checks, and the one rule for when it has arrived.
 
-Arrival, for every move (approach, return, detach's pull-back, homing): with a transducer, the
+Arrival, for every move (approach, return, detach's pull-back, homing; a pull clear, ``pull_to``,
+only needs the carriage back far enough): with a transducer, the
 carriage is within ``control.prismatic_tolerance_m`` of its target and still (its readings
 spread less than ``CARRIAGE_STILL_M`` over ``CARRIAGE_STILL_WINDOW_S``); in S2 set-point mode,
 once the trim legs are spent, still within three tolerances. Without a transducer, the time the
@@ -180,6 +181,25 @@ class Carriage:
         finally:
             await self.finish()
         return self.position_m if self.measured else target_m
+
+    async def pull_to(self, target_m: float, timeout_s: float) -> None:
+        """Pull the carriage toward the base to ``target_m`` and return once it is there or
+        past it, without waiting for it to settle: a pull clear of the canopy, where only how
+        far back it is matters (the S2 comes to rest on its own; the next move starts from
+        wherever it is). Without a transducer, its arrival by the time rule. ``carriage_stalled``
+        if it is not there within ``timeout_s``."""
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        await self.go(target_m, start)
+        try:
+            async with Ticker(self._period_s, self._overruns_allowed, timing_samples=0) as ticker:
+                while not await self.tick((await ticker.next()).now_s, self._period_s):
+                    if self.measured and self.position_m <= target_m + self._tolerance:
+                        return
+                    if loop.time() - start > timeout_s:
+                        raise self.stalled(timeout_s)
+        finally:
+            await self.finish()
 
     def stalled(self, after_s: float) -> Fault:
         where = f"at {self.position_m:.3f} m" if self.measured else "unmeasured"

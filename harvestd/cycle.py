@@ -1,5 +1,7 @@
 """The pick cycle, step by step: homing, a survey (detect, plan), a pick (approach, detach,
-return, release, retried on a failed seal), the walk of a pick queue and a whole harvest.
+then return and release at home, or, with ``pick.release: tube``, the apple down the tube while
+the carriage pulls clear; retried on a failed seal), the walk of a pick queue and a whole
+harvest.
 
 Each step fires its trigger on the session and runs as the session's motion; the session's
 state refuses a step once a fault or a stop holds it. Commands reach these through the session
@@ -9,6 +11,7 @@ state refuses a step once a fault or a stop holds it. Commands reach these throu
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 from collections.abc import Coroutine, Mapping
 from dataclasses import dataclass, field
@@ -18,12 +21,13 @@ import structlog
 
 from harvestd.control.kinematics import Joints, Point, forward, solve
 from harvestd.control.loop import LoopCounts
-from harvestd.detach import detach, holding
+from harvestd.detach import DetachOutcome, DetachResult, detach, holding
 from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
 from harvestd.motion import MotionResult, move_to
-from harvestd.planner import Plan, Sighting, Target, plan
+from harvestd.planner import PickOrder, Plan, Sighting, Target, clear_pose, plan, replan
 from harvestd.records import XYZ, PickRecord, SessionRecord
 from harvestd.truth import POINT_REACH_M, true_error, tube_to_apple
+from harvestd.tube import TubeWatch
 
 if TYPE_CHECKING:
     from harvestd.session import PickSession
@@ -43,6 +47,17 @@ class HarvestSummary:
     rejected: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True, slots=True)
+class QueuePlace:
+    """A pick's place in the queue it was walked in: the queue's order, its 1-based position,
+    and whether it is the queue's last (through-tube release leaves the vacuum running for the
+    next)."""
+
+    order: PickOrder
+    index: int
+    last: bool
+
+
 class PickCycle:
     """The steps of the work, on one session."""
 
@@ -53,6 +68,7 @@ class PickCycle:
         self.loop_timing: dict[str, float] = {}  # the control loop's, over the last move
         self.loop_counts = LoopCounts()  # the control loop's ticks and overruns, every move
         self.target_base_m: tuple[float, float, float] | None = None  # of the running pick
+        self._vacuum_kept = False  # left running after a pick for the next one (tube)
 
     # -- homing and reset -----------------------------------------------------------------------
 
@@ -167,22 +183,33 @@ class PickCycle:
         return plan(self.s.config, sightings, here, self._release_after)
 
     def _release_after(self, q: Joints) -> Joints:
-        """Where the arm goes after a pick whose approach ended at ``q``."""
+        """Where the arm goes after a pick whose approach ended at ``q``: clear of the canopy
+        with through-tube release, else home to release."""
+        config = self.s.config
+        if config.pick.release == "tube":
+            return clear_pose(q, config.pick.tube.clear_m, config.arm.prismatic.min_m)
         home = self.s.model.home
-        keep = self.s.config.pick.release_carriage != "home"
+        keep = config.pick.release_carriage != "home"
         return Joints(home.pan_rad, home.tilt_rad, q.prismatic_m if keep else home.prismatic_m)
 
     async def pick_at(
-        self, point: Point, *, target: Target | None = None, shared_s: Mapping[str, float] = {}
+        self,
+        point: Point,
+        *,
+        target: Target | None = None,
+        shared_s: Mapping[str, float] = {},
+        place: QueuePlace | None = None,
     ) -> PickRecord:
         """Pick with the tube mouth sent to ``point`` (base frame). Raises ``UnreachableError``
         before anything moves (its record written); a fault ends in ``faulted`` with a record
         written. ``shared_s``: phase times this pick is charged from a survey that served
-        several."""
+        several; ``place``: its place in a walked queue."""
         s = self.s
         record = s.new_record("fault")
         record.target_base_m = (point.x_m, point.y_m, point.z_m)
         record.phases_s.update(shared_s)
+        if place is not None:
+            record.pick_order, record.queue_index = place.order, place.index
         if target is not None:
             record.target_camera_m = target.sighting.centre_camera_m
             record.detection_score = target.sighting.score
@@ -197,7 +224,8 @@ class PickCycle:
         try:
             with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
                 async with s.ends_work(record):
-                    await self._attempts(point, record, self._aimed_at(point, target))
+                    last = place is None or place.last
+                    await self._attempts(point, record, self._aimed_at(point, target), last)
                     await s.write(record)
         finally:
             self.target_base_m = None
@@ -234,11 +262,13 @@ class PickCycle:
         return motion
 
     async def _attempts(
-        self, point: Point, record: PickRecord, aimed_at: tuple[XYZ, float]
+        self, point: Point, record: PickRecord, aimed_at: tuple[XYZ, float], last: bool = True
     ) -> None:
         """Approach and detach until the apple is picked or the retries are spent; ``aimed_at``:
-        the apple's estimated centre and how far off it may be (``_aimed_at``)."""
+        the apple's estimated centre and how far off it may be (``_aimed_at``); ``last``: no
+        pick follows in the queue (through-tube release switches the vacuum off after it)."""
         s = self.s
+        tube = s.config.pick.release == "tube"
         traces = s.record_traces
         for attempt in range(1, s.config.pick.detach.retries + 2):
             record.attempt = attempt
@@ -255,40 +285,110 @@ class PickCycle:
                 record.tube_to_apple = tube_to_apple(s.truth, s.model, standoff, *aimed_at)
             if s.config.pick.detach.mode == "pressure":
                 s.carriage.release_hold()  # it pulls the carriage back
-            result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))
-            await s.fire("detach_done")
-            release = self._release_after(Joints(0.0, 0.0, result.carriage_m))
-            await self._timed(record, "return", self._move_arm(forward(s.model.links, release)))
-            await s.fire("returned")
-            outcome = result.outcome
-            if outcome == "detached":
-                held = await holding(s.config, s.robot)
-                outcome = "slipped" if held is False else "detached"
-            await self._timed(record, "release", self._release())
-            await s.fire("released")
+            async with TubeWatch(s.config, s.robot) if tube else contextlib.nullcontext() as watch:
+                result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))
+                if watch is None:
+                    outcome = await self._hold_and_return(record, result)
+                else:
+                    at = motion.joints_target
+                    outcome = await self._down_the_tube(record, watch, at, result, last)
             if outcome == "detached":
                 record.outcome = "picked"
                 return
             record.outcome = outcome  # no_seal or slipped
             log.info("pick_retry", outcome=outcome, attempt=attempt)
 
+    async def _hold_and_return(self, record: PickRecord, result: DetachResult) -> DetachOutcome:
+        """The paper's path: carry the apple home at the mouth and release it there."""
+        s = self.s
+        await s.fire("detach_done")
+        release = self._release_after(Joints(0.0, 0.0, result.carriage_m))
+        await self._timed(record, "return", self._move_arm(forward(s.model.links, release)))
+        await s.fire("returned")
+        outcome = result.outcome
+        if outcome == "detached":
+            held = await holding(s.config, s.robot)
+            outcome = "slipped" if held is False else "detached"
+        await self._timed(record, "release", self._release())
+        await s.fire("released")
+        return outcome
+
     async def _release(self) -> None:
         await self.s.robot.vacuum.set(False)
         await asyncio.sleep(self.s.config.pick.vacuum.release_s)
 
+    async def _down_the_tube(
+        self, record: PickRecord, watch: TubeWatch, at: Joints, result: DetachResult, last: bool
+    ) -> DetachOutcome:
+        """Through-tube release, after a detach with the mouth at joints ``at``: the carriage
+        pulls clear while the apple goes down the tube; the tube's pressure (``TubeWatch``)
+        says whether one went (``detached``) or none (``no_seal``). The vacuum stays running
+        for the next pick unless ``last``. Timed as the pick's ``release`` phase."""
+        s = self.s
+        await s.fire("into_tube")
+        deadline = asyncio.get_running_loop().time() + s.config.pick.tube.transit_timeout_s
+        went = await self._timed(
+            record, "release", self._transit(watch, at, result, deadline, last)
+        )
+        await s.fire("tube_clear")
+        return "detached" if went else "no_seal"
+
+    async def _transit(
+        self, watch: TubeWatch, at: Joints, result: DetachResult, deadline_s: float, last: bool
+    ) -> bool:
+        s = self.s
+        await s.robot.vacuum.set(True)  # it carries the apple; and the tube is watched with it
+        self._vacuum_kept = True
+        clear = self._release_after(at).prismatic_m
+        if clear < result.carriage_m:  # a pressure detach may have pulled back further
+            await s.carriage.pull_to(clear, s.config.control.prismatic_timeout_s)
+        went = await watch.through(deadline_s)
+        if last:
+            await self._vacuum_off()
+        return went
+
+    async def _vacuum_off(self) -> None:
+        await self.s.robot.vacuum.set(False)
+        self._vacuum_kept = False
+
     # -- queues and harvests --------------------------------------------------------------------
 
-    async def walk(self, queue: list[Target], share: Mapping[str, float]) -> None:
+    async def walk(
+        self, queue: list[Target], share: Mapping[str, float], order: PickOrder = "detection"
+    ) -> None:
         """Pick every target of ``queue`` in order (an unreachable one is recorded and passed
-        over); a fault or a stop ends the walk by raising."""
-        for target in queue:
+        over); a fault or a stop ends the walk by raising. ``order``: the queue's (``plan``).
+        With through-tube release each pick starts where the last one left the arm, so after
+        a failed pick the rest is re-ordered from the arm's pose (``planner.replan``)."""
+        s = self.s
+        left = list(queue)
+        index = 0
+        while left:
+            target = left.pop(0)
+            index += 1
+            place = QueuePlace(order, index, last=not left)
             try:
-                record = await self.pick_at(target.point, target=target, shared_s=share)
+                record = await self.pick_at(
+                    target.point, target=target, shared_s=share, place=place
+                )
             except UnreachableError as exc:
                 log.info("target_unreachable", reason=str(exc))
                 continue
             if record.outcome != "picked":
                 self._failed_at.append(target.sighting.centre_base_m)
+                if left and s.config.pick.release == "tube":
+                    replanned = await self._replan(left)
+                    left, order = replanned.queue, replanned.order
+        if self._vacuum_kept:  # its last pick was passed over
+            async with s.ends_work():
+                await s.run_motion("release", self._vacuum_off())
+
+    async def _replan(self, left: list[Target]) -> Plan:
+        """The rest of the queue re-ordered from where the arm is now."""
+        s = self.s
+        async with s.ends_work():
+            here = await s.run_motion("plan", s.feedback.read(asyncio.get_running_loop().time()))
+        return replan(s.config, left, here, self._release_after)
 
     async def pick_seen(self, summary: HarvestSummary) -> None:
         """One survey, then every target of its queue in the planner's order; raises
@@ -300,7 +400,7 @@ class PickCycle:
             raise UnreachableError(
                 "target", None, "a reachable apple", f"{len(survey.rejected)} in view: {first}"
             )
-        await self.walk(survey.queue, self.survey_share(len(survey.queue)))
+        await self.walk(survey.queue, self.survey_share(len(survey.queue)), survey.order)
 
     def survey_share(self, picks: int) -> dict[str, float]:
         """Each of ``picks`` picks' share of the last survey's detect and plan time (s)."""
@@ -326,16 +426,19 @@ class PickCycle:
                 if s.robot.platform is None or advanced:
                     return
                 advanced = True
+                if s.config.pick.release == "tube":
+                    await self.home()  # the arm is where its last pick left it
                 await s.robot.platform.advance()  # what is left here cannot be picked
                 self._failed_at.clear()
                 continue
             advanced = False
             queue = fresh[: limit - s.session.picks_attempted]
-            await self.walk(queue, self.survey_share(len(queue)))  # one survey served them
+            # One survey served them, in its order (a part of a tour keeps the tour's order).
+            await self.walk(queue, self.survey_share(len(queue)), survey.order)
 
 
 def _joints_tuple(q: Joints) -> tuple[float, float, float]:
     return (math.degrees(q.pan_rad), math.degrees(q.tilt_rad), q.prismatic_m)
 
 
-__all__ = ["HarvestSummary", "PickCycle"]
+__all__ = ["HarvestSummary", "PickCycle", "QueuePlace"]

@@ -57,6 +57,7 @@ class FaultKind(StrEnum):
     TRACKING_ERROR = "tracking_error"  # (y, z) too far off the reference
     CARRIAGE_STALLED = "carriage_stalled"  # the carriage did not reach its set-point
     VACUUM_FAIL = "vacuum_fail"  # the vacuum is not running when it should
+    TUBE_BLOCKED = "tube_blocked"  # an apple sent down the tube did not reach the bin
     SERVO_FAULT = "servo_fault"  # a servo's HLFB line reports a fault (it may not follow)
     OVERRUN = "overrun"  # the control loop missed its deadlines
     UNREACHABLE = "unreachable"  # a target refused inside a motion

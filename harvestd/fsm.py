@@ -5,7 +5,10 @@ triggers, admits an operator's command by the sources of the command's first tri
 ``harvestd diagram`` draws it. ``unhomed``: the arm has not been homed since the session began
 or was last cleared (a reset). ``go_home`` drives the arm home and is guarded by the pan/tilt
 reference being kept (a fault that may have cost counts loses it); ``declare_home`` takes the
-present pose as home, which the operator has put the arm in by hand.
+present pose as home, which the operator has put the arm in by hand. After the detach a pick
+takes one of two paths: ``returning`` and ``releasing`` (hold the apple and release it at home:
+``pick.release: hold_and_return``), or ``transiting`` (the apple goes down the tube and the arm
+pulls clear: ``pick.release: tube``).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ ACTIVE_STATES = (
     "detaching",
     "returning",
     "releasing",
+    "transiting",
 )
 HALTED_STATES = ("faulted", "stopped")
 STATES = ("unhomed", "idle", *ACTIVE_STATES, *HALTED_STATES)
@@ -54,6 +58,10 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition("detach_done", ("detaching",), "returning"),
     Transition("returned", ("returning",), "releasing"),
     Transition("released", ("releasing",), "idle"),
+    # Through-tube release (pick.release: tube): the apple goes down the tube while the carriage
+    # pulls the mouth clear of the canopy; from idle the next approach starts where it is.
+    Transition("into_tube", ("detaching",), "transiting"),
+    Transition("tube_clear", ("transiting",), "idle"),
     Transition("fault", ("unhomed", "idle", *ACTIVE_STATES, "stopped"), "faulted"),
     Transition("halt", ACTIVE_STATES, "stopped"),
     # A stop between two picks of a command (idle, with the command under way) ends it too.

@@ -7,6 +7,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints, Point, inverse, solve, tube_axis
@@ -46,10 +47,17 @@ class Rejected:
     reason: str
 
 
+# The order a queue is picked in: ``detection`` (as detected: ``planner.order: detection``, or
+# no order is shorter), ``tour`` (the shortest joint-space tour found from the arm's pose),
+# ``replanned`` (the rest of a queue re-ordered so from the arm's pose after a failed pick).
+PickOrder = Literal["detection", "tour", "replanned"]
+
+
 @dataclass(frozen=True, slots=True)
 class Plan:
     queue: list[Target]
     rejected: list[Rejected]
+    order: PickOrder = "detection"
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +117,12 @@ def move_time_s(model: ArmModel, a: Joints, b: Joints, carriage_speed_m_s: float
     return max(times)
 
 
+def clear_pose(q: Joints, clear_m: float, min_m: float) -> Joints:
+    """Where the arm pulls back to after a detach at ``q`` with through-tube release: pan and
+    tilt kept, the carriage ``clear_m`` toward the base (metres), not below ``min_m``."""
+    return Joints(q.pan_rad, q.tilt_rad, max(min_m, q.prismatic_m - clear_m))
+
+
 def order_queue(
     model: ArmModel,
     targets: list[Target],
@@ -166,6 +180,23 @@ def plan(
             rejected.append(Rejected(s, found))
         else:
             queue.append(Target(s, found.point, found.joints))
-    if rules.order == "shortest":
-        queue = order_queue(model, queue, start, release_after, rules.carriage_speed_m_s)
-    return Plan(queue, rejected)
+    if rules.order == "detection":
+        return Plan(queue, rejected)
+    ordered = order_queue(model, queue, start, release_after, rules.carriage_speed_m_s)
+    return Plan(ordered, rejected, "detection" if ordered == queue else "tour")
+
+
+def replan(
+    config: HarvestdConfig,
+    queue: list[Target],
+    start: Joints,
+    release_after: Callable[[Joints], Joints],
+) -> Plan:
+    """The rest of a queue after a failed pick, re-ordered for the shortest tour from
+    ``start`` (where the arm is); as it was with ``planner.order: detection``."""
+    rules = config.planner
+    if rules.order == "detection":
+        return Plan(list(queue), [])
+    model = ArmModel.from_config(config.arm)
+    ordered = order_queue(model, queue, start, release_after, rules.carriage_speed_m_s)
+    return Plan(ordered, [], "replanned")

@@ -13,9 +13,9 @@ from typing import Literal, NamedTuple, get_args
 from harvestd.errors import Fault
 
 Outcome = Literal[
-    "picked",  # detached, carried home and released
+    "picked",  # detached, and carried home and released, or sent down the tube
     "no_seal",  # the vacuum never sealed on the apple
-    "slipped",  # sealed, but the apple came off the tube before home
+    "slipped",  # sealed, but the apple came off the tube before home (hold_and_return)
     "timeout",  # a phase ran out of time
     "unreachable",  # refused before anything moved
     "fault",  # a fault ended the attempt (see ``fault``)
@@ -113,6 +113,10 @@ class PickRecord:
     true_error: Miss | None = None
     tube_to_apple: Miss | None = None
     phases_s: dict[str, float] = field(default_factory=dict)
+    # The order of the queue it was picked from (``planner.PickOrder``: detection, tour,
+    # replanned) and its 1-based place there; None for a pick sent to a point.
+    pick_order: str | None = None
+    queue_index: int | None = None
     fault: str | None = None  # what ended it, for people
     fault_kind: str | None = None  # a ``FaultKind`` value: what ended it, for programs
     trace: Trace | None = None
@@ -200,6 +204,8 @@ def pick_to_dict(record: PickRecord, *, include_trace: bool = True) -> dict[str,
         **miss_fields("tube_to_apple", record.tube_to_apple),
         "phases_s": dict(record.phases_s),
         "cycle_s": record.cycle_s,
+        "pick_order": record.pick_order,
+        "queue_index": record.queue_index,
         "fault": record.fault,
         "fault_kind": record.fault_kind,
     }

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Self
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from harvestd.config.base import Section
 
@@ -50,15 +50,49 @@ class PhaseTimeoutsConfig(Section):
     detaching_s: float = Field(10.0, gt=0.0, le=120.0)
     returning_s: float = Field(10.0, gt=0.0, le=120.0)
     releasing_s: float = Field(5.0, gt=0.0, le=120.0)
+    transiting_s: float = Field(
+        5.0, gt=0.0, le=120.0, description="release: tube: the carriage clearing, the tube clear"
+    )
+
+
+class TubeConfig(Section):
+    """Through-tube release (release: tube): the apple down the tube, the arm on to the next.
+
+    After the detach the vacuum carries the apple down the tube to the bin while the carriage
+    pulls the mouth clear of the canopy; the next approach starts from there. The pressure
+    sensor watches the tube (``harvestd/tube.py``): at or above ``detach.seal_kpa`` something
+    closes it (an apple at the mouth or in the tube), below ``detach.held_kpa`` it is clear."""
+
+    clear_m: float = Field(
+        0.10,
+        gt=0.0,
+        le=0.6,
+        description="carriage pull-back from the apple after the detach (metres, toward the "
+        "base): clear of the canopy, and past the stem's stretch to pull the apple off",
+    )
+    transit_timeout_s: float = Field(
+        1.5,
+        gt=0.0,
+        le=30.0,
+        description="from the detach's end: the tube still closed after this is a blocked "
+        "tube (fault tube_blocked)",
+    )
 
 
 class PickConfig(Section):
     """The harvest loop."""
 
+    release: Literal["hold_and_return", "tube"] = Field(
+        "hold_and_return",
+        description="hold_and_return: hold the apple at the mouth and release it at home "
+        "(paper); tube: the apple goes down the tube to the bin and the arm goes on to the next "
+        "apple (needs the pressure sensor)",
+    )
+    tube: TubeConfig = TubeConfig()
     release_carriage: Literal["home", "stay"] = Field(
         "home",
-        description="home: return the whole arm home to release (paper); stay: pan and tilt go "
-        "home and the carriage stays, for a bin that rides the carriage",
+        description="hold_and_return: home: return the whole arm home to release (paper); "
+        "stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage",
     )
     detach: DetachConfig = DetachConfig()
     vacuum: VacuumConfig = VacuumConfig()
@@ -70,3 +104,18 @@ class PickConfig(Section):
         description="failed picks (each with its detach retries) before an apple is left",
     )
     max_picks: int = Field(1000, ge=1, le=100000, description="a harvest stops after this many")
+
+    @model_validator(mode="after")
+    def _tube_is_watched(self) -> Self:
+        if self.release == "tube" and not self.vacuum.pressure_sensor_fitted:
+            raise ValueError(
+                "release: tube needs vacuum.pressure_sensor_fitted: true (the pressure tells "
+                "whether the apple went down the tube and whether the tube is clear)"
+            )
+        if self.release == "tube" and self.tube.transit_timeout_s >= self.timeouts.transiting_s:
+            raise ValueError(
+                f"tube.transit_timeout_s ({self.tube.transit_timeout_s}) must be below "
+                f"timeouts.transiting_s ({self.timeouts.transiting_s}): a blocked tube is its "
+                "own fault, not the state's time running out"
+            )
+        return self

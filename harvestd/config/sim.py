@@ -161,6 +161,25 @@ class VacuumSimConfig(Section):
     home_radius_m: float = Field(
         0.06, gt=0.0, le=1.0, description="release within this of home lands in the bin"
     )
+    transit_s: float = Field(
+        0.35,
+        gt=0.0,
+        le=10.0,
+        description="through-tube end-effector (pick.release: tube): a detached apple's travel "
+        "down the tube to the bin",
+    )
+    transit_spread_s: float = Field(
+        0.10, ge=0.0, le=10.0, description="uniform spread (+/-) of transit_s per apple"
+    )
+
+    @model_validator(mode="after")
+    def _transit_positive(self) -> Self:
+        if self.transit_spread_s >= self.transit_s:
+            raise ValueError(
+                f"transit_spread_s ({self.transit_spread_s}) must be below transit_s "
+                f"({self.transit_s}): a transit takes time"
+            )
+        return self
 
 
 # --- faults ---------------------------------------------------------------------------------
@@ -223,6 +242,13 @@ class SealLeakFault(_Fault):
     slip_rate_per_s: float = Field(0.8, ge=0.0, le=100.0)
 
 
+class TubeBlockedFault(_Fault):
+    """Something lodged in the tube: an apple sent down it stops there (the tube stays closed)
+    until the fault ends, then goes on to the bin."""
+
+    name: Literal["tube-blocked"]
+
+
 class CameraTimeoutFault(_Fault):
     """The camera delivers no frames."""
 
@@ -245,6 +271,7 @@ FaultConfig = Annotated[
     | AirLossFault
     | VacuumFailFault
     | SealLeakFault
+    | TubeBlockedFault
     | CameraTimeoutFault
     | AppleSwayFault,
     Field(discriminator="name"),

@@ -25,7 +25,7 @@ from harvestd.records import (
     trace_from_dict,
 )
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's lock
 COMMIT_RETRIES = 3
 COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
@@ -49,6 +49,12 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
     2: ("ALTER TABLE picks ADD COLUMN trace_series INTEGER",),
     # 4: the true figures of a simulated pick (NULL in an older log, and on the real robot).
     3: tuple(f"ALTER TABLE picks ADD COLUMN {c} REAL" for c in _TRUE_COLUMNS),
+    # 5: the order of the queue a pick was picked from and its place there (NULL in an older
+    # log, and for a pick sent to a point).
+    4: (
+        "ALTER TABLE picks ADD COLUMN pick_order TEXT",
+        "ALTER TABLE picks ADD COLUMN queue_index INTEGER",
+    ),
 }
 Synchronous = Literal["normal", "full"]
 
@@ -90,6 +96,8 @@ _SCHEMA = (
     fault_kind TEXT,  -- a FaultKind value, or NULL (version 2)
     trace_series INTEGER,  -- how many of TRACE_SERIES the trace holds, or NULL (version 3)
     {", ".join(f"{c} REAL" for c in _TRUE_COLUMNS)},  -- the plant's truth, or NULL (version 4)
+    pick_order TEXT,  -- detection, tour or replanned, or NULL (version 5)
+    queue_index INTEGER,  -- 1-based place in that queue, or NULL (version 5)
     UNIQUE (pick_id, attempt)
 )""",
     "CREATE INDEX picks_by_session ON picks (session_id, wall_time)",
@@ -124,6 +132,8 @@ _PICK_COLUMNS = (
     "fault_kind",
     "trace_series",
     *_TRUE_COLUMNS,
+    "pick_order",
+    "queue_index",
 )
 _SESSION_COLUMNS = (
     "session_id",
@@ -197,6 +207,8 @@ def pick_row(record: PickRecord) -> tuple[Any, ...]:
         len(TRACE_SERIES) if record.trace is not None else None,
         *miss_fields("true_error", record.true_error).values(),
         *miss_fields("tube_to_apple", record.tube_to_apple).values(),
+        record.pick_order,
+        record.queue_index,
     )
 
 
@@ -234,8 +246,15 @@ def record_from_row(row: sqlite3.Row, *, with_trace: bool) -> PickRecord:
         fault_kind=row["fault_kind"] if "fault_kind" in row.keys() else None,  # noqa: SIM118
         true_error=_miss(row, "true_error"),
         tube_to_apple=_miss(row, "tube_to_apple"),
+        pick_order=_optional(row, "pick_order"),
+        queue_index=_optional(row, "queue_index"),
         trace=trace,
     )
+
+
+def _optional(row: sqlite3.Row, column: str) -> Any:
+    """A column's value; None when NULL or absent (a log older than the column)."""
+    return row[column] if column in row.keys() else None  # noqa: SIM118
 
 
 def _miss(row: sqlite3.Row, name: str) -> Miss | None:

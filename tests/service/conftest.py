@@ -61,6 +61,8 @@ def make_record(
         true_error=Miss(0.0061, 0.0052, 0.0032),
         tube_to_apple=Miss(0.0083, 0.0071, 0.0043),
         phases_s=dict(phases) if phases is not None else {"detect": 0.3, "approach": 2.0},
+        pick_order="tour",
+        queue_index=1,
         fault=fault,
         trace=make_trace() if trace else None,
     )

@@ -153,8 +153,15 @@ def version_2_log(path: Path, record: PickRecord) -> None:
     with closing(sqlite3.connect(path, isolation_level=None)) as conn:
         conn.execute("UPDATE picks SET trace = ?", (zlib.compress(values.tobytes()),))
         conn.execute("ALTER TABLE picks DROP COLUMN trace_series")
+        _drop_queue_place(conn)
         _drop_true_figures(conn)
         conn.execute("UPDATE schema_version SET version = 2")
+
+
+def _drop_queue_place(conn: sqlite3.Connection) -> None:
+    """Take a log's version-5 columns away: the queue's order and the pick's place in it."""
+    for column in ("pick_order", "queue_index"):
+        conn.execute(f"ALTER TABLE picks DROP COLUMN {column}")
 
 
 def _drop_true_figures(conn: sqlite3.Connection) -> None:
@@ -183,7 +190,7 @@ def test_a_version_2_trace_reads_with_the_series_it_lacks_as_nan(
             assert len(getattr(back, name)) == len(record.trace.t_s)
     with closing(sqlite3.connect(path)) as conn:
         versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([2] if readonly else [2, 3, 4])  # opened for writing: migrated
+    assert versions == ([2] if readonly else [2, 3, 4, 5])  # opened for writing: migrated
 
 
 def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
@@ -201,6 +208,7 @@ def version_3_log(path: Path, record: PickRecord) -> None:
     with PickLog(path) as log:
         log.write_pick(record)
     with closing(sqlite3.connect(path, isolation_level=None)) as conn:
+        _drop_queue_place(conn)
         _drop_true_figures(conn)
         conn.execute("UPDATE schema_version SET version = 3")
 
@@ -220,9 +228,35 @@ def test_a_version_3_log_reads_without_true_figures_and_migrates(
     assert back.trace == record.trace
     with closing(sqlite3.connect(path)) as conn:
         versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([3] if readonly else [3, 4])
+    assert versions == ([3] if readonly else [3, 4, 5])
     if not readonly:  # migrated: a new attempt keeps its true figures
         fresh = make_record("p2")
+        with PickLog(path) as log:
+            log.write_pick(fresh)
+            assert log.pick("p2") == fresh
+
+
+@pytest.mark.parametrize("readonly", [True, False])
+def test_a_version_4_log_reads_without_the_queue_order_and_migrates(
+    tmp_path: Path, readonly: bool
+) -> None:
+    path = tmp_path / "picks.db"
+    record = make_record("p1")
+    with PickLog(path) as log:
+        log.write_pick(record)
+    with closing(sqlite3.connect(path, isolation_level=None)) as conn:
+        _drop_queue_place(conn)
+        conn.execute("UPDATE schema_version SET version = 4")
+    with PickLog(path, readonly=readonly) as log:
+        back = log.pick("p1")
+    assert (back.pick_order, back.queue_index) == (None, None)
+    assert back.true_error == record.true_error
+    with closing(sqlite3.connect(path)) as conn:
+        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
+    assert versions == ([4] if readonly else [4, 5])
+    if not readonly:  # migrated: a new attempt keeps its order and place
+        fresh = make_record("p2")
+        fresh.pick_order, fresh.queue_index = "replanned", 3
         with PickLog(path) as log:
             log.write_pick(fresh)
             assert log.pick("p2") == fresh

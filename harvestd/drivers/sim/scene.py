@@ -17,7 +17,8 @@ from harvestd.config.sim import SceneConfig
 class AppleState(Enum):
     ON_TREE = "on_tree"
     HELD = "held"  # detached, held at the tube mouth by the vacuum
-    HARVESTED = "harvested"  # released at home into the bin
+    IN_TUBE = "in_tube"  # detached, on its way down the tube (through-tube release)
+    HARVESTED = "harvested"  # in the bin: released at home, or down the tube
     DROPPED = "dropped"  # fell: slipped from the tube, or released away from home
 
 

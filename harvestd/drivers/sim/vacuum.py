@@ -21,6 +21,14 @@ it falls when the pressure is below ``hold_min_kpa``: switched off within ``home
 the home mouth position that is a harvest, anywhere else a drop. What a pressure sensor sees:
 a rise to the sealed level (seal), a short dip then the seated level (detach), a fall to the
 open level (slip or a seal pulled off).
+
+A through-tube end-effector (``through_tube``, the robot's ``pick.release: tube``): a detached
+apple leaves the mouth at once and travels down the tube to the bin in ``transit_s`` (plus or
+minus ``transit_spread_s``, uniform, per apple), vacuum or not (the tube runs down to the bin).
+While it is in the tube it closes it: the pressure sensor, on the vacuum's side of the tube,
+reads the sealed level with the mouth open, and no seal forms at the mouth (no air flows
+there). In the bin, the tube is open again. The fault ``tube-blocked`` stops an apple in the
+tube until it ends. ``binned`` counts the apples that reached the bin, either way.
 """
 
 from __future__ import annotations
@@ -56,10 +64,18 @@ class Seal:
     slip_threshold: float = math.inf
 
 
+@dataclass(slots=True)
+class Transit:
+    """An apple on its way down the tube, and how much of its travel is left (s)."""
+
+    apple: Apple
+    left_s: float
+
+
 @dataclass(frozen=True, slots=True)
 class VacuumEvent:
     """What happened at the mouth, when (loop s): seal, detach, pulled_off, released_on_tree,
-    slip, harvested, dropped."""
+    slip, harvested (in the bin), dropped."""
 
     t_s: float
     kind: str
@@ -86,12 +102,18 @@ class VacuumPlant:
         config: VacuumSimConfig,
         home_mouth: XYZ,
         rng: np.random.Generator,
+        *,
+        through_tube: bool = False,
     ) -> None:
         self.cfg = config
         self.home_mouth = home_mouth
         self._rng = rng
+        self.through_tube = through_tube
         self.on = False
         self.failed = False
+        self.blocked = False  # the fault tube-blocked: an apple in the tube stays there
+        self.transit: Transit | None = None  # the apple in the tube
+        self.binned = 0  # apples that reached the bin
         self.leak_fraction = 0.0
         self.extra_slip_per_s = 0.0
         self.pressure_kpa = 0.0
@@ -100,7 +122,9 @@ class VacuumPlant:
 
     def active(self) -> bool:
         """Whether anything can change: otherwise ``run`` may be skipped."""
-        return self.on or self.seal is not None or self.pressure_kpa != 0.0
+        return (
+            self.on or self.seal is not None or self.transit is not None or self.pressure_kpa != 0.0
+        )
 
     def read_kpa(self) -> float:
         """The pressure sensor: the tube's vacuum with a little noise."""
@@ -136,6 +160,8 @@ class VacuumPlant:
             seal = self.seal
             if not running:
                 target = 0.0
+            elif self.transit is not None:
+                target = sealed_level  # the apple in the tube closes it
             elif seal is None:
                 target = cfg.open_kpa
             elif seal.detached:
@@ -147,6 +173,10 @@ class VacuumPlant:
             p += (target - p) * (rise if target > p else fall)
             if not self.on and p < 1e-3:  # the sensor cannot tell this from ambient
                 p = 0.0
+            if self.transit is not None:
+                self._travel(t, dt, self.transit)
+                out.append(p)
+                continue
             if seal is None and (not running or p < 0.5 * cfg.open_kpa):
                 out.append(p)
                 continue
@@ -234,7 +264,25 @@ class VacuumPlant:
                 self.seal = None
                 self.events.append(VacuumEvent(t, "pulled_off", apple.apple_id))
 
+    def _travel(self, t: float, dt: float, transit: Transit) -> None:
+        if self.blocked:
+            return
+        transit.left_s -= dt
+        if transit.left_s <= 0.0:
+            transit.apple.state = AppleState.HARVESTED
+            self.transit = None
+            self.binned += 1
+            self.events.append(VacuumEvent(t, "harvested", transit.apple.apple_id))
+
     def _detach(self, t: float, seal: Seal) -> None:
+        if self.through_tube:
+            cfg = self.cfg
+            spread = cfg.transit_spread_s * float(self._rng.uniform(-1.0, 1.0))
+            seal.apple.state = AppleState.IN_TUBE
+            self.seal = None
+            self.transit = Transit(seal.apple, cfg.transit_s + spread)
+            self.events.append(VacuumEvent(t, "detach", seal.apple.apple_id))
+            return
         seal.detached = True
         seal.detached_s = t
         seal.slip_threshold = float(self._rng.exponential())
@@ -244,6 +292,7 @@ class VacuumPlant:
     def _drop(self, t: float, seal: Seal, kind: str, mouth: XYZ) -> None:
         apple = seal.apple
         apple.state = AppleState.HARVESTED if kind == "harvested" else AppleState.DROPPED
+        self.binned += kind == "harvested"
         apple.centre_m = np.array(mouth)
         self.seal = None
         self.events.append(VacuumEvent(t, kind, apple.apple_id))

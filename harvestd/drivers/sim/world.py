@@ -24,7 +24,8 @@ Ground truth for tests and the true figures (``truth.WorldTruth``): ``scene`` (a
 current: sway, held apples at the mouth), ``joint_truth()``, ``tube_mouth_m()``,
 ``rest_mouth_m()`` (where the mouth comes to rest) and ``tube_axis()`` (the plant's own geometry,
 ``geometry.ArmChain``), ``trace`` (one ``TraceSample`` per substep, bounded),
-``vacuum.seal`` and ``vacuum.events`` (the latest 1000), ``next_tree()``. ``rng_for(name)``
+``vacuum.seal``, ``vacuum.transit`` (an apple in the tube) and ``vacuum.events`` (the latest
+1000), ``bin_count`` (apples in the bin), ``next_tree()``. ``rng_for(name)``
 gives each subsystem its own generator, derived from ``sim.seed`` and the name only.
 """
 
@@ -127,7 +128,12 @@ class World:
         self.home_mouth: XYZ = self.arm.mouth(
             math.radians(arm.home.pan_deg), math.radians(arm.home.tilt_deg), arm.home.prismatic_m
         )
-        self.vacuum = VacuumPlant(sim.vacuum, self.home_mouth, self.rng_for("vacuum"))
+        self.vacuum = VacuumPlant(
+            sim.vacuum,
+            self.home_mouth,
+            self.rng_for("vacuum"),
+            through_tube=config.pick.release == "tube",
+        )
         self._scene = generate_scene(sim.scene, self.rng_for("scene"))
         self._scene_k = -1
         self._candidate_cache: _Candidates | None = None
@@ -225,6 +231,7 @@ class World:
         self.carriage.stick(faults.active("valve-stuck"))
         self.carriage.air_lost = faults.active("air-loss")
         self.vacuum.failed = faults.active("vacuum-fail")
+        self.vacuum.blocked = faults.active("tube-blocked")
         leak = faults.get("seal-leak")
         self.vacuum.leak_fraction = float(getattr(leak, "leak_fraction", 0.0))
         self.vacuum.extra_slip_per_s = float(getattr(leak, "slip_rate_per_s", 0.0))
@@ -395,6 +402,11 @@ class World:
 
     def _mouth(self) -> XYZ:
         return self.arm.mouth(self.pan.joint_rad, self.tilt.joint_rad, self.carriage.position_m)
+
+    @property
+    def bin_count(self) -> int:
+        """Apples in the bin: released at home, or down the tube (the bin counter)."""
+        return self.vacuum.binned
 
     @property
     def scene(self) -> Scene:

@@ -1,0 +1,116 @@
+"""Through-tube release (``pick.release: tube``): watching the tube from the detach until the
+apple is through it, by the pressure sensor alone.
+
+The sensor sits on the vacuum's side of the tube: with the vacuum running it reads the sealed
+level whenever something closes the tube (an apple on the mouth, or one on its way down) and the
+open level once the tube is clear. So an attempt's apple went down the tube if the tube was
+closed (at or above ``pick.detach.seal_kpa``) after the detach began and is clear (below
+``pick.detach.held_kpa``) at the end; never closed, nothing was picked (``no_seal``). Still
+closed ``pick.tube.transit_timeout_s`` after the detach's end, the tube is blocked (the fault
+``tube_blocked``); below ``pick.vacuum.min_running_kpa`` the vacuum is not running and nothing can
+be told (``vacuum_fail`` if it stays so). An apple pulled out of the mouth by the pull-back, not
+off its stem, reads as one that went through: the pressure cannot tell them apart.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from types import TracebackType
+from typing import Literal, Self
+
+from harvestd.config import HarvestdConfig
+from harvestd.drivers import Robot
+from harvestd.errors import Fault, FaultKind
+
+TubeReading = Literal["closed", "clear", "off"]
+
+
+def tube_reading(kpa: float, held_kpa: float, min_running_kpa: float) -> TubeReading:
+    """What a pressure reading (kPa below ambient) says of the tube, the vacuum running:
+    ``closed`` (at or above ``held_kpa``), ``clear`` (the open tube's flow), or ``off`` (below
+    ``min_running_kpa``: the vacuum is not running)."""
+    if kpa >= held_kpa:
+        return "closed"
+    return "clear" if kpa >= min_running_kpa else "off"
+
+
+class TubeWatch:
+    """Samples the tube's pressure every control period from entry (just before the detach) to
+    exit: whether the tube was closed since, and what it reads now. ``async with``."""
+
+    def __init__(self, config: HarvestdConfig, robot: Robot) -> None:
+        self._config = config
+        self._robot = robot
+        self.closed_seen = False  # at or above detach.seal_kpa since entry
+        self.reading: TubeReading | None = None  # the latest, None before the first
+        self.kpa = 0.0
+        self._sampler: asyncio.Task[None] | None = None
+        self._sampled = asyncio.Event()
+
+    async def __aenter__(self) -> Self:
+        self._sampler = asyncio.create_task(self._sample(), name="harvestd-tube-watch")
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if self._sampler is not None:
+            self._sampler.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._sampler
+
+    async def _sample(self) -> None:
+        rules = self._config.pick
+        period = self._config.control.period_s
+        while True:
+            kpa = (await self._robot.vacuum.read_pressure()).vacuum_kpa
+            self.kpa = kpa
+            self.closed_seen = self.closed_seen or kpa >= rules.detach.seal_kpa
+            self.reading = tube_reading(kpa, rules.detach.held_kpa, rules.vacuum.min_running_kpa)
+            self._sampled.set()
+            await asyncio.sleep(period)
+
+    async def _next(self) -> TubeReading:
+        """The next sample's reading; the sampler's error if it failed (a lost link)."""
+        sampler = self._sampler
+        if sampler is None:
+            raise RuntimeError("TubeWatch used outside its async with")
+        self._sampled.clear()
+        waiter = asyncio.ensure_future(self._sampled.wait())
+        try:
+            await asyncio.wait({waiter, sampler}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            waiter.cancel()
+        if sampler.done():
+            sampler.result()  # raises what ended it
+            raise RuntimeError("the tube watch's sampler ended")
+        assert self.reading is not None
+        return self.reading
+
+    async def through(self, deadline_s: float) -> bool:
+        """Wait until the tube is clear: True if an apple went through it since entry, False if
+        nothing closed it. ``tube_blocked`` if it is still closed at loop time ``deadline_s``,
+        ``vacuum_fail`` if the vacuum is not running then."""
+        loop = asyncio.get_running_loop()
+        while True:
+            reading = await self._next()
+            if reading == "clear":
+                return self.closed_seen
+            if loop.time() >= deadline_s:
+                break
+        if reading == "off":
+            floor = self._config.pick.vacuum.min_running_kpa
+            raise Fault(
+                FaultKind.VACUUM_FAIL,
+                f"{self.kpa:.2f} kPa watching the tube (running reads at least {floor})",
+            )
+        raise Fault(
+            FaultKind.TUBE_BLOCKED,
+            f"the tube still closed ({self.kpa:.1f} kPa) "
+            f"{self._config.pick.tube.transit_timeout_s:.2f} s after the detach: an apple stuck "
+            "in it",
+        )
+
+
+__all__ = ["TubeReading", "TubeWatch", "tube_reading"]
