@@ -4,14 +4,19 @@ detect, ~2.0 s approach and 1.0 s open-loop detach (Section IV.B). Virtual time;
 moves on when a tree section is picked clean.
 
     .venv/bin/python bench/harvest.py [--picks 200] [--seed 1] [--detector colour|learned]
+        [--release hold_and_return|tube]
 
-Writes bench/results/harvest.json (harvest_DETECTOR.json with --detector).
+Per picked apple: the harvest time over the apples in the bin (failures paid for), and the
+mean, p50 and p95 of a picked apple's own cycle (its record: every try, its share of the
+survey). Writes bench/results/harvest.json (harvest_DETECTOR.json with --detector,
+harvest_tube.json with --release tube).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +28,9 @@ from harvestd import clock
 from harvestd.cli.sim_cmd import run_sim
 from harvestd.config import HarvestdConfig
 from harvestd.config.overrides import with_overrides
+from harvestd.picklog import PickLog
 from harvestd.records import PHASES
+from harvestd.report import Distribution
 
 PAPER_S = {"detect": 0.3, "approach": 2.0, "detach": 1.0}
 
@@ -35,6 +42,10 @@ def _mm(figure: dict[str, Any] | None) -> str:
     return f"{figure['mean']:.1f} / {figure['p95']:.1f} / {figure['max']:.1f} mm"
 
 
+def _s(seconds: float | None) -> str:
+    return "-" if seconds is None else f"{seconds:.2f} s"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--picks", type=int, default=200)
@@ -42,17 +53,27 @@ def main() -> None:
     parser.add_argument(
         "--detector", choices=("colour", "learned"), help="default: the built-in default's"
     )
+    parser.add_argument(
+        "--release", choices=("hold_and_return", "tube"), help="default: the built-in default's"
+    )
     args = parser.parse_args()
     overrides: dict[str, object] = {"sim": {"seed": args.seed}}
     if args.detector:
         overrides["perception"] = {"detector": args.detector}
+    if args.release:
+        overrides["pick"] = {"release": args.release}
     config = with_overrides(HarvestdConfig(), overrides)
-    summary = clock.run(run_sim(config, args.picks, None), realtime=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        db = str(Path(tmp) / "picks.db")
+        summary = clock.run(run_sim(config, args.picks, db), realtime=False)
+        with PickLog(db, readonly=True) as log:
+            picked = [r for r in log.picks() if r.outcome == "picked"]
+    per_picked = Distribution.of([r.cycle_s for r in picked])
     err = summary["approach_error_mm"]
     not_picked = {k: v for k, v in summary["outcomes"].items() if v and k != "picked"}
     show(
         f"A harvest of {args.picks} attempts, seed {args.seed}, {config.perception.detector} "
-        "detector",
+        f"detector, release {config.pick.release}",
         ["figure", "value"],
         [
             ["picked", f"{summary['picked']} of {summary['picks_attempted']}"],
@@ -61,6 +82,8 @@ def main() -> None:
             ["cycle per attempt, mean / p95", f"{summary['cycle_s']['mean']:.2f} / "
              f"{summary['cycle_s']['p95']:.2f} s"],
             ["harvest time per picked apple", f"{summary['harvest_s_per_picked']:.2f} s"],
+            ["a picked apple's cycle, mean / p50 / p95",
+             " / ".join(_s(v) for v in (per_picked.mean, per_picked.p50, per_picked.p95))],
             ["approach error, measured (robot's belief), mean / p95 / max", _mm(err)],
             ["true error (plant: mouth at rest to target)", _mm(summary["true_error_mm"])],
             ["tube to apple (plant: at the detach)", _mm(summary["tube_to_apple_mm"])],
@@ -82,10 +105,19 @@ def main() -> None:
         "time (the wall time depends on the machine and its load)."
     )
     name = "harvest" if args.detector is None else f"harvest_{args.detector}"
+    if config.pick.release != "hold_and_return":
+        name += f"_{config.pick.release}"
     payload = {
         "picks": args.picks,
         "seed": args.seed,
         "detector": config.perception.detector,
+        "release": config.pick.release,
+        "per_picked_s": {
+            "harvest": summary["harvest_s_per_picked"],
+            "mean": per_picked.mean,
+            "p50": per_picked.p50,
+            "p95": per_picked.p95,
+        },
         "summary": summary,
     }
     print(f"wrote {save(name, payload)}")

@@ -1,0 +1,231 @@
+"""Through-tube release on the simulated robot: the apple goes down the tube and the arm goes
+on to the next without going home; a blocked tube, a stop and an e-stop in the transit end in
+the safe state; a failed pick re-plans the rest of the tour."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+
+import numpy as np
+
+from harvestd import clock
+from harvestd.config import HarvestdConfig
+from harvestd.control.kinematics import ArmModel, Joints
+from harvestd.drivers.sim.scene import Apple, AppleState
+from harvestd.events import Event, PhaseEvent
+from harvestd.fsm import mermaid
+from harvestd.planner import Sighting, clear_pose, order_queue, plan
+from harvestd.records import PickRecord
+from tests.pick.pickrig import Rig, config_from, rig
+
+APPLES_M = ((1.00, 0.02, 0.12), (1.02, 0.22, -0.06))
+GHOST_M = (0.98, 0.12, 0.02)  # a sighting with no apple there
+# Half the D435i's resolution, same field of view: the frame renders faster.
+TUBE_YAML = """
+pick:
+  release: tube
+sim:
+  seed: 3
+camera:
+  intrinsics: {width_px: 640, height_px: 360, fx_px: 455.0, fy_px: 455.0, cx_px: 320.0,
+               cy_px: 180.0}
+"""
+
+
+def _hang(r: Rig, apples: tuple[tuple[float, float, float], ...] = APPLES_M) -> list[Apple]:
+    hung = [Apple(i, np.array(c), 0.04, (190, 40, 40)) for i, c in enumerate(apples)]
+    r.robot.world.replace_apples(hung)
+    r.robot = dataclasses.replace(r.robot, platform=None)
+    r.session.robot = r.robot  # the harvest ends with the tree
+    return hung
+
+
+def _pulses_after(r: Rig, t_s: float) -> list[float]:
+    return [
+        s.t_s for s in r.robot.world.trace if s.t_s > t_s and (s.pan_pulse_hz or s.tilt_pulse_hz)
+    ]
+
+
+def test_the_state_machine_shows_the_tube_path() -> None:
+    diagram = mermaid()
+    assert "detaching --> transiting: into_tube" in diagram
+    assert "transiting --> idle: tube_clear" in diagram
+    assert "transiting --> faulted: fault" in diagram
+    assert "transiting --> stopped: halt" in diagram
+
+
+def test_a_tube_harvest_sends_each_apple_to_the_bin_and_never_goes_home_between() -> None:
+    config = config_from(TUBE_YAML)
+
+    async def main() -> tuple[Rig, list[PickRecord], list[Apple], float]:
+        async with rig(config) as r:
+            apples = _hang(r)
+            await r.session.home()
+            summary = await r.session.harvest(len(APPLES_M))
+            world = r.robot.world
+            await asyncio.sleep(0.05)
+            world.advance_to(asyncio.get_running_loop().time())
+            return r, summary.records, apples, world.now_s
+
+    r, records, apples, _ = clock.run(main(), realtime=False)
+    world = r.robot.world
+    assert [rec.outcome for rec in records] == ["picked"] * 2
+    assert all(a.state is AppleState.HARVESTED for a in apples)
+    assert world.bin_count == 2  # what the robot counted is what the plant's bin counted
+    states = r.states()
+    assert "transiting" in states
+    assert "returning" not in states
+    assert "releasing" not in states
+    for index, rec in enumerate(records, start=1):
+        assert "return" not in rec.phases_s
+        assert rec.phases_s["release"] > 0.0
+        assert rec.pick_order in ("tour", "detection")
+        assert rec.queue_index == index
+    assert not world.vacuum.on  # off once the queue is done
+    # Between the first detach and the last approach's end the mouth never came near home.
+    marks = list(world.trace)
+    first_seal = next(e.t_s for e in world.vacuum.events if e.kind == "seal")
+    last_seal = [e.t_s for e in world.vacuum.events if e.kind == "seal"][-1]
+    nearest = min(
+        math.dist(
+            world.arm.mouth(s.pan_joint_rad, s.tilt_joint_rad, s.carriage_m), world.home_mouth
+        )
+        for s in marks
+        if first_seal <= s.t_s <= last_seal
+    )
+    assert nearest > 0.1
+
+
+def test_the_tour_starts_from_where_the_arm_is() -> None:
+    config = HarvestdConfig()
+    model = ArmModel.from_config(config.arm)
+    near = Joints(math.radians(20.0), math.radians(-15.0), 0.20)
+    far = Joints(math.radians(-20.0), math.radians(15.0), 0.20)
+    mid = Joints(0.0, 0.0, 0.20)
+    sightings = [Sighting((0.0, 0.0, 0.0), _centre_for(model, q), 0.9) for q in (far, mid, near)]
+
+    def after(q: Joints) -> Joints:
+        return clear_pose(q, config.pick.tube.clear_m, config.arm.prismatic.min_m)
+
+    from_near = plan(config, sightings, clear_pose(near, 0.1, 0.0), after)
+    from_far = plan(config, sightings, clear_pose(far, 0.1, 0.0), after)
+    assert "tour" in (from_near.order, from_far.order)
+    first_near = from_near.queue[0].joints
+    first_far = from_far.queue[0].joints
+    assert first_near.pan_rad > 0.0 > first_far.pan_rad
+    # A fixed release pose (the paper's: home) gives every order the same cost after the first.
+    home = Joints(0.0, 0.0, 0.0)
+    targets = from_near.queue
+    kept = order_queue(model, targets, home, lambda q: home, config.planner.carriage_speed_m_s)
+    assert len(kept) == len(targets)
+
+
+def _centre_for(model: ArmModel, q: Joints, radius_m: float = 0.04) -> tuple[float, float, float]:
+    from harvestd.control.kinematics import forward, tube_axis
+
+    mouth = forward(model.links, q)
+    axis = tube_axis(q)
+    return (
+        mouth.x_m + radius_m * axis[0],
+        mouth.y_m + radius_m * axis[1],
+        mouth.z_m + radius_m * axis[2],
+    )
+
+
+def test_a_failed_pick_re_plans_the_rest_of_the_tour_from_the_arm() -> None:
+    config = config_from(TUBE_YAML)
+
+    async def main() -> list[PickRecord]:
+        async with rig(config) as r:
+            _hang(r)
+            await r.session.home()
+            sightings = [Sighting((0.0, 0.0, 0.0), c, 0.9) for c in (GHOST_M, *APPLES_M)]
+            here = Joints(0.0, 0.0, 0.0)
+            queue = plan(config, sightings, here, r.session.cycle._release_after)
+            ghost = next(t for t in queue.queue if t.sighting.centre_base_m == GHOST_M)
+            rest = [t for t in queue.queue if t is not ghost]
+            await r.session.exclusive(
+                "pick", lambda: r.session.cycle.walk([ghost, *rest], {}, "tour")
+            )
+            return list(r.session.records)
+
+    records = clock.run(main(), realtime=False)
+    assert [rec.outcome for rec in records] == ["no_seal", "picked", "picked"]
+    assert [rec.pick_order for rec in records] == ["tour", "replanned", "replanned"]
+    assert [rec.queue_index for rec in records] == [1, 2, 3]
+
+
+def _halt_in_transit(config: HarvestdConfig, how: str) -> tuple[Rig, float, list[PickRecord]]:
+    holder: list[Rig] = []
+    marks: list[float] = []
+
+    def on_event(event: Event) -> None:
+        transit = isinstance(event, PhaseEvent) and (event.phase, event.status) == (
+            "release",
+            "start",
+        )
+        if transit and not marks:
+            marks.append(asyncio.get_running_loop().time())
+            if how == "stop":
+                holder[0].session.request_stop()
+            else:
+                holder[0].session.request_estop()
+
+    async def main() -> tuple[Rig, float, list[PickRecord]]:
+        async with rig(config, on_event) as r:
+            holder.append(r)
+            _hang(r)
+            await r.session.home()
+            summary = await r.session.harvest(len(APPLES_M))
+            await asyncio.sleep(0.3)
+            r.robot.world.advance_to(asyncio.get_running_loop().time())
+            return r, marks[0], summary.records
+
+    return clock.run(main(), realtime=False)
+
+
+def test_a_stop_during_the_transit_ends_stopped_in_the_safe_state() -> None:
+    r, at_s, records = _halt_in_transit(config_from(TUBE_YAML), "stop")
+    assert r.session.state == "stopped"
+    assert records[-1].outcome == "stopped"
+    assert not r.robot.world.vacuum.on
+    assert _pulses_after(r, at_s + 2 * r.session.config.control.period_s) == []
+
+
+def test_an_estop_during_the_transit_ends_faulted_in_the_safe_state() -> None:
+    r, at_s, records = _halt_in_transit(config_from(TUBE_YAML), "estop")
+    assert r.session.state == "faulted"
+    assert records[-1].fault_kind == "estop"
+    assert not r.robot.world.vacuum.on
+    assert _pulses_after(r, at_s + 2 * r.session.config.control.period_s) == []
+
+
+def test_a_blocked_tube_is_the_fault_tube_blocked_and_clears_to_the_bin() -> None:
+    config = config_from(TUBE_YAML)
+
+    async def main() -> tuple[Rig, list[PickRecord], list[str], int]:
+        async with rig(config) as r:
+            apples = _hang(r)
+            await r.session.home()
+            r.robot.world.faults.inject("tube-blocked")
+            summary = await r.session.harvest(len(APPLES_M))
+            loop = asyncio.get_running_loop()
+            await asyncio.sleep(0.3)
+            world = r.robot.world
+            world.advance_to(loop.time())
+            stuck = [a.state.value for a in apples]
+            world.faults.clear("tube-blocked")
+            await asyncio.sleep(1.0)
+            world.advance_to(loop.time())
+            return r, summary.records, stuck, world.bin_count
+
+    r, records, stuck, binned = clock.run(main(), realtime=False)
+    assert r.session.state == "faulted"
+    assert r.session.fault is not None
+    assert str(r.session.fault.kind) == "tube_blocked"
+    assert records[-1].fault_kind == "tube_blocked"
+    assert not r.robot.world.vacuum.on  # the safe state
+    assert stuck.count("in_tube") == 1
+    assert binned == 1  # the operator cleared the tube: the apple goes on to the bin
