@@ -75,5 +75,9 @@ perception:
     threads: 2                      # ONNX Runtime threads in the perception worker
 
 pick:
+  # hold_and_return (the paper's robot: the apple held at the mouth and released at home) or
+  # tube (an end-effector whose tube carries the apple to the bin: the arm goes on to the next
+  # apple; needs the pressure sensor)
+  release: hold_and_return
   vacuum:
     safe_state: "off"               # vacuum on any fault, stop, or board watchdog ("off"/"on")

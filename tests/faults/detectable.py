@@ -170,6 +170,10 @@ def detectable_s(
         wait = detach.hold_s if detach.mode == "open_loop" else detach.seal_timeout_s
         starts = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s >= inject_s]
         return starts[0] + wait if starts else None
+    if spec.key == "tube-blocked":
+        # Judged each control period from the transit's start, the detach's end.
+        starts = [m.t_s for m in marks if is_phase(m, ("release",), "start") and m.t_s >= inject_s]
+        return starts[0] + config.pick.tube.transit_timeout_s + period if starts else None
     if spec.key in ("valve-stuck", "air-loss"):
         return _carriage_fault_seen_s(config, inject_s, marks, motions, world)
     return None

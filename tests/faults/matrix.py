@@ -203,7 +203,7 @@ def _trace_after(
 
 
 async def _run_case(spec: FaultSpec, point: InjectionPoint) -> CaseResult:
-    config = scenario_config()
+    config = parse_config(SCENARIO_YAML + spec.yaml, "<fault matrix>")
     period = config.control.period_s
     safe_on = config.pick.vacuum.safe_state == "on"
     loop = asyncio.get_running_loop()

@@ -35,6 +35,7 @@ class FaultSpec:
     reaction: str
     recovery: str
     points: tuple[str, ...] = STANDARD_POINTS
+    yaml: str = ""  # added to the matrix's scenario (a row that needs another robot)
 
     @property
     def loses_reference(self) -> bool:
@@ -162,6 +163,19 @@ FAULTS: tuple[FaultSpec, ...] = (
         detected_by="at home the pressure shows no apple (`slipped`)",
         reaction="the apple is retried, then left; the harvest goes on",
         recovery="none needed",
+    ),
+    FaultSpec(
+        key="tube-blocked",
+        sim_name="tube-blocked",
+        params={},
+        kind="fatal",
+        kinds=frozenset({FaultKind.TUBE_BLOCKED}),
+        detected_by="through-tube release: the tube's pressure still at or above "
+        "`pick.detach.held_kpa` `pick.tube.transit_timeout_s` after the detach's end",
+        reaction=f"{_SAFE}; `faulted` with `tube_blocked` (the apple stays in the tube)",
+        recovery="clear the tube (the apple goes on to the bin); reset, home, pick",
+        points=("approach", "detach"),
+        yaml="pick:\n  release: tube\n",
     ),
     FaultSpec(
         key="camera-timeout",
