@@ -25,7 +25,7 @@ from harvestd.records import (
     trace_from_dict,
 )
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 BUSY_TIMEOUT_MS = 5000  # how long SQLite itself waits for another process's lock
 COMMIT_RETRIES = 3
 COMMIT_BACKOFF_S = 0.25  # the pause before the first retry, doubled for each next one
@@ -53,6 +53,12 @@ _MIGRATIONS: dict[int, tuple[str, ...]] = {
     3: tuple(f"ALTER TABLE picks ADD COLUMN {c} REAL" for c in _TRUE_COLUMNS),
     # 5: the error the end-effector's marker measured (NULL in an older log, and unmeasured).
     4: tuple(f"ALTER TABLE picks ADD COLUMN {c} REAL" for c in _MARKER_COLUMNS),
+    # 6: the order of the queue a pick was picked from and its place there (NULL in an older
+    # log, and for a pick sent to a point).
+    5: (
+        "ALTER TABLE picks ADD COLUMN pick_order TEXT",
+        "ALTER TABLE picks ADD COLUMN queue_index INTEGER",
+    ),
 }
 Synchronous = Literal["normal", "full"]
 
@@ -95,6 +101,8 @@ _SCHEMA = (
     trace_series INTEGER,  -- how many of TRACE_SERIES the trace holds, or NULL (version 3)
     {", ".join(f"{c} REAL" for c in _TRUE_COLUMNS)},  -- the plant's truth, or NULL (version 4)
     {", ".join(f"{c} REAL" for c in _MARKER_COLUMNS)},  -- by the marker, or NULL (version 5)
+    pick_order TEXT,  -- detection, tour or replanned, or NULL (version 6)
+    queue_index INTEGER,  -- 1-based place in that queue, or NULL (version 6)
     UNIQUE (pick_id, attempt)
 )""",
     "CREATE INDEX picks_by_session ON picks (session_id, wall_time)",
@@ -130,6 +138,8 @@ _PICK_COLUMNS = (
     "trace_series",
     *_TRUE_COLUMNS,
     *_MARKER_COLUMNS,
+    "pick_order",
+    "queue_index",
 )
 _SESSION_COLUMNS = (
     "session_id",
@@ -204,6 +214,8 @@ def pick_row(record: PickRecord) -> tuple[Any, ...]:
         *miss_fields("true_error", record.true_error).values(),
         *miss_fields("tube_to_apple", record.tube_to_apple).values(),
         *miss_fields("marker_error", record.marker_error).values(),
+        record.pick_order,
+        record.queue_index,
     )
 
 
@@ -242,8 +254,15 @@ def record_from_row(row: sqlite3.Row, *, with_trace: bool) -> PickRecord:
         true_error=_miss(row, "true_error"),
         tube_to_apple=_miss(row, "tube_to_apple"),
         marker_error=_miss(row, "marker_error"),
+        pick_order=_optional(row, "pick_order"),
+        queue_index=_optional(row, "queue_index"),
         trace=trace,
     )
+
+
+def _optional(row: sqlite3.Row, column: str) -> Any:
+    """A column's value; None when NULL or absent (a log older than the column)."""
+    return row[column] if column in row.keys() else None  # noqa: SIM118
 
 
 def _miss(row: sqlite3.Row, name: str) -> Miss | None:
