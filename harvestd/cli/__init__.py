@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "harvestd.cli.kinematics_cmd",
     "harvestd.cli.detect_cmd",
     "harvestd.cli.sim_cmd",
+    "harvestd.cli.campaign_cmd",
     "harvestd.cli.diagram_cmd",
     "harvestd.cli.report_cmd",
     "harvestd.cli.daemon_cmd",

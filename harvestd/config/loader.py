@@ -7,7 +7,7 @@ import os
 import stat
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import yaml
 from pydantic import ValidationError
@@ -60,8 +60,10 @@ def _keys(lines: dict[Loc, int]) -> set[str | int]:
     return {part for loc in lines for part in loc}
 
 
-def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
-    """Validate YAML ``text``; ``source`` names it in error messages."""
+def read_yaml(text: str, source: str = "<string>") -> tuple[Any, dict[Loc, int]]:
+    """The data of YAML ``text`` (None for an empty document) and the 1-based line of each of
+    its paths; a ``ConfigError`` naming ``source`` and the line if it is not YAML (or has an
+    alias)."""
     try:
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             # A configuration has no use for aliases, and they can nest into a document that
@@ -91,11 +93,21 @@ def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
         line = mark.line + 1 if mark is not None else 1
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError([f"{source}:{line}: (yaml): {problem}"]) from None
+    return data, dict(_node_lines(root)) if root is not None else {}
+
+
+def line_of(lines: dict[Loc, int], loc: Loc) -> int:
+    """The line of ``loc`` in a document ``read_yaml`` read, or of its nearest ancestor there."""
+    return _line_for(lines, loc)
+
+
+def parse_config(text: str, source: str = "<string>") -> HarvestdConfig:
+    """Validate YAML ``text``; ``source`` names it in error messages."""
+    data, lines = read_yaml(text, source)
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError([f"{source}:1: (top level): expected a mapping of sections"])
-    lines = dict(_node_lines(root)) if root is not None else {}
     try:
         return HarvestdConfig.model_validate(data)
     except ValidationError as exc:
@@ -146,6 +158,12 @@ def load_config_from(stream: BinaryIO, source: str = STDIN) -> HarvestdConfig:
     except OSError as exc:
         raise ConfigError([f"{source}:0: (file): {exc.strerror or exc}"]) from None
     return parse_config(_decoded(raw, source), source)
+
+
+def read_text(path: str | Path) -> str:
+    """The text of a YAML file, read as the configuration is (a regular file of at most
+    ``MAX_CONFIG_BYTES``, UTF-8); anything else a ``ConfigError`` naming the file."""
+    return _read_text(Path(path))
 
 
 def _read_text(file: Path) -> str:

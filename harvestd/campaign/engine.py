@@ -1,0 +1,193 @@
+"""A campaign's runs as independent tasks on a Dask cluster (``distributed``).
+
+Each run is one ``harvestd sim`` on virtual time (``run_sim``, the command's own code), seeded,
+in a worker process with one thread: its result depends on its configuration and the code
+alone, so it is the same on any worker of any machine. Runs already in the results file
+(``ResultStore``, by key) are not submitted again; each run that finishes is written there at
+once, so a campaign stopped at any point resumes where it stopped. A worker that dies is the
+engine's to handle: the scheduler hands its runs to another worker (``distributed``'s
+``allowed-failures``, 3 by default).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+from distributed import Client, Future, LocalCluster, as_completed
+
+from harvestd import clock
+from harvestd.campaign.spec import CampaignSpec, Run
+from harvestd.campaign.store import ResultStore, run_key
+from harvestd.campaign.table import row, write_table
+from harvestd.campaign.version import code_version
+from harvestd.cli.sim_cmd import run_sim
+from harvestd.config import HarvestdConfig
+
+RESULTS_FILE = "results.sqlite"
+TABLE_FILE = "runs.parquet"
+
+# (finished, to compute): called once before the first run finishes and after each one.
+Progress = Callable[[int, int], None]
+
+
+@cache
+def _quiet() -> None:
+    """In a worker: warnings and errors only, as the CLI logs a harvest (once per process)."""
+    from harvestd.logs import configure_logging
+
+    configure_logging(level="WARNING", cache_logger_on_first_use=False)
+
+
+def execute_run(config_json: str, picks: int) -> dict[str, Any]:
+    """The task: one harvest of ``picks`` attempts on virtual time; its ``sim --json``
+    summary and the code version that computed it."""
+    _quiet()
+    config = HarvestdConfig.model_validate_json(config_json)
+    summary = clock.run(run_sim(config, picks, None), realtime=False)
+    return {"code_version": code_version(), "summary": summary}
+
+
+@dataclass(frozen=True, slots=True)
+class Failure:
+    """A run that raised: which, and why."""
+
+    run: Run
+    error: str
+
+
+@dataclass(slots=True)
+class CampaignResult:
+    """What a campaign did: runs in all, computed now, found finished, and those that failed."""
+
+    runs: int
+    computed: int
+    cached: int
+    failed: list[Failure] = field(default_factory=list)
+    table: Path | None = None
+    results: Path | None = None
+    dashboard: str | None = None
+    workers: int = 0
+    wall_time_s: float = 0.0
+
+
+@contextmanager
+def open_client(
+    workers: int, scheduler: str | None = None, dashboard_address: str | None = ":8787"
+) -> Iterator[Client]:
+    """A client of the cluster at ``scheduler``, or of a ``LocalCluster`` of ``workers``
+    single-threaded worker processes on this machine (closed on exit)."""
+    if scheduler is not None:
+        with Client(scheduler) as client:  # type: ignore[no-untyped-call]
+            yield client
+        return
+    with (
+        LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=dashboard_address,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,  # type: ignore[no-untyped-call]
+    ):
+        yield client
+
+
+def dashboard_link(client: Client) -> str | None:
+    """The Dask dashboard's address, or None when the scheduler serves none."""
+    services = client.scheduler_info().get("services", {})
+    return str(client.dashboard_link) if "dashboard" in services else None
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out_dir: Path,
+    connect: Callable[[], Any],
+    *,
+    progress: Progress | None = None,
+    on_client: Callable[[Client], None] | None = None,
+) -> CampaignResult:
+    """Run the campaign's unfinished runs, then write its table into ``out_dir``.
+
+    ``connect()`` gives the client as a context manager (``open_client``'s, or one a caller
+    holds); it is not called when every run has finished already. ``on_client`` is told the
+    client once it is connected (the CLI prints the dashboard's link)."""
+    started = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    version = code_version()
+    keys = [run_key(run.config_json, run.picks, version) for run in spec.runs]
+    result = CampaignResult(runs=len(spec.runs), computed=0, cached=0)
+    with ResultStore(out_dir / RESULTS_FILE) as store:
+        finished = store.finished(keys)
+        todo: dict[str, Run] = {}
+        for run, key in zip(spec.runs, keys, strict=True):
+            if key not in finished:
+                todo.setdefault(key, run)  # two runs of one configuration are one task
+        result.cached = len(spec.runs) - sum(1 for k in keys if k not in finished)
+        if todo:
+            with connect() as client:
+                result.dashboard = dashboard_link(client)
+                result.workers = len(client.scheduler_info().get("workers", {}))
+                if on_client is not None:
+                    on_client(client)
+                _compute(client, todo, version, store, finished, result, progress)
+        rows = [
+            row(run, key, version, finished[key])
+            for run, key in zip(spec.runs, keys, strict=True)
+            if key in finished
+        ]
+    result.computed = sum(1 for k in keys if k in todo and k in finished)
+    result.results = out_dir / RESULTS_FILE
+    result.table = out_dir / TABLE_FILE
+    write_table(result.table, rows, spec.axes, spec.source)
+    result.wall_time_s = time.perf_counter() - started
+    return result
+
+
+def _compute(
+    client: Client,
+    todo: dict[str, Run],
+    version: str,
+    store: ResultStore,
+    finished: dict[str, dict[str, Any]],
+    result: CampaignResult,
+    progress: Progress | None,
+) -> None:
+    """Submit ``todo`` and keep each run as it finishes."""
+    futures: dict[Future[dict[str, Any]], str] = {
+        client.submit(execute_run, run.config_json, run.picks, key=f"run-{key}", pure=False): key
+        for key, run in todo.items()
+    }
+    done = 0
+    if progress is not None:
+        progress(done, len(todo))
+    for future in as_completed(futures, raise_errors=False):  # type: ignore[no-untyped-call]
+        key = futures[future]
+        run = todo[key]
+        if future.status == "error":
+            exc = future.exception()
+            result.failed.append(Failure(run, f"{type(exc).__name__}: {exc}"))
+        else:
+            answer = future.result()
+            if answer["code_version"] != version:
+                result.failed.append(
+                    Failure(
+                        run,
+                        f"the worker runs harvestd {answer['code_version']}, "
+                        f"the campaign {version}",
+                    )
+                )
+            else:
+                store.put(key, version, run.picks, run.config_json, answer["summary"])
+                finished[key] = answer["summary"]
+        future.release()
+        done += 1
+        if progress is not None:
+            progress(done, len(todo))
