@@ -43,9 +43,10 @@ $(RUN_STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e .
 	touch $(RUN_STAMP)
 
-# The extras: dev (the tests and the checkers), plot (report figures), realsense (the camera).
+# The extras: dev (the tests and the checkers), plot (report figures), realsense (the camera),
+# campaign (harvestd campaign: Dask, Parquet).
 $(STAMP): $(RUN_STAMP) | system-deps
-	$(BIN)/python -m pip install --quiet -e '.[dev,plot,realsense]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,plot,realsense,campaign]'
 	touch $(STAMP)
 
 lint: $(STAMP)

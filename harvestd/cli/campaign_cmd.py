@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -84,6 +85,8 @@ def _run(args: argparse.Namespace) -> int:
     from harvestd.campaign.version import code_version
 
     spec = load_spec(args.spec)
+    # The engine's own log (workers starting and stopping) only when it goes wrong.
+    logging.getLogger("distributed").setLevel(logging.ERROR)
     out = Path(args.out) if args.out else default_out(Path(args.spec))
     dashboard = None if args.dashboard == "none" else args.dashboard
     connect = functools.partial(open_client, args.workers, args.scheduler, dashboard)

@@ -1,0 +1,181 @@
+"""Campaigns on a LocalCluster of 2 workers, tiny runs (one pick on a small scene): the table
+does not depend on the workers, a killed worker's runs are redone, a resumed campaign
+recomputes nothing it has."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import signal
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("distributed")
+pytest.importorskip("pyarrow")
+
+from distributed import Client, LocalCluster
+
+from harvestd.campaign.engine import RESULTS_FILE, CampaignResult, run_campaign
+from harvestd.campaign.spec import CampaignSpec, parse_spec
+from harvestd.campaign.table import read_table
+
+TINY = Path(__file__).with_name("tiny.yaml")
+SPEC = (
+    "base: tiny.yaml\n"
+    "picks: 1\n"
+    "seeds: [1, 2]\n"
+    "axes:\n"
+    "  gain:\n"
+    "    fields: [control.k1_per_s, control.k2_per_s]\n"
+    "    values: [4, 16]\n"
+)
+# The one column that is not the run's result: how long it took on the wall clock.
+WALL = "wall_time_s"
+
+
+def _spec() -> CampaignSpec:
+    return parse_spec(SPEC, "tiny-sweep.yaml", TINY.parent)
+
+
+def _warm() -> None:
+    importlib.import_module("harvestd.cli.sim_cmd")
+
+
+@pytest.fixture(scope="module")
+def client() -> Iterator[Client]:
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as c,
+    ):
+        c.run(_warm)  # the workers' imports, before any run is timed by a test
+        yield c
+
+
+def _run(client: Client, out: Path, **kwargs: Any) -> CampaignResult:
+    return run_campaign(_spec(), out, lambda: contextlib.nullcontext(client), **kwargs)
+
+
+def _table(result: CampaignResult) -> list[dict[str, Any]]:
+    assert result.table is not None
+    return [{k: v for k, v in r.items() if k != WALL} for r in read_table(result.table).rows]
+
+
+@pytest.fixture(scope="module")
+def reference(client: Client, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Any]]:
+    """The sweep on 2 workers: its results directory and its table."""
+    out = tmp_path_factory.mktemp("two-workers")
+    result = _run(client, out)
+    assert (result.runs, result.computed, result.cached, result.failed) == (4, 4, 0, [])
+    return out, _table(result)
+
+
+def test_the_table_has_one_row_per_run_with_the_summary(reference: tuple[Path, list[Any]]) -> None:
+    _, rows = reference
+    assert [(r["run"], r["axis.gain"], r["seed"]) for r in rows] == [
+        (0, 4, 1),
+        (1, 4, 2),
+        (2, 16, 1),
+        (3, 16, 2),
+    ]
+    for r in rows:
+        assert r["picks_attempted"] == 1
+        assert r["law"] == "lyapunov"
+        assert r["fault_set"] == "none"
+        assert r["true_error_mm.mean"] is not None
+        assert r["true_error_mm.yz.p95"] is not None
+    # The seeds are different harvests, and the gains change the approach.
+    assert rows[0]["true_error_mm.mean"] != rows[1]["true_error_mm.mean"]
+    assert rows[0]["true_error_mm.mean"] != rows[2]["true_error_mm.mean"]
+
+
+def test_a_resumed_campaign_recomputes_nothing(
+    reference: tuple[Path, list[Any]], tmp_path: Path
+) -> None:
+    out, rows = reference
+
+    def no_cluster() -> Any:
+        raise AssertionError("every run had finished: no cluster was needed")
+
+    again = run_campaign(_spec(), out, no_cluster)
+    assert (again.computed, again.cached) == (0, 4)
+    assert _table(again) == rows
+
+
+def test_a_run_lost_from_the_results_is_the_only_one_recomputed(
+    client: Client, reference: tuple[Path, list[Any]], tmp_path: Path
+) -> None:
+    out, rows = reference
+    copy = tmp_path / "partial"
+    copy.mkdir()
+    with sqlite3.connect(out / RESULTS_FILE) as src, sqlite3.connect(copy / RESULTS_FILE) as dst:
+        src.backup(dst)
+        dst.execute("DELETE FROM runs WHERE key = ?", (rows[2]["key"],))
+    resumed = _run(client, copy)
+    assert (resumed.computed, resumed.cached) == (1, 3)
+    assert _table(resumed) == rows
+
+
+def _scale(client: Client, workers: int) -> None:
+    cluster = client.cluster
+    assert cluster is not None
+    cluster.scale(workers)
+    deadline = time.monotonic() + 60.0
+    while len(client.scheduler_info()["workers"]) != workers:
+        assert time.monotonic() < deadline, f"the cluster did not scale to {workers} workers"
+        time.sleep(0.05)
+
+
+def test_one_worker_gives_the_same_table(
+    client: Client, reference: tuple[Path, list[Any]], tmp_path: Path
+) -> None:
+    _, rows = reference
+    _scale(client, 1)
+    result = _run(client, tmp_path)
+    assert result.workers == 1
+    assert _table(result) == rows
+
+
+def test_a_killed_workers_runs_are_redone(
+    client: Client, reference: tuple[Path, list[Any]], tmp_path: Path
+) -> None:
+    _, rows = reference
+    # Last in the file: the cluster is back to 2 workers, and the nanny starts a new worker in
+    # place of the one killed; the test retires them all at its end (the leak check's due).
+    _scale(client, 2)
+    client.run(_warm)
+    killed: list[tuple[str, list[str]]] = []
+
+    def kill_a_busy_worker(c: Client) -> None:
+        def kill() -> None:
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline:
+                busy = {w: list(keys) for w, keys in c.processing().items() if keys}
+                if busy:
+                    worker, keys = next(iter(busy.items()))
+                    pid = c.run(os.getpid, workers=[worker])[worker]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append((worker, [str(k) for k in keys]))
+                    return
+                time.sleep(0.02)
+
+        threading.Thread(target=kill, daemon=True).start()
+
+    result = _run(client, tmp_path, on_client=kill_a_busy_worker)
+    assert killed, "no worker was busy to be killed"
+    worker, keys = killed[0]
+    assert worker not in client.scheduler_info()["workers"]
+    assert result.failed == []
+    assert result.computed == 4
+    # The runs it held are in the table, the same as where no worker died.
+    assert any(k.startswith("run-") for k in keys)
+    assert _table(result) == rows
+    _scale(client, 0)
