@@ -71,7 +71,7 @@ sim: $(RUN_STAMP)
 # those. A benchmark that fails does not stop the others; its section keeps its last figures,
 # and make fails at the end naming it.
 BENCH_QUICK := paper_table harvest loop_timing sim_speed serial_link firmware picklog_insert
-BENCH_ALL   := $(BENCH_QUICK) detect_real localize_sim fault_table socket_load soak
+BENCH_ALL   := $(BENCH_QUICK) detect_real localize_sim fault_table socket_load soak campaign
 BENCH_DOC   := socket_load soak
 BENCH       ?= quick
 BENCH_RUN   := $(if $(filter quick,$(BENCH)),$(BENCH_QUICK),$(if $(filter all,$(BENCH)),$(BENCH_ALL),$(BENCH)))

@@ -64,6 +64,7 @@ BENCHES = (
     Bench("fault_table", "virtual", False, "safety.md#the-fault-table", _BY_SCRIPT),
     Bench("socket_load", "wall", False, "safety.md#the-control-socket-under-load", _BY_SCRIPT),
     Bench("soak", "mixed", False, "safety.md#the-soak", _BY_SCRIPT),
+    Bench("campaign", "wall", quick=False),
 )
 
 HEAD = """\

@@ -117,7 +117,7 @@ def _run(args: argparse.Namespace) -> int:
         "cached": result.cached,
         "failed": failed,
         "workers": result.workers,
-        "dashboard": result.dashboard,
+        "dashboard": result.dashboard if dashboard or args.scheduler else None,
         "table": str(result.table),
         "results": str(result.results),
         "code_version": code_version(),

@@ -1,0 +1,137 @@
+"""Campaign throughput: runs per minute on 1 and 2 local Dask workers, measured side by side
+(alternating, on one warm cluster of each size, fresh seeds each time so nothing is cached), and
+the overhead per run against a bare ``harvestd sim`` (``run_sim`` in this process, the same runs
+one after another). Medians over the repeats; the load is stated.
+
+    .venv/bin/python bench/campaign.py [--picks 20] [--runs 4] [--repeats 2]
+
+Writes bench/results/campaign.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import save, say, show
+from distributed import Client, LocalCluster
+
+from harvestd import clock
+from harvestd.campaign.engine import run_campaign
+from harvestd.campaign.spec import CampaignSpec, parse_spec
+from harvestd.cli.sim_cmd import run_sim
+from harvestd.config import HarvestdConfig
+
+
+def _spec(picks: int, runs: int, first_seed: int) -> CampaignSpec:
+    seeds = ", ".join(str(first_seed + i) for i in range(runs))
+    return parse_spec(f"picks: {picks}\nseeds: [{seeds}]\n", "bench-campaign")
+
+
+def _warm() -> None:
+    from harvestd.perception.pipeline import make_detector
+
+    make_detector(HarvestdConfig().perception)
+
+
+def _campaign_s(client: Client, spec: CampaignSpec) -> float:
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        result = run_campaign(spec, Path(out), lambda: contextlib.nullcontext(client))
+        elapsed = time.perf_counter() - t0
+    if result.computed != len(spec.runs) or result.failed:
+        raise RuntimeError(f"the campaign did not compute every run: {result}")
+    return elapsed
+
+
+def _bare_s(spec: CampaignSpec) -> float:
+    t0 = time.perf_counter()
+    for run in spec.runs:
+        config = HarvestdConfig.model_validate_json(run.config_json)
+        clock.run(run_sim(config, run.picks, None), realtime=False)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--picks", type=int, default=20, help="attempts per run (default 20)")
+    parser.add_argument("--runs", type=int, default=4, help="runs per measurement (default 4)")
+    parser.add_argument("--repeats", type=int, default=2, help="measurements of each (default 2)")
+    args = parser.parse_args()
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    _warm()
+    clusters = {
+        n: LocalCluster(
+            n_workers=n, threads_per_worker=1, dashboard_address=None, silence_logs=logging.ERROR
+        )
+        for n in (1, 2)
+    }
+    clients = {n: Client(c) for n, c in clusters.items()}
+    times: dict[str, list[float]] = {"1 worker": [], "2 workers": [], "bare": []}
+    loads: list[float] = []
+    try:
+        for c in clients.values():
+            c.run(_warm)
+        seed = 1000
+        for _ in range(args.repeats):
+            for name, measure in (
+                ("1 worker", lambda s: _campaign_s(clients[1], s)),
+                ("2 workers", lambda s: _campaign_s(clients[2], s)),
+                ("bare", _bare_s),
+            ):
+                spec = _spec(args.picks, args.runs, seed)
+                seed += args.runs
+                loads.append(os.getloadavg()[0])
+                times[name].append(measure(spec))
+    finally:
+        for c in clients.values():
+            c.close()
+        for cluster in clusters.values():
+            cluster.close()
+    per_min = {k: [60.0 * args.runs / t for t in v] for k, v in times.items()}
+    med = {k: statistics.median(v) for k, v in per_min.items()}
+    per_run = {k: statistics.median(v) / args.runs for k, v in times.items()}
+    scaling = med["2 workers"] / med["1 worker"]
+    overhead_s = per_run["1 worker"] - per_run["bare"]
+    overhead = overhead_s / per_run["bare"]
+    show(
+        f"Runs per minute, {args.runs} runs of {args.picks} picks per measurement, median of "
+        f"{args.repeats} (each: 1 worker, 2 workers and bare in turn)",
+        ["", "runs/min (median)", "all", "s per run (median)"],
+        [
+            [k, f"{med[k]:.2f}", ", ".join(f"{v:.2f}" for v in per_min[k]), f"{per_run[k]:.1f}"]
+            for k in times
+        ],
+    )
+    say(f"scaling: 2 workers give {scaling:.2f}x the runs per minute of 1 (goal >= 1.8x)")
+    say(
+        f"overhead per run on 1 worker against a bare run: {overhead_s:+.2f} s, "
+        f"{100 * overhead:+.1f} % of a {args.picks}-pick run (goal <= 5 %)"
+    )
+    say(f"load average (1 min) at each measurement: {', '.join(f'{v:.1f}' for v in loads)}")
+    payload: dict[str, Any] = {
+        "picks": args.picks,
+        "runs": args.runs,
+        "repeats": args.repeats,
+        "seconds": times,
+        "runs_per_min_median": med,
+        "scaling": scaling,
+        "overhead_s_per_run": overhead_s,
+        "overhead_fraction": overhead,
+        "load_1min": loads,
+    }
+    print(save("campaign", payload))
+
+
+if __name__ == "__main__":
+    main()
