@@ -122,8 +122,10 @@ def _laid_over(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _yaml(text: str, source: str) -> tuple[dict[str, Any], dict[Loc, int]]:
-    """The top-level mapping of YAML ``text``, and the line of each key path in it."""
+def read_yaml(text: str, source: str = "<string>") -> tuple[Any, dict[Loc, int]]:
+    """The data of YAML ``text`` (None for an empty document) and the 1-based line of each of
+    its paths; a ``ConfigError`` naming ``source`` and the line if it is not YAML (or has an
+    alias)."""
     try:
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             # A configuration has no use for aliases, and they can nest into a document that
@@ -153,11 +155,21 @@ def _yaml(text: str, source: str) -> tuple[dict[str, Any], dict[Loc, int]]:
         line = mark.line + 1 if mark is not None else 1
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError([f"{source}:{line}: (yaml): {problem}"]) from None
+    return data, dict(_node_lines(root)) if root is not None else {}
+
+
+def line_of(lines: dict[Loc, int], loc: Loc) -> int:
+    """The line of ``loc`` in a document ``read_yaml`` read, or of its nearest ancestor there."""
+    return _line_for(lines, loc)
+
+
+def _yaml(text: str, source: str) -> tuple[dict[str, Any], dict[Loc, int]]:
+    """The top-level mapping of YAML ``text``, and the line of each key path in it."""
+    data, lines = read_yaml(text, source)
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError([f"{source}:1: (top level): expected a mapping of sections"])
-    lines = dict(_node_lines(root)) if root is not None else {}
     return data, lines
 
 
@@ -213,6 +225,12 @@ def load_config_from(stream: BinaryIO, source: str = STDIN) -> HarvestdConfig:
     except OSError as exc:
         raise ConfigError([f"{source}:0: (file): {exc.strerror or exc}"]) from None
     return parse_config(_decoded(raw, source), source)
+
+
+def read_text(path: str | Path) -> str:
+    """The text of a YAML file, read as the configuration is (a regular file of at most
+    ``MAX_CONFIG_BYTES``, UTF-8); anything else a ``ConfigError`` naming the file."""
+    return _read_text(Path(path))
 
 
 def _read_text(file: Path) -> str:
