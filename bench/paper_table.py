@@ -6,7 +6,9 @@ The targets are FK(the paper's listed joint values) (DESIGN.md: its listed tilt 
 follow from eq. 2 for its listed points), so all three cases lie within the joint limits. The
 error is the plant's truth where the mouth comes to rest (``World.rest_mouth_m``: the servos'
 lag and the gearboxes' backlash played out), not what the counter says; the robot's own
-figure (``MotionResult.error_m``) is kept beside it.
+figure (``MotionResult.error_m``) is kept beside it. A last table measures as the paper did,
+with the camera: the end-effector's marker seen after the move (``perception.marker``), through
+the camera's configured extrinsics, with the simulator's seeded calibration error on and off.
 
     .venv/bin/python bench/paper_table.py [--seeds 10]
 """
@@ -14,6 +16,7 @@ figure (``MotionResult.error_m``) is kept beside it.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import math
 import statistics
 import sys
@@ -33,6 +36,7 @@ from harvestd.control.kinematics import ArmModel, Joints, forward
 from harvestd.drivers.sim.backend import open_sim_robot
 from harvestd.feedback import Feedback
 from harvestd.motion import move_to
+from harvestd.perception.marker import MarkerSeen, find_marker
 
 # Paper, Section IV.A: listed joint values (deg, deg, m) and Table II (mm).
 CASES = {1: (-11.5, 8.6, 0.0), 2: (-19.8, -23.1, 0.0), 3: (8.6, 8.6, 0.0)}
@@ -47,30 +51,58 @@ PACES: dict[str, dict[str, Any]] = {
     "paper": {"control": {"trajectory": {"duration_s": 2.0}}},
     "fastest": {"control": {"trajectory": {"duration_s": "fastest"}}},
 }
-# One error source off at a time (at "fastest").
+# One error source off at a time (at "fastest"). Without backlash in the gearboxes the host
+# is told so too: its backlash model would otherwise correct for play that is not there.
+NO_BACKLASH = {
+    "sim": {"servos": {"pan_backlash_deg": 0.0, "tilt_backlash_deg": 0.0}},
+    "arm": {"pan": {"backlash_deg": 0.0}, "tilt": {"backlash_deg": 0.0}},
+}
+NO_JITTER = {"sim": {"disturbances": {"wake_jitter": False, "link_jitter": False}}}
+NO_CALIBRATION_ERROR = {"sim": {"disturbances": {"camera_extrinsics": False}}}
 ABLATIONS: dict[str, dict[str, Any]] = {
     "all on": {},
-    "backlash off": {"sim": {"servos": {"pan_backlash_deg": 0.0, "tilt_backlash_deg": 0.0}}},
+    "backlash off": NO_BACKLASH,
+    "jitter off": NO_JITTER,
+    "every disturbance off": {"sim": {"disturbances": {"enabled": False}}},
 }
+# The paper's own measurement: a camera on the end-effector's marker (Lyapunov, "fastest").
+CAMERA_CASES: dict[str, dict[str, Any]] = {
+    "calibration error on": {},
+    "calibration error off": NO_CALIBRATION_ERROR,
+}
+MARKER_REST_S = 0.3  # the arm comes to rest before the frame
 
 Errors = dict[str, list[float]]  # "true" / "measured": one figure (mm) per seed
 
 
 async def one_move(
-    config: HarvestdConfig, joints_deg: tuple[float, float, float]
-) -> tuple[float, float]:
-    """The true error at rest and the measured error of one move from home to the case, mm."""
+    config: HarvestdConfig, joints_deg: tuple[float, float, float], *, camera: bool = False
+) -> tuple[float, float, float | None]:
+    """One move from home to the case: the true error at rest, the measured error, and (with
+    ``camera``) the error the marker shows through the configured extrinsics, mm (None: not
+    seen)."""
     model = ArmModel.from_config(config.arm)
     pan, tilt, d = joints_deg
     target = forward(model.links, Joints(math.radians(pan), math.radians(tilt), d))
+    wanted = (target.x_m, target.y_m, target.z_m)
+    by_marker = None
     async with open_sim_robot(config) as robot:
+        robot.world.replace_apples([])  # the paper's lab: no tree in front of the marker
         feedback = Feedback(config, robot)
         carriage = Carriage(config, robot, feedback)
         await feedback.zero_at_home()
         motion = await move_to(config, robot, feedback, carriage, target)
         rest = robot.world.rest_mouth_m()
-    wanted = (target.x_m, target.y_m, target.z_m)
-    return 1e3 * math.dist((rest.x_m, rest.y_m, rest.z_m), wanted), 1e3 * motion.error_m
+        if camera:
+            await asyncio.sleep(MARKER_REST_S)
+            frame = await robot.camera.capture()
+            seen = find_marker(
+                frame.rgb, frame.depth_m, frame.intrinsics, config.marker, config.camera.extrinsics
+            )
+            if isinstance(seen, MarkerSeen):
+                by_marker = 1e3 * math.dist(seen.mouth_base_m, wanted)
+    true = 1e3 * math.dist((rest.x_m, rest.y_m, rest.z_m), wanted)
+    return true, 1e3 * motion.error_m, by_marker
 
 
 def configured(*overrides: Mapping[str, Any]) -> HarvestdConfig:
@@ -89,11 +121,26 @@ def run(seeds: int, *overrides: Mapping[str, Any]) -> dict[str, dict[str, Errors
             errors: Errors = {"true": [], "measured": []}
             for seed in range(1, seeds + 1):
                 config = configured(*overrides, {"sim": {"seed": seed}, "control": {"law": law}})
-                true, measured = clock.run(one_move(config, joints), realtime=False)
+                true, measured, _ = clock.run(one_move(config, joints), realtime=False)
                 errors["true"].append(true)
                 errors["measured"].append(measured)
             out[law][str(case)] = errors
     return out
+
+
+def camera_run(seeds: int, *overrides: Mapping[str, Any]) -> Errors:
+    """Lyapunov at "fastest", every case: the true error and the marker's, over seeds."""
+    errors: Errors = {"true": [], "marker": [], "unseen": []}
+    for case, joints in CASES.items():
+        for seed in range(1, seeds + 1):
+            config = configured(PACES["fastest"], *overrides, {"sim": {"seed": seed}})
+            true, _, marker = clock.run(one_move(config, joints, camera=True), realtime=False)
+            errors["true"].append(true)
+            if marker is None:
+                errors["unseen"].append(float(case))
+            else:
+                errors["marker"].append(marker)
+    return errors
 
 
 def spread(values: list[float]) -> str:
@@ -141,6 +188,16 @@ def main() -> None:
             for law in LAWS
         ],
     )
+    by_camera = {name: camera_run(args.seeds, o) for name, o in CAMERA_CASES.items()}
+    show(
+        f"Lyapunov at 'fastest', all three cases ({args.seeds} seeds): the true error at rest "
+        "and what the camera measures on the end-effector's marker, as the paper measured, mm",
+        ["camera", "true", "by the marker", "not seen"],
+        [
+            [name, spread(e["true"]), spread(e["marker"]), len(e["unseen"])]
+            for name, e in by_camera.items()
+        ],
+    )
     say(
         "Paper: Table II of the paper, measured with a code on the end-effector seen by the camera."
     )
@@ -151,6 +208,7 @@ def main() -> None:
             "errors_mm": by_pace,
             "ablations_mm": by_ablation,
             "ablations": ABLATIONS,
+            "camera_mm": by_camera,
             "paces": PACES,
             "paper_mm": PAPER_MM,
         },
