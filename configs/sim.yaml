@@ -110,9 +110,9 @@ pick:
   release_carriage: home
   # How the apple is taken off the tree once the tube mouth is on it.
   detach:
-    # vacuum for hold_s (paper), or judged from the pressure trace
-    mode: open_loop
-    # vacuum time before pulling back (> 0.0, <= 10.0)
+    # open_loop: vacuum for hold_s, then the return pulls (the paper's robot, which had no pressure sensor); pressure: ends when the pressure shows the apple off (needs pick.vacuum.pressure_sensor_fitted)
+    mode: pressure
+    # open_loop: vacuum time before the return (the paper's 1.0 s); pressure: the longest wait for the separation before the carriage pulls back (> 0.0, <= 10.0)
     hold_s: 1.0
     # pressure: wait for a seal (> 0.0, <= 10.0)
     seal_timeout_s: 0.6
@@ -122,12 +122,19 @@ pick:
     pull_back_m: 0.08
     # pressure: vacuum while holding (> 0.0, <= 50.0)
     held_kpa: 4.0
+    # pressure: a reading this far below the highest since the vacuum went on is the dip of the apple jumping into the mouth (30x the simulated sensor's 0.05 kPa noise; the dip is 3-4 kPa) (> 0.0, <= 50.0)
+    separation_dip_kpa: 1.5
+    # pressure: after the dip, a rise this far above its lowest reading is the apple seated in the foam (> 0.0, <= 50.0)
+    separation_rise_kpa: 1.0
+    # pressure: the rise must last this long, unbroken, to end the detach (>= 0.0, <= 1.0)
+    separation_hold_s: 0.02
     # extra attempts after no_seal or slipped (>= 0, <= 5)
     retries: 1
   # The shop vacuum behind the tube.
   vacuum:
     # state on any fault or stop
     safe_state: 'off'
+    # a sensor reads the tube's vacuum (on the real robot: drivers.pressure_sensor, at the pulse board)
     pressure_sensor_fitted: true
     # with the vacuum on, less than this (an open tube reads ~1 kPa) means it is not running: a fault (>= 0.0, <= 20.0)
     min_running_kpa: 0.4

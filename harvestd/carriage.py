@@ -69,10 +69,6 @@ class Carriage:
         self.hold_m = None
         self.overrun_m = self._axis.s2_overrun_prior_m
 
-    def release_hold(self) -> None:
-        """The carriage is about to be moved by something else (a pull-back): stop checking it."""
-        self.hold_m = None
-
     async def go(self, target_m: float, now_s: float) -> None:
         """Send the carriage toward ``target_m``; ``tick`` every period says when it is there."""
         travel = abs(target_m - self.setpoint_m)

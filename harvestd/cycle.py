@@ -253,8 +253,6 @@ class PickCycle:
                 record.true_error = true_error(s.truth, (point.x_m, point.y_m, point.z_m))
                 standoff = s.config.planner.standoff_m
                 record.tube_to_apple = tube_to_apple(s.truth, s.model, standoff, *aimed_at)
-            if s.config.pick.detach.mode == "pressure":
-                s.carriage.release_hold()  # it pulls the carriage back
             result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))
             await s.fire("detach_done")
             release = self._release_after(Joints(0.0, 0.0, result.carriage_m))

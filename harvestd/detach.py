@@ -1,8 +1,11 @@
 """Taking the apple off the tree with the vacuum, once the tube mouth is on it.
 
 ``open_loop`` (the paper): vacuum on for ``hold_s``, then the return pulls the apple off.
-``pressure``: vacuum on, wait for the seal, pull the carriage back, and judge from the pressure
-trace whether the apple came with the tube.
+``pressure``: vacuum on, wait for the seal, then hold still until the pressure shows the apple
+come off (``separation.py``: the dip as it jumps into the mouth, the recovery as it seats), and
+end there. Without that signature within ``hold_s``, pull the carriage back as the paper's
+return would, and judge from the pressure whether the apple came with the tube. Seconds on the
+loop clock, kPa below ambient, metres.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Robot
 from harvestd.errors import Fault, FaultKind
+from harvestd.separation import SeparationDetector
 
 DetachOutcome = Literal["detached", "no_seal", "slipped"]
 
@@ -22,11 +26,13 @@ DetachOutcome = Literal["detached", "no_seal", "slipped"]
 @dataclass(frozen=True, slots=True)
 class DetachResult:
     """How the detach ended, after how long (s), and where it left the carriage (metres: as
-    measured when a transducer is fitted, else its last set-point)."""
+    measured when a transducer is fitted, else its last set-point). ``separated``: the pressure
+    showed the apple come off (a pressure detach that ended on its signature)."""
 
     outcome: DetachOutcome
     duration_s: float
     carriage_m: float
+    separated: bool = False
 
 
 async def _pressure(robot: Robot) -> float:
@@ -35,8 +41,9 @@ async def _pressure(robot: Robot) -> float:
 
 async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> DetachResult:
     """Run the configured detach with the tube mouth at the apple; the vacuum is left ON on
-    ``detached`` (it holds the apple for the return) and OFF otherwise. A pressure detach pulls
-    the carriage back (``carriage`` owns that move)."""
+    ``detached`` (it holds the apple for the return) and OFF otherwise. A pressure detach that
+    sees no separation within ``hold_s`` pulls the carriage back (``carriage`` owns that move;
+    ``carriage_stalled`` if it does not arrive within ``control.prismatic_timeout_s``)."""
     rules = config.pick.detach
     loop = asyncio.get_running_loop()
     t0 = loop.time()
@@ -48,29 +55,59 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> De
         await _check_running(config, robot)
         return DetachResult("detached", loop.time() - t0, carriage_at_m)
 
-    async def result(outcome: DetachOutcome) -> DetachResult:
+    async def result(outcome: DetachOutcome, separated: bool = False) -> DetachResult:
+        if outcome != "detached":
+            await robot.vacuum.set(False)
         await carriage.finish()
         at = carriage.position_m if carriage.measured else carriage.setpoint_m
-        return DetachResult(outcome, loop.time() - t0, at)
+        return DetachResult(outcome, loop.time() - t0, at, separated)
 
-    # 1. The seal: vacuum builds only once the mouth is closed by the apple.
-    while await _pressure(robot) < rules.seal_kpa:
-        if loop.time() - t0 > rules.seal_timeout_s:
-            await _check_running(config, robot)
-            await robot.vacuum.set(False)
-            return await result("no_seal")
+    watch = SeparationDetector(
+        rules.separation_dip_kpa, rules.separation_rise_kpa, rules.separation_hold_s, rules.held_kpa
+    )
+
+    async def sample() -> tuple[float, bool]:
+        """One pressure reading (kPa), and whether the separation has been seen."""
+        reading = await robot.vacuum.read_pressure()
+        return reading.vacuum_kpa, watch.update(reading.stamp_s, reading.vacuum_kpa)
+
+    # 1. The seal (vacuum builds only once the apple closes the mouth), then the stem: hold
+    # still until the apple is seen to come off, or a held seal is lost, or hold_s runs out.
+    sealed = False
+    while True:
+        kpa, separated = await sample()
+        if not sealed:
+            sealed = kpa >= rules.seal_kpa
+            if not sealed and loop.time() - t0 > rules.seal_timeout_s:
+                await _check_running(config, robot)
+                return await result("no_seal")
+        if sealed:
+            if separated:
+                return await result("detached", separated=True)
+            if kpa < rules.held_kpa:
+                return await result("slipped")
+            if loop.time() - t0 >= rules.hold_s:
+                break
         await asyncio.sleep(period)
-    # 2. Pull back along the carriage; an apple that stays on the mouth keeps the vacuum up.
+    # 2. The stem still holds: pull back along the carriage. An apple that stays on the mouth
+    # keeps the vacuum up; one pulled out of it lets the vacuum fall to the open tube's.
     pull_to = max(config.arm.prismatic.min_m, carriage_at_m - rules.pull_back_m)
     await carriage.go(pull_to, loop.time())
-    pull_until = loop.time() + max(rules.hold_s, 0.2 + rules.pull_back_m / 0.3)
-    while loop.time() < pull_until:
+    pull_s = config.control.prismatic_timeout_s
+    pull_until = loop.time() + pull_s
+    while True:
         await asyncio.sleep(period)
-        await carriage.tick(loop.time(), period)
-        if await _pressure(robot) < rules.held_kpa:
-            await robot.vacuum.set(False)
+        arrived = await carriage.tick(loop.time(), period)
+        kpa, separated = await sample()
+        if separated:
+            return await result("detached", separated=True)
+        if kpa < rules.held_kpa:
             return await result("slipped")
-    return await result("detached")
+        if arrived:
+            return await result("detached")
+        if loop.time() > pull_until:
+            await carriage.finish()
+            raise carriage.stalled(pull_s)
 
 
 async def _check_running(config: HarvestdConfig, robot: Robot) -> None:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Self
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from harvestd.config.base import Section
 
@@ -13,13 +13,43 @@ class DetachConfig(Section):
     """How the apple is taken off the tree once the tube mouth is on it."""
 
     mode: Literal["open_loop", "pressure"] = Field(
-        "open_loop", description="vacuum for hold_s (paper), or judged from the pressure trace"
+        "pressure",
+        description="open_loop: vacuum for hold_s, then the return pulls (the paper's robot, "
+        "which had no pressure sensor); pressure: ends when the pressure shows the apple off "
+        "(needs pick.vacuum.pressure_sensor_fitted)",
     )
-    hold_s: float = Field(1.0, gt=0.0, le=10.0, description="vacuum time before pulling back")
+    hold_s: float = Field(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        description="open_loop: vacuum time before the return (the paper's 1.0 s); pressure: "
+        "the longest wait for the separation before the carriage pulls back",
+    )
     seal_timeout_s: float = Field(0.6, gt=0.0, le=10.0, description="pressure: wait for a seal")
     seal_kpa: float = Field(6.0, gt=0.0, le=50.0, description="pressure: vacuum that means sealed")
     pull_back_m: float = Field(0.08, gt=0.0, le=0.5, description="carriage travel while pulling")
     held_kpa: float = Field(4.0, gt=0.0, le=50.0, description="pressure: vacuum while holding")
+    separation_dip_kpa: float = Field(
+        1.5,
+        gt=0.0,
+        le=50.0,
+        description="pressure: a reading this far below the highest since the vacuum went on "
+        "is the dip of the apple jumping into the mouth (30x the simulated sensor's 0.05 kPa "
+        "noise; the dip is 3-4 kPa)",
+    )
+    separation_rise_kpa: float = Field(
+        1.0,
+        gt=0.0,
+        le=50.0,
+        description="pressure: after the dip, a rise this far above its lowest reading is the "
+        "apple seated in the foam",
+    )
+    separation_hold_s: float = Field(
+        0.02,
+        ge=0.0,
+        le=1.0,
+        description="pressure: the rise must last this long, unbroken, to end the detach",
+    )
     retries: int = Field(1, ge=0, le=5, description="extra attempts after no_seal or slipped")
 
 
@@ -27,7 +57,11 @@ class VacuumConfig(Section):
     """The shop vacuum behind the tube."""
 
     safe_state: Literal["off", "on"] = Field("off", description="state on any fault or stop")
-    pressure_sensor_fitted: bool = True
+    pressure_sensor_fitted: bool = Field(
+        True,
+        description="a sensor reads the tube's vacuum (on the real robot: "
+        "drivers.pressure_sensor, at the pulse board)",
+    )
     min_running_kpa: float = Field(
         0.4,
         ge=0.0,
@@ -70,3 +104,12 @@ class PickConfig(Section):
         description="failed picks (each with its detach retries) before an apple is left",
     )
     max_picks: int = Field(1000, ge=1, le=100000, description="a harvest stops after this many")
+
+    @model_validator(mode="after")
+    def _pressure_needs_a_sensor(self) -> Self:
+        if self.detach.mode == "pressure" and not self.vacuum.pressure_sensor_fitted:
+            raise ValueError(
+                "detach.mode pressure needs vacuum.pressure_sensor_fitted: true "
+                "(or set detach.mode: open_loop)"
+            )
+        return self

@@ -51,6 +51,14 @@ def test_min_above_max_is_refused() -> None:
     assert "min_deg (30.0) must be below max_deg (10.0)" in error
 
 
+def test_a_pressure_detach_without_a_pressure_sensor_is_refused() -> None:
+    (error,) = _errors("pick:\n  vacuum:\n    pressure_sensor_fitted: false\n")
+    assert error.startswith("bad.yaml:1: pick: ")
+    assert "detach.mode pressure needs vacuum.pressure_sensor_fitted: true" in error
+    text = "pick:\n  detach: {mode: open_loop}\n  vacuum: {pressure_sensor_fitted: false}\n"
+    assert parse_config(text).pick.detach.mode == "open_loop"
+
+
 def test_unknown_key_is_refused_with_the_closest_known_one() -> None:
     (error,) = _errors("arm:\n  d3_m: 0.7\n  d4_m: 0.1\n")
     assert error == "bad.yaml:3: arm.d4_m: unknown field (did you mean 'd3_m'?)"

@@ -206,7 +206,7 @@ async def test_the_vacuum_switches_and_its_sensor_reads_the_plant(kind: str) -> 
 async def test_sensors_not_fitted_are_refused_before_anything_is_asked(kind: str) -> None:
     extra = (
         "arm: {prismatic: {transducer_fitted: false}}\n"
-        "pick: {vacuum: {pressure_sensor_fitted: false}}"
+        "pick: {vacuum: {pressure_sensor_fitted: false}, detach: {mode: open_loop}}"
     )
     async with robot_on(kind, extra) as robot:
         assert not robot.prismatic.has_transducer

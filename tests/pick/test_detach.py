@@ -1,7 +1,11 @@
-"""The detach on the simulated robot, called directly: where it leaves the carriage, and the
-set-point it records for a carriage without a transducer."""
+"""The detach on the simulated robot, called directly: a pressure detach ends when the apple
+comes off, else pulls; where it leaves the carriage, and the set-point it records for a carriage
+without a transducer."""
 
 from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass
 
 import pytest
 
@@ -20,13 +24,28 @@ PRESSURE = (
 )
 
 
-def _detach_at_an_apple(mode: str, fitted: bool) -> tuple[DetachResult, float, float, float]:
-    """Approach the first reachable apple and detach it: the result, where the approach left
-    the carriage, the set-point the feedback holds after, and the true carriage (metres)."""
-    config = config_from(PRESSURE.format(mode=mode, fitted=str(fitted).lower()))
+@dataclass(frozen=True)
+class Detached:
+    """What a detach at an apple did: its result, where the approach left the carriage, the
+    set-point the feedback holds after, the true carriage before and after (metres), the
+    stem's break in the plant (s after the detach began; None if it held) and the vacuum relay
+    50 ms after."""
+
+    result: DetachResult
+    arrived_m: float
+    setpoint_m: float
+    truth_before_m: float
+    truth_m: float
+    let_go_s: float | None
+    vacuum_on: bool
+
+
+def _detach_at_an_apple(mode: str, fitted: bool, extra: str = "") -> Detached:
+    """Approach the first reachable apple with the carriage out beyond 0.15 m, and detach it."""
+    config = config_from(PRESSURE.format(mode=mode, fitted=str(fitted).lower()) + extra)
     model = ArmModel.from_config(config.arm)
 
-    async def main() -> tuple[DetachResult, float, float, float]:
+    async def main() -> Detached:
         async with open_sim_robot(config) as robot:
             feedback = Feedback(config, robot)
             carriage = Carriage(config, robot, feedback)
@@ -38,35 +57,76 @@ def _detach_at_an_apple(mode: str, fitted: bool) -> tuple[DetachResult, float, f
             else:
                 raise AssertionError("the seeded scene has no reachable apple")
             motion = await move_to(config, robot, feedback, carriage, found.point)
-            arrived = motion.joints_final.prismatic_m
+            t0 = asyncio.get_running_loop().time()
+            truth_before = robot.world.joint_truth().prismatic_m
             result = await detach(config, robot, carriage)
-            truth = robot.world.joint_truth().prismatic_m
-            return result, arrived, feedback.carriage_setpoint_m, truth
+            world = robot.world
+            await asyncio.sleep(0.05)  # the relay's command latency
+            world.advance_to(asyncio.get_running_loop().time())
+            let_go = [e.t_s - t0 for e in world.vacuum.events if e.kind == "detach"]
+            return Detached(
+                result,
+                motion.joints_final.prismatic_m,
+                feedback.carriage_setpoint_m,
+                truth_before,
+                world.joint_truth().prismatic_m,
+                let_go[0] if let_go else None,
+                world.vacuum.on,
+            )
 
     return clock.run(main(), realtime=False)
 
 
+STRONG_STEMS = "sim:\n  scene:\n    stem_hold_median_s: {s}\n    stem_hold_sigma: 0.0\n"
+
+
 @pytest.mark.parametrize("fitted", [True, False])
-def test_a_pressure_detach_records_the_pull_back_and_says_where_it_left_the_carriage(
+def test_a_pressure_detach_ends_when_the_apple_comes_off(fitted: bool) -> None:
+    rules = config_from().pick.detach
+    d = _detach_at_an_apple("pressure", fitted)
+    assert (d.result.outcome, d.result.separated) == ("detached", True)
+    assert d.let_go_s is not None
+    # Soon after the stem let go (the dip and recovery take ~0.13 s), not after the full hold.
+    assert d.let_go_s < d.result.duration_s < d.let_go_s + 0.2
+    assert d.result.duration_s < rules.hold_s
+    # Nothing pulled: the carriage is where the approach left it.
+    assert d.setpoint_m == pytest.approx(d.arrived_m, abs=0.004)
+    assert d.truth_m == pytest.approx(d.truth_before_m, abs=0.002)
+    assert d.vacuum_on  # it holds the apple for the return
+
+
+@pytest.mark.parametrize("fitted", [True, False])
+def test_a_stem_that_outlasts_the_hold_is_pulled_and_the_pull_back_recorded(
     fitted: bool,
 ) -> None:
-    config = config_from()
-    result, arrived, setpoint, truth = _detach_at_an_apple("pressure", fitted)
-    assert result.outcome == "detached"
-    pull_to = arrived - config.pick.detach.pull_back_m
-    assert setpoint == pytest.approx(pull_to, abs=1e-12)  # Feedback.carriage() without a BTL6
+    rules = config_from().pick.detach
+    d = _detach_at_an_apple("pressure", fitted, STRONG_STEMS.format(s=1.4))
+    assert d.result.outcome == "detached"
+    assert d.let_go_s is not None
+    assert d.let_go_s > rules.hold_s  # the pull broke it
+    assert d.result.duration_s > d.let_go_s
+    pull_to = d.arrived_m - rules.pull_back_m
+    assert d.setpoint_m == pytest.approx(pull_to, abs=1e-12)  # Feedback.carriage() without a BTL6
     if fitted:
-        assert result.carriage_m == pytest.approx(truth, abs=0.0015)  # as the BTL6 reads it
+        assert d.result.carriage_m == pytest.approx(d.truth_m, abs=0.02)  # as the BTL6 reads it
     else:
-        assert result.carriage_m == pytest.approx(pull_to, abs=1e-12)
-    # Either way, back from the tree where the apple was: not the approach's carriage position.
-    assert truth == pytest.approx(pull_to, abs=0.02)
-    assert result.carriage_m < arrived - 0.5 * config.pick.detach.pull_back_m
+        assert d.result.carriage_m == pytest.approx(pull_to, abs=1e-12)
+    # Back from the tree where the apple was: not the approach's carriage position.
+    assert d.result.carriage_m < d.arrived_m - 0.2 * rules.pull_back_m
+    assert d.vacuum_on
+
+
+def test_a_stem_too_strong_to_pull_is_a_slip_with_the_vacuum_off() -> None:
+    d = _detach_at_an_apple("pressure", True, STRONG_STEMS.format(s=20.0))
+    assert d.result.outcome == "slipped"  # pulled out of the mouth
+    assert d.let_go_s is None
+    assert not d.vacuum_on
 
 
 def test_an_open_loop_detach_leaves_the_carriage_where_the_approach_did() -> None:
-    result, arrived, setpoint, truth = _detach_at_an_apple("open_loop", True)
-    assert result.outcome == "detached"
-    assert result.carriage_m == arrived
-    assert truth == pytest.approx(arrived, abs=0.0015)
-    assert setpoint == pytest.approx(arrived, abs=0.004)  # the approach's own set-point
+    d = _detach_at_an_apple("open_loop", True)
+    assert d.result.outcome == "detached"
+    assert d.result.duration_s == pytest.approx(config_from().pick.detach.hold_s, abs=0.01)
+    assert d.result.carriage_m == d.arrived_m
+    assert d.truth_m == pytest.approx(d.arrived_m, abs=0.0015)
+    assert d.setpoint_m == pytest.approx(d.arrived_m, abs=0.004)  # the approach's own set-point

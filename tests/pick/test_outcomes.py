@@ -14,6 +14,7 @@ from harvestd.planner import mouth_target
 from tests.pick.pickrig import config_from, rig
 
 PRESSURE = "pick:\n  detach:\n    mode: pressure\n"
+OPEN_LOOP = "pick:\n  detach:\n    mode: open_loop\n"
 
 
 def _first_reachable(robot_world: object, config_text: str) -> tuple[Point, int]:
@@ -95,18 +96,19 @@ def test_a_vacuum_that_does_not_run_is_a_named_fault() -> None:
 
 def test_a_leaking_seal_lets_the_apple_slip() -> None:
     leak = {"name": "seal-leak", "leak_fraction": 0.3, "slip_rate_per_s": 50.0}
-    outcome, attempt, state, apple, vacuum_on = _pick(PRESSURE, leak)
+    # No retry: the apple came off the tree before it slipped, so a retry would find none.
+    outcome, attempt, state, apple, vacuum_on = _pick(PRESSURE + "    retries: 0\n", leak)
     assert outcome == "slipped"
-    assert (attempt, state) == (2, "idle")
+    assert (attempt, state) == (1, "idle")
     assert apple in (AppleState.DROPPED.value, AppleState.ON_TREE.value)
     assert not vacuum_on
 
 
 def test_open_loop_pick_judges_at_home_from_the_pressure_sensor() -> None:
-    outcome, _, state, apple, _ = _pick("", None)
+    outcome, _, state, apple, _ = _pick(OPEN_LOOP, None)
     assert (outcome, state, apple) == ("picked", "idle", AppleState.HARVESTED.value)
     leak = {"name": "seal-leak", "leak_fraction": 0.3, "slip_rate_per_s": 50.0}
-    outcome, _, _, apple, _ = _pick("", leak)
+    outcome, _, _, apple, _ = _pick(OPEN_LOOP, leak)
     assert outcome == "slipped"  # nothing held at home: open loop cannot say more
     assert apple in (AppleState.DROPPED.value, AppleState.ON_TREE.value)
 
