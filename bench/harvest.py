@@ -1,11 +1,14 @@
 """A long harvest on the defaults: success rate, cycle time per apple with its phase breakdown,
-and the accuracy (measured: the robot's belief; true: from the plant), beside the paper's 0.3 s
-detect, ~2.0 s approach and 1.0 s open-loop detach (Section IV.B). Virtual time; the platform
-moves on when a tree section is picked clean.
+the detach time's spread, and the accuracy (measured: the robot's belief; true: from the
+plant), beside the paper's 0.3 s detect, ~2.0 s approach and 1.0 s open-loop detach (Section
+IV.B). Virtual time; the platform moves on when a tree section is picked clean. The detach mode
+measured is stated (the default, pressure, or the paper's open_loop with --detach).
 
     .venv/bin/python bench/harvest.py [--picks 200] [--seed 1] [--detector colour|learned]
+        [--detach open_loop|pressure]
 
-Writes bench/results/harvest.json (harvest_DETECTOR.json with --detector).
+Writes bench/results/harvest.json (harvest_DETECTOR.json with --detector, harvest_MODE.json
+with --detach, harvest_DETECTOR_MODE.json with both).
 """
 
 from __future__ import annotations
@@ -42,17 +45,22 @@ def main() -> None:
     parser.add_argument(
         "--detector", choices=("colour", "learned"), help="default: the built-in default's"
     )
+    parser.add_argument(
+        "--detach", choices=("open_loop", "pressure"), help="default: the built-in default's"
+    )
     args = parser.parse_args()
     overrides: dict[str, object] = {"sim": {"seed": args.seed}}
     if args.detector:
         overrides["perception"] = {"detector": args.detector}
+    if args.detach:
+        overrides["pick"] = {"detach": {"mode": args.detach}}
     config = with_overrides(HarvestdConfig(), overrides)
     summary = clock.run(run_sim(config, args.picks, None), realtime=False)
     err = summary["approach_error_mm"]
     not_picked = {k: v for k, v in summary["outcomes"].items() if v and k != "picked"}
     show(
         f"A harvest of {args.picks} attempts, seed {args.seed}, {config.perception.detector} "
-        "detector",
+        f"detector, {config.pick.detach.mode} detach",
         ["figure", "value"],
         [
             ["picked", f"{summary['picked']} of {summary['picks_attempted']}"],
@@ -61,6 +69,8 @@ def main() -> None:
             ["cycle per attempt, mean / p95", f"{summary['cycle_s']['mean']:.2f} / "
              f"{summary['cycle_s']['p95']:.2f} s"],
             ["harvest time per picked apple", f"{summary['harvest_s_per_picked']:.2f} s"],
+            ["detach, mean / p50 / p95 / max", " / ".join(
+                f"{summary['detach_s'][k]:.2f}" for k in ("mean", "p50", "p95", "max")) + " s"],
             ["approach error, measured (robot's belief), mean / p95 / max", _mm(err)],
             ["true error (plant: mouth at rest to target)", _mm(summary["true_error_mm"])],
             ["tube to apple (plant: at the detach)", _mm(summary["tube_to_apple_mm"])],
@@ -81,11 +91,12 @@ def main() -> None:
         f"Simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s of wall "
         "time (the wall time depends on the machine and its load)."
     )
-    name = "harvest" if args.detector is None else f"harvest_{args.detector}"
+    name = "_".join(["harvest", *(a for a in (args.detector, args.detach) if a)])
     payload = {
         "picks": args.picks,
         "seed": args.seed,
         "detector": config.perception.detector,
+        "detach": config.pick.detach.mode,
         "summary": summary,
     }
     print(f"wrote {save(name, payload)}")

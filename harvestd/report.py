@@ -14,6 +14,9 @@ compact view of it (``harvestd.summary``). Definitions, so the numbers mean one 
   what one apple in the bin cost, failures paid for.
 - ``phases_s``: each phase's mean over the attempts that ran it, whatever their outcome (a
   harvest detects once per survey, so not every attempt has a detect phase).
+- ``detach_s``: the detach phase's distribution over the attempts that ran it (all its tries
+  added), whatever their outcome: a pressure detach ends when the apple comes off, so its
+  spread is the stems'.
 - ``faults``: the reasons of the attempts that ended in a fault or a state timeout, by count (a
   refused target or an operator's stop is an outcome, not a fault).
 - ``approach_error_mm``, measured (the robot's belief): the tube mouth by forward kinematics of
@@ -110,6 +113,7 @@ class Report:
     cycle_s: Distribution
     harvest_s_per_picked: float | None
     phases_s: dict[str, float | None]
+    detach_s: Distribution
     approach_error_mm: ErrorHistogram
     true_error_mm: MissFigures
     tube_to_apple_mm: MissFigures
@@ -166,6 +170,7 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
         cycle_s=Distribution.of(cycles),
         harvest_s_per_picked=sum(cycles) / len(picked) if picked else None,
         phases_s=phases,
+        detach_s=Distribution.of([r.phases_s["detach"] for r in records if "detach" in r.phases_s]),
         approach_error_mm=ErrorHistogram(
             Distribution.of(errors_mm), bin_mm, histogram(errors_mm, bin_mm)
         ),
@@ -218,6 +223,11 @@ def format_text(report: Report, *, width: int = 40) -> str:
     lines.append("phases (mean over the attempts that ran them)")
     for phase, mean in report.phases_s.items():
         lines.append(f"  {phase:<9}{_fmt(mean, 's', digits=3):>10}")
+    d = report.detach_s
+    lines.append(
+        f"detach (n={d.n})   mean {_fmt(d.mean, 's')}   p50 {_fmt(d.p50, 's')}   "
+        f"p95 {_fmt(d.p95, 's')}   max {_fmt(d.max, 's')}"
+    )
     e = report.approach_error_mm
     lines.append(f"approach error, measured: the robot's belief (n={e.stats.n})   {_mm(e.stats)}")
     for name, figure in (

@@ -37,6 +37,12 @@ def summarize(records: Sequence[PickRecord]) -> dict[str, Any]:
         "tube_to_apple_mm": _miss(report.tube_to_apple_mm),
         "picked_within_20mm": report.picked_within_20mm,
         "phases_s": dict(report.phases_s),
+        "detach_s": {
+            "mean": report.detach_s.mean,
+            "p50": report.detach_s.p50,
+            "p95": report.detach_s.p95,
+            "max": report.detach_s.max,
+        },
         "outcomes": dict(report.outcomes),
         "faults": [r.fault for r in records if r.fault and r.outcome in FAULT_OUTCOMES],
     }

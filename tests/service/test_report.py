@@ -118,6 +118,10 @@ def test_report_json_matches_the_hand_computed_figures(
     assert (apple["yz"]["max"], apple["x"]["max"]) == (pytest.approx(20.0), pytest.approx(15.0))
     # each over the attempts that ran it: approach 2.0 2.2 2.4 3.0 (picked), 9.0, 0.5
     assert r["phases_s"] == pytest.approx({**BASE, "approach": 19.1 / 6})
+    # only the four picked ran a detach, 1.0 s each
+    assert r["detach_s"] == pytest.approx(
+        {"n": 4, "mean": 1.0, "p50": 1.0, "p95": 1.0, "min": 1.0, "max": 1.0}
+    )
     err = r["approach_error_mm"]
     assert err["stats"]["n"] == 5
     assert err["stats"]["mean"] == pytest.approx((1.0 + 3.5 + 3.9 + 7.2 + 25.0) / 5)
