@@ -8,30 +8,30 @@ arm:
   d2_m: 0.0889
   # pan-tilt centre to tube mouth (> 0.0, <= 3.0)
   d3_m: 0.6985
-  # Pan (phi): a 45:1 parallel-shaft gearbox.
+  # Pan (phi): a 45:1 parallel-shaft gearbox. 400 deg/s is 40,000 steps/s at 800 counts per
   pan:
     # lower position limit (>= -90.0, <= 90.0)
     min_deg: -25.0
     # upper position limit (>= -90.0, <= 90.0)
     max_deg: 25.0
-    # joint speed limit; tube tip ~0.7 m/s at 60 deg/s (> 0.0, <= 600.0)
-    max_velocity_deg_s: 60.0
-    # joint acceleration limit (> 0.0, <= 20000.0)
-    max_acceleration_deg_s2: 400.0
+    # joint speed limit: the pulse board's step rate or the servo's 4000 rpm through the gearbox, whichever binds (docs/simulation.md, Joint limits) (> 0.0, <= 600.0)
+    max_velocity_deg_s: 400.0
+    # joint acceleration limit: the gearbox's rated torque on the arm's inertia with an apple held, halved (docs/simulation.md, Joint limits) (> 0.0, <= 20000.0)
+    max_acceleration_deg_s2: 1600.0
     # motor turns per joint turn (> 0.0, <= 1000.0)
     gear_ratio: 45.0
     # step pulses per motor turn (>= 100, <= 51200)
     counts_per_rev: 800
-  # Tilt (theta): an 80:1 worm gearbox.
+  # Tilt (theta): an 80:1 worm gearbox. 225 deg/s is 40,000 steps/s at 800 counts per motor
   tilt:
     # lower position limit (>= -90.0, <= 90.0)
     min_deg: -25.0
     # upper position limit (>= -90.0, <= 90.0)
     max_deg: 25.0
-    # joint speed limit; tube tip ~0.7 m/s at 60 deg/s (> 0.0, <= 600.0)
-    max_velocity_deg_s: 60.0
-    # joint acceleration limit (> 0.0, <= 20000.0)
-    max_acceleration_deg_s2: 400.0
+    # joint speed limit: the pulse board's step rate or the servo's 4000 rpm through the gearbox, whichever binds (docs/simulation.md, Joint limits) (> 0.0, <= 600.0)
+    max_velocity_deg_s: 225.0
+    # joint acceleration limit: the gearbox's rated torque, less the arm's weight, on the arm's inertia with an apple held, halved (docs/simulation.md, Joint limits) (> 0.0, <= 20000.0)
+    max_acceleration_deg_s2: 1000.0
     # motor turns per joint turn (> 0.0, <= 1000.0)
     gear_ratio: 80.0
     # step pulses per motor turn (>= 100, <= 51200)
@@ -72,7 +72,7 @@ arm:
     tilt_deg: 0.0
     # home carriage position (>= 0.0, <= 2.0)
     prismatic_m: 0.0
-  # highest pulse rate the pulse board produces (> 0.0, <= 500000.0)
+  # highest pulse rate sent to the pulse board, per axis: 80 % of the firmware's 50,000 steps/s ceiling (both axes clean at it, docs/firmware.md) (> 0.0, <= 500000.0)
   max_step_rate_hz: 40000.0
 # The revolute joints' velocity loop (eq. 8) and what ends an approach.
 control:

@@ -19,10 +19,18 @@ class RevoluteJointConfig(Section):
     min_deg: float = Field(-25.0, ge=-90.0, le=90.0, description="lower position limit")
     max_deg: float = Field(25.0, ge=-90.0, le=90.0, description="upper position limit")
     max_velocity_deg_s: float = Field(
-        60.0, gt=0.0, le=600.0, description="joint speed limit; tube tip ~0.7 m/s at 60 deg/s"
+        400.0,
+        gt=0.0,
+        le=600.0,
+        description="joint speed limit: the pulse board's step rate or the servo's 4000 rpm "
+        "through the gearbox, whichever binds (docs/simulation.md, Joint limits)",
     )
     max_acceleration_deg_s2: float = Field(
-        400.0, gt=0.0, le=20000.0, description="joint acceleration limit"
+        1600.0,
+        gt=0.0,
+        le=20000.0,
+        description="joint acceleration limit: the gearbox's rated torque on the arm's "
+        "inertia with an apple held, halved (docs/simulation.md, Joint limits)",
     )
     gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
     counts_per_rev: int = Field(800, ge=100, le=51200, description="step pulses per motor turn")
@@ -56,14 +64,33 @@ class RevoluteJointConfig(Section):
 
 
 class PanJointConfig(RevoluteJointConfig):
-    """Pan (phi): a 45:1 parallel-shaft gearbox."""
+    """Pan (phi): a 45:1 parallel-shaft gearbox. 400 deg/s is 40,000 steps/s at 800 counts per
+    motor turn (3000 rpm, under the servo's 4000); 1600 deg/s^2 is the gearbox's 10.02 N·m on
+    0.18 kg·m^2, halved."""
 
     gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
 
 
 class TiltJointConfig(RevoluteJointConfig):
-    """Tilt (theta): an 80:1 worm gearbox."""
+    """Tilt (theta): an 80:1 worm gearbox. 225 deg/s is 40,000 steps/s at 800 counts per motor
+    turn; 1000 deg/s^2 is the gearbox's 10.17 N·m, less the arm's weight, on 0.20 kg·m^2,
+    halved."""
 
+    max_velocity_deg_s: float = Field(
+        225.0,
+        gt=0.0,
+        le=600.0,
+        description="joint speed limit: the pulse board's step rate or the servo's 4000 rpm "
+        "through the gearbox, whichever binds (docs/simulation.md, Joint limits)",
+    )
+    max_acceleration_deg_s2: float = Field(
+        1000.0,
+        gt=0.0,
+        le=20000.0,
+        description="joint acceleration limit: the gearbox's rated torque, less the arm's "
+        "weight, on the arm's inertia with an apple held, halved (docs/simulation.md, Joint "
+        "limits)",
+    )
     gear_ratio: float = Field(80.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
 
 
@@ -146,7 +173,11 @@ class ArmConfig(Section):
     prismatic: PrismaticConfig = PrismaticConfig()
     home: HomeConfig = HomeConfig()
     max_step_rate_hz: float = Field(
-        40000.0, gt=0.0, le=500000.0, description="highest pulse rate the pulse board produces"
+        40000.0,
+        gt=0.0,
+        le=500000.0,
+        description="highest pulse rate sent to the pulse board, per axis: 80 % of the "
+        "firmware's 50,000 steps/s ceiling (both axes clean at it, docs/firmware.md)",
     )
 
     @model_validator(mode="after")
