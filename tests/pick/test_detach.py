@@ -91,7 +91,9 @@ def test_a_pressure_detach_ends_when_the_apple_comes_off(fitted: bool) -> None:
     assert d.result.duration_s < rules.hold_s
     # Nothing pulled: the carriage is where the approach left it.
     assert d.setpoint_m == pytest.approx(d.arrived_m, abs=0.004)
-    assert d.truth_m == pytest.approx(d.truth_before_m, abs=0.002)
+    # Not pulled back (a pull goes 8 cm); without a transducer the approach ends on the S2's
+    # settling time, and the carriage may still be coming to rest a few mm further on.
+    assert d.truth_before_m - 0.002 < d.truth_m < d.truth_before_m + 0.01
     assert d.vacuum_on  # it holds the apple for the return
 
 
