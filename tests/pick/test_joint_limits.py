@@ -103,3 +103,22 @@ def test_the_pulses_and_the_shafts_stay_within_their_limits(
         assert np.max(shaft_rev_s) * 60.0 < 0.9 * servos.shaft_speed_limit_rpm
         shaft_accel = np.abs(np.diff(shaft)) / dt / (2.0 * math.pi)
         assert np.max(shaft_accel) < 0.9 * servos.shaft_accel_limit_rev_s2
+
+
+@pytest.mark.parametrize(("pan_deg", "tilt_deg"), [(2.0, 0.0), (0.0, 2.0), (1.5, -1.0)])
+def test_a_short_move_takes_the_quintics_own_bound(pan_deg: float, tilt_deg: float) -> None:
+    """Near home the joint path of the (y, z) quintic is itself nearly a quintic in each joint,
+    so the fastest duration is the analytic one: the largest of 15/8 · Δq / v_max and
+    sqrt(10/√3 · Δq / a_max) over the joints (to 1 %)."""
+    start = Joints(0.0, 0.0, 0.0)
+    end = Joints(math.radians(pan_deg), math.radians(tilt_deg), 0.0)
+    y0, z0 = forward_yz(MODEL.links, start.pan_rad, start.tilt_rad)
+    y1, z1 = forward_yz(MODEL.links, end.pan_rad, end.tilt_rad)
+    analytic = max(
+        max(
+            15 / 8 * abs(d) / j.max_velocity,
+            math.sqrt(10 / math.sqrt(3) * abs(d) / j.max_acceleration),
+        )
+        for d, j in ((end.pan_rad, MODEL.pan), (end.tilt_rad, MODEL.tilt))
+    )
+    assert fastest_duration(MODEL, y0, z0, y1, z1) == pytest.approx(analytic, rel=0.01)
