@@ -22,6 +22,8 @@ arm:
     gear_ratio: 45.0
     # step pulses per motor turn (>= 100, <= 51200)
     counts_per_rev: 800
+    # gearbox backlash, joint side: the counted angle is corrected for it by the last drive direction (docs/control.md) (>= 0.0, <= 5.0)
+    backlash_deg: 0.1
   # Tilt (theta): an 80:1 worm gearbox. 225 deg/s is 40,000 steps/s at 800 counts per motor
   tilt:
     # lower position limit (>= -90.0, <= 90.0)
@@ -36,6 +38,8 @@ arm:
     gear_ratio: 80.0
     # step pulses per motor turn (>= 100, <= 51200)
     counts_per_rev: 800
+    # worm gearbox backlash, joint side: the counted angle is corrected for it by the last drive direction (docs/control.md) (>= 0.0, <= 5.0)
+    backlash_deg: 0.2
   # The pneumatic rodless cylinder carrying the pan-tilt module (stroke 0.61 m).
   prismatic:
     # carriage retracted end (>= 0.0, <= 2.0)
@@ -62,6 +66,8 @@ arm:
     s2_overrun_prior_m: 0.01
     # a learnt overrun beyond this is a disturbance, not the valve's steady error (> 0.0, <= 0.2)
     s2_overrun_max_m: 0.05
+    # the learnt overrun of a band of travel is the mean of its latest this many legs (1: the latest leg alone, which carries its spread into the next) (>= 1, <= 1000)
+    s2_overrun_legs: 8
     # the S2 makes no move for a set-point change within its dead band: the shortest leg sent (> 0.0, <= 0.1)
     s2_min_leg_m: 0.005
   # Where the arm waits between picks and releases the apple.
@@ -80,21 +86,27 @@ control:
   rate_hz: 200.0
   # lyapunov (eq. 8), open_loop (eq. 9), position
   law: lyapunov
-  # gain on e_y in eq. 8 (> 0.0, <= 1000.0)
-  k1_per_s: 8.0
-  # gain on e_z in eq. 8 (> 0.0, <= 1000.0)
-  k2_per_s: 8.0
+  # gain on e_y in eq. 8 (docs/control.md: why 30) (> 0.0, <= 1000.0)
+  k1_per_s: 30.0
+  # gain on e_z in eq. 8 (docs/control.md: why 30) (> 0.0, <= 1000.0)
+  k2_per_s: 30.0
+  # a servo command's latency from the host's write to the pulses changing (USB frame + the pulse board's loop); eq. 8's feed-forward is taken this plus half a period ahead, when the command acts (>= 0.0, <= 0.1)
+  command_latency_s: 0.003
   # The quintic reference (eq. 3-4) from the start (y, z) to the target (y, z).
   trajectory:
     # fixed t_f in seconds, or 'fastest': the shortest t_f within the joint limits
     duration_s: fastest
     # floor for 'fastest' (> 0.0, <= 30.0)
     min_duration_s: 0.3
-  # (y, z) error that ends an approach once t >= t_f (> 0.0, <= 0.1)
+    # share of each joint's velocity and acceleration limits a 'fastest' reference may use; the rest is left for the feedback term of eq. 8 (docs/control.md) (> 0.0, <= 1.0)
+    headroom: 0.8
+  # (y, z) error under which a move has settled once t >= t_f: the reference holds at the target and the loop regulates until then (with the carriage arrived) (> 0.0, <= 0.1)
+  settle_tolerance_m: 0.0005
+  # (y, z) error within which a move that has not settled when settle_timeout_s runs out is still accepted (reported unsettled) (> 0.0, <= 0.1)
   tolerance_m: 0.003
   # carriage error that ends its move (> 0.0, <= 0.2)
   prismatic_tolerance_m: 0.004
-  # time after t_f to reach tolerance before giving up (> 0.0, <= 30.0)
+  # time after t_f to settle before the move ends anyway (> 0.0, <= 30.0)
   settle_timeout_s: 1.0
   # carriage settle limit (> 0.0, <= 30.0)
   prismatic_timeout_s: 2.0
@@ -108,6 +120,16 @@ control:
 pick:
   # home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage
   release_carriage: home
+  # after each approach, before the detach: off; check: measure the tube mouth by the marker, record its error and fault on a mismatch with the counters; correct: check, then a final move by the marker's error (docs/marker.md)
+  measure: 'off'
+  # What a marker measurement takes and what it tolerates (``pick.measure``, ``harvestd
+  marker_check:
+    # frames averaged per measurement (each frame's noise is its own) (>= 1, <= 30)
+    frames: 3
+    # a tube mouth by the marker this far from the counters' is a fault (marker_mismatch: steps lost, or the camera moved); home must then be declared (> 0.0, <= 0.2)
+    mismatch_limit_m: 0.008
+    # correct: a correction larger than this is a fault (marker_correction), not a move (> 0.0, <= 0.2)
+    max_correction_m: 0.015
   # How the apple is taken off the tree once the tube mouth is on it.
   detach:
     # open_loop: vacuum for hold_s, then the return pulls (the paper's robot, which had no pressure sensor); pressure: ends when the pressure shows the apple off (needs pick.vacuum.pressure_sensor_fitted)
@@ -156,6 +178,8 @@ pick:
     returning_s: 10.0
     # (> 0.0, <= 120.0)
     releasing_s: 5.0
+    # one calibration pose: the move, the rest and the frames (harvestd calibrate) (> 0.0, <= 120.0)
+    calibrating_s: 20.0
   # failed picks (each with its detach retries) before an apple is left (>= 1, <= 10)
   max_attempts_per_apple: 1
   # a harvest stops after this many (>= 1, <= 100000)
@@ -245,6 +269,8 @@ camera:
     depth_dropout: 0.02
     # band of missing depth around each depth discontinuity (>= 0, <= 20)
     edge_hole_px: 2
+    # colour noise on the end-effector's marker plate, drawn afresh each frame: standard deviation in 0-255 levels (>= 0.0, <= 50.0)
+    marker_noise_std: 3.0
 # The end-effector's fiducial marker (paper, Section IV: a code on the end-effector seen
 marker:
   # a marker is fixed on the end-effector
@@ -255,12 +281,50 @@ marker:
   id: 7
   # side of the black square (the marker's outer edge) (> 0.005, <= 0.5)
   size_m: 0.08
+  # white border of the plate around the black square, each side (the detector needs a light margin; the depth of the whole plate fixes its facing) (>= 0.0, <= 0.2)
+  border_m: 0.02
   # plate centre along the tube axis from the mouth (>= -1.0, <= 1.0)
-  x_m: -0.12
+  x_m: -0.08
   # plate centre, tube frame y (>= -1.0, <= 1.0)
   y_m: 0.0
   # plate centre above the tube axis (>= -1.0, <= 1.0)
-  z_m: 0.08
+  z_m: 0.13
+# The camera-to-base calibration from the end-effector's marker (docs/operations.md,
+calibration:
+  # poses the arm visits (>= 3, <= 100)
+  poses: 12
+  # the poses keep this far inside the pan limits (>= 0.0, <= 45.0)
+  pan_margin_deg: 3.0
+  # the poses keep this far inside the tilt limits (>= 0.0, <= 45.0)
+  tilt_margin_deg: 3.0
+  # nearest carriage position of a pose (>= 0.0, <= 2.0)
+  carriage_min_m: 0.05
+  # farthest carriage position of a pose (keep the tube clear of the canopy) (>= 0.0, <= 2.0)
+  carriage_max_m: 0.3
+  # a pose is used only if the marker's normal is within this of the camera (> 0.0, < 90.0)
+  max_view_angle_deg: 60.0
+  # the marker's corners keep this far inside the image (>= 0.0, <= 500.0)
+  image_margin_px: 20.0
+  # rest at each pose before the frame is taken, seconds (>= 0.0, <= 30.0)
+  settle_s: 0.5
+  # frames taken at each pose; the marker's corners are averaged over them (>= 1, <= 30)
+  frames_per_pose: 4
+  # also solve the marker's position on the tube (marker.x_m/y_m/z_m)
+  solve_marker: true
+  # corner residual past which the robust (soft L1) loss grows linearly, px (> 0.0, <= 100.0)
+  loss_scale_px: 1.0
+  # fewer poses with the marker found is no solution (>= 3, <= 100)
+  min_poses_seen: 6
+  # corner residual RMS above this is refused, px (> 0.0, <= 100.0)
+  max_rms_px: 1.0
+  # one pose's corner RMS above this is an outlier, px (> 0.0, <= 100.0)
+  max_pose_rms_px: 3.0
+  # refused if the camera position's 1-sigma uncertainty exceeds this, mm (> 0.0, <= 100.0)
+  max_sigma_mm: 1.0
+  # refused if the camera angles' 1-sigma uncertainty exceeds this, degrees (> 0.0, <= 10.0)
+  max_sigma_deg: 0.1
+  # the file the result is written to, relative to the configuration file's directory (the working directory without one)
+  output: calibration.yaml
 # The detector and the localisation method (pixels + depth -> camera-frame point).
 perception:
   # learned: the trained network (perception.learned); colour: red, round blobs (perception.colour, with masks)
@@ -331,6 +395,8 @@ perception:
 vision:
   # virtual time charged per frame (paper: 0.3 s) (>= 0.0, <= 10.0)
   modeled_latency_s: 0.3
+  # virtual time charged per frame searched for the end-effector's marker (measured: ~0.1 s of detection and pose a 1280x720 frame on 2 shared cores) (>= 0.0, <= 10.0)
+  marker_latency_s: 0.1
 # ``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial
 drivers:
   kind: sim
@@ -458,8 +524,10 @@ sim:
     stem_hold_sigma: 0.3
   # Timing of the simulated USB-serial links (the watchdog, heartbeat and reply timeout are
   link:
-    # host write until the board acts on it (>= 0.0, <= 0.5)
+    # host write until the board acts on it (at least: with sim.disturbances.link_jitter, up to command_latency_spread_s more) (>= 0.0, <= 0.5)
     command_latency_s: 0.003
+    # extra latency of each command, seeded, uniform in [0, this): the USB full-speed frame (1 ms) the write waits for and where in the Uno's loop pass (~0.5 ms) it lands; a command never acts before the one written ahead of it on its line (>= 0.0, <= 0.5)
+    command_latency_spread_s: 0.0015
     # request until the reply is back at the host; 0: the boards stream their readings and a read returns the newest at once (>= 0.0, <= 0.5)
     read_latency_s: 0.0
   # Pulse generation on the Uno, the ClearPath following it, the gearbox after it.
@@ -494,9 +562,11 @@ sim:
     s2_gain_per_s: 8.0
     # S2 closes the valve within this of its goal (>= 0.0, <= 0.05)
     s2_deadband_m: 0.003
-    # steady error, in the direction of travel (>= 0.0, <= 0.1)
-    s2_overrun_m: 0.013
-    # uniform spread of the steady error per move (>= 0.0, <= 0.05)
+    # the S2's overrun past its set-point, in the direction of travel, that does not depend on speed (spool overlap, seal friction at the stop) (>= 0.0, <= 0.1)
+    s2_overrun_m: 0.008
+    # overrun per m/s of the leg's peak speed (the exhaust side's air cushion: the carriage's momentum compresses it past the goal); the peak speed is min(max_speed_m_s, sqrt(max_accel_m_s2 x travel)), so the overrun grows with travel and saturates beyond ~0.17 m (>= 0.0, <= 0.5)
+    s2_overrun_per_speed_s: 0.005
+    # uniform spread of the overrun per move (>= 0.0, <= 0.05)
     s2_overrun_spread_m: 0.0015
     # valve voltage that holds (>= -10.0, <= 10.0)
     null_v: 5.0
@@ -536,6 +606,42 @@ sim:
     slip_rate_per_s: 0.003
     # release within this of home lands in the bin (> 0.0, <= 1.0)
     home_radius_m: 0.06
+  # The simulated OS scheduler: how late a timer wakes its task on virtual time (a seeded
+  scheduler:
+    # the least lateness: the kernel's wake-up path (>= 0.0, <= 0.01)
+    floor_s: 2.0e-05
+    # mean of the exponential lateness beyond the floor (with the floor: p50 0.05 ms, p99 0.2 ms, a timerfd-woken loop on an unloaded Linux machine) (>= 0.0, <= 0.01)
+    mean_s: 4.0e-05
+    # share of wake-ups delayed by another task holding the CPU (>= 0.0, <= 1.0)
+    spike_probability: 0.003
+    # longest such spike (uniform from 0) (>= 0.0, <= 0.1)
+    spike_max_s: 0.003
+  # When the simulated camera's frames arrive, and how far its true pose is from the
+  camera:
+    # exposure to the frame at the host, at least (readout, USB transfer) (>= 0.0, <= 1.0)
+    frame_latency_s: 0.015
+    # mean of the seeded exponential lateness beyond frame_latency_s (>= 0.0, <= 1.0)
+    late_mean_s: 0.008
+    # share of frames lost on the way (capture waits for the next exposure) (>= 0.0, <= 0.5)
+    drop_probability: 0.02
+    # 1-sigma error of the camera's true position against camera.extrinsics, per axis (one seeded draw per world) (>= 0.0, <= 0.1)
+    extrinsics_sigma_m: 0.003
+    # 1-sigma error of its true roll, pitch and yaw, each (>= 0.0, <= 10.0)
+    extrinsics_sigma_deg: 0.3
+  # The switchboard of the seeded disturbances (docs/simulation.md, Disturbances): each
+  disturbances:
+    # false: every disturbance below is off
+    enabled: true
+    # timers wake late on virtual time (sim.scheduler)
+    wake_jitter: true
+    # commands take up to link.command_latency_spread_s more
+    link_jitter: true
+    # frames arrive late and some are dropped (sim.camera)
+    camera_frames: true
+    # the camera's true pose is off camera.extrinsics (sim.camera)
+    camera_extrinsics: true
+    # the S2's overrun grows with the leg's travel and speed; false: always its full-speed value (s2_overrun_m + s2_overrun_per_speed_s x max_speed_m_s)
+    carriage_overrun: true
   # faults on a schedule, by name (a YAML list)
   faults: []
 # ``harvestd run`` and the clients that talk to it.

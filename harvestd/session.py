@@ -22,16 +22,18 @@ import itertools
 import time
 import uuid
 from collections import deque
-from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Sequence
 from types import TracebackType
 from typing import Any, Self, TypeVar
 
 import structlog
 from transitions import MachineError
 
+from harvestd.calibration.sweep import MarkerFinder as CornerFinder
+from harvestd.calibration.sweep import Sweep, sweep
 from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
-from harvestd.control.kinematics import ArmModel, Point
+from harvestd.control.kinematics import ArmModel, Joints, Point
 from harvestd.cycle import HarvestSummary, PickCycle
 from harvestd.drivers import Robot
 from harvestd.errors import (
@@ -53,7 +55,9 @@ from harvestd.fsm import (
     attach_machine,
     destination,
 )
-from harvestd.ports import Locator, PickLogWriter, PlantTruth
+from harvestd.measure import TubeMeasurement, measure_tube
+from harvestd.perception.marker import MarkerNotSeen
+from harvestd.ports import Locator, MarkerFinder, PickLogWriter, PlantTruth
 from harvestd.records import Outcome, PickRecord, SessionRecord
 from harvestd.safety import make_safe
 from harvestd.supervisor import Supervisor
@@ -79,6 +83,7 @@ class PickSession:
         config_source: str = "(built-in)",
         record_traces: bool = False,
         truth: PlantTruth | None = None,
+        find_marker: MarkerFinder | None = None,
     ) -> None:
         self.config = config
         self.robot = robot
@@ -87,6 +92,7 @@ class PickSession:
         self.carriage = Carriage(config, robot, self.feedback)
         self.supervisor = Supervisor(config, self.feedback, self.carriage, self._trip)
         self.locate = locate
+        self.find_marker = find_marker  # the end-effector's marker (``measure``, ``pick.measure``)
         self._log = log_writer
         self._on_event = on_event
         self.record_traces = record_traces
@@ -434,9 +440,38 @@ class PickSession:
 
         await self.exclusive("reset", work)
 
+    async def measure(self) -> TubeMeasurement:
+        """The tube mouth by the marker against the counters', the arm at rest (``measure``):
+        only when idle, and ``NotReady`` (nothing moved) if no marker is fitted or none is seen."""
+
+        async def work() -> TubeMeasurement:
+            if not self.config.marker.fitted:
+                raise NotReady("no marker is fitted on the end-effector (marker.fitted: false)")
+            if self.find_marker is None:
+                raise NotReady("this session has no marker finder")
+            found = await self.measure_tube()
+            if isinstance(found, MarkerNotSeen):
+                raise NotReady(f"cannot measure the tube: {found.reason}")
+            return found
+
+        return await self.exclusive("measure", work)
+
+    async def measure_tube(self) -> TubeMeasurement | MarkerNotSeen:
+        """One marker measurement where the arm is now (``measure.measure_tube``)."""
+        if self.find_marker is None:
+            return MarkerNotSeen("this session has no marker finder")
+        return await measure_tube(
+            self.config, self.robot, self.feedback, self.model.links, self.find_marker, self.truth
+        )
+
     async def pick_at(self, point: Point) -> PickRecord:
         """One pick with the tube mouth sent to ``point`` (base frame)."""
         return await self.exclusive("pick", lambda: self.cycle.pick_at(point))
+
+    async def calibrate(self, poses: Sequence[Joints], find: CornerFinder) -> Sweep:
+        """Visit the calibration ``poses`` and look for the marker at each (``calibration
+        .sweep``); from ``idle`` only (homed, not faulted)."""
+        return await self.exclusive("calibrate", lambda: sweep(self, poses, find))
 
     async def pick_seen(self) -> HarvestSummary:
         """Pick what the camera sees now: one survey, its queue in order."""

@@ -34,6 +34,13 @@ class RevoluteJointConfig(Section):
     )
     gear_ratio: float = Field(45.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
     counts_per_rev: int = Field(800, ge=100, le=51200, description="step pulses per motor turn")
+    backlash_deg: float = Field(
+        0.10,
+        ge=0.0,
+        le=5.0,
+        description="gearbox backlash, joint side: the counted angle is corrected for it by the "
+        "last drive direction (docs/control.md)",
+    )
 
     @model_validator(mode="after")
     def _min_below_max(self) -> Self:
@@ -56,6 +63,10 @@ class RevoluteJointConfig(Section):
     @property
     def max_acceleration_rad_s2(self) -> float:
         return math.radians(self.max_acceleration_deg_s2)
+
+    @property
+    def backlash_rad(self) -> float:
+        return math.radians(self.backlash_deg)
 
     @property
     def counts_per_rad(self) -> float:
@@ -92,6 +103,13 @@ class TiltJointConfig(RevoluteJointConfig):
         "limits)",
     )
     gear_ratio: float = Field(80.0, gt=0.0, le=1000.0, description="motor turns per joint turn")
+    backlash_deg: float = Field(
+        0.20,
+        ge=0.0,
+        le=5.0,
+        description="worm gearbox backlash, joint side: the counted angle is corrected for it "
+        "by the last drive direction (docs/control.md)",
+    )
 
 
 class PrismaticPIConfig(Section):
@@ -136,6 +154,13 @@ class PrismaticConfig(Section):
         gt=0.0,
         le=0.2,
         description="a learnt overrun beyond this is a disturbance, not the valve's steady error",
+    )
+    s2_overrun_legs: int = Field(
+        8,
+        ge=1,
+        le=1000,
+        description="the learnt overrun of a band of travel is the mean of its latest this "
+        "many legs (1: the latest leg alone, which carries its spread into the next)",
     )
     s2_min_leg_m: float = Field(
         0.005,

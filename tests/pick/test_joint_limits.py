@@ -1,7 +1,7 @@
 """The default joint limits on the simulated robot: the widest moves of the workspace, out and
-home again, run on quintics as short as the limits allow, stay within the pulse board's step
-rate and the joints' velocity limits, and ask the servos' shafts less than their own limits
-(docs/simulation.md, Joint limits)."""
+home again, run on quintics as short as the limits allow (less the feedback's headroom), stay
+within the pulse board's step rate and the joints' velocity limits, and ask the servos' shafts
+less than their own limits (docs/simulation.md, Joint limits)."""
 
 from __future__ import annotations
 
@@ -57,6 +57,7 @@ def _moves() -> tuple[list[tuple[MotionResult, float, float]], list[TraceSample]
                     target.y_m,
                     target.z_m,
                     floor_s=CONFIG.control.trajectory.min_duration_s,
+                    headroom=CONFIG.control.trajectory.headroom,
                 )
                 motion = await move_to(CONFIG, robot, feedback, carriage, target, record_trace=True)
                 moves.append((motion, _reference_end_s(motion, target), fastest))
