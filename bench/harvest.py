@@ -1,15 +1,16 @@
 """A long harvest on the defaults: success rate, cycle time per apple with its phase breakdown,
-and the accuracy (measured: the robot's belief; true: from the plant), beside the paper's 0.3 s
-detect, ~2.0 s approach and 1.0 s open-loop detach (Section IV.B). Virtual time; the platform
-moves on when a tree section is picked clean.
+the detach time's spread, and the accuracy (measured: the robot's belief; true: from the
+plant), beside the paper's 0.3 s detect, ~2.0 s approach and 1.0 s open-loop detach (Section
+IV.B). Virtual time; the platform moves on when a tree section is picked clean. The detach mode
+measured is stated (the default, pressure, or the paper's open_loop with --detach).
 
     .venv/bin/python bench/harvest.py [--picks 200] [--seed 1] [--detector colour|learned]
-        [--release hold_and_return|tube]
+        [--release hold_and_return|tube] [--detach open_loop|pressure]
 
 Per picked apple: the harvest time over the apples in the bin (failures paid for), and the
 mean, p50 and p95 of a picked apple's own cycle (its record: every try, its share of the
-survey). Writes bench/results/harvest.json (harvest_DETECTOR.json with --detector,
-harvest_tube.json with --release tube).
+survey). Writes bench/results/harvest.json, or harvest_DETECTOR_RELEASE_MODE.json with the
+options given (e.g. harvest_tube.json with --release tube).
 """
 
 from __future__ import annotations
@@ -56,12 +57,20 @@ def main() -> None:
     parser.add_argument(
         "--release", choices=("hold_and_return", "tube"), help="default: the built-in default's"
     )
+    parser.add_argument(
+        "--detach", choices=("open_loop", "pressure"), help="default: the built-in default's"
+    )
     args = parser.parse_args()
     overrides: dict[str, object] = {"sim": {"seed": args.seed}}
     if args.detector:
         overrides["perception"] = {"detector": args.detector}
+    pick: dict[str, object] = {}
     if args.release:
-        overrides["pick"] = {"release": args.release}
+        pick["release"] = args.release
+    if args.detach:
+        pick["detach"] = {"mode": args.detach}
+    if pick:
+        overrides["pick"] = pick
     config = with_overrides(HarvestdConfig(), overrides)
     with tempfile.TemporaryDirectory() as tmp:
         db = str(Path(tmp) / "picks.db")
@@ -73,7 +82,7 @@ def main() -> None:
     not_picked = {k: v for k, v in summary["outcomes"].items() if v and k != "picked"}
     show(
         f"A harvest of {args.picks} attempts, seed {args.seed}, {config.perception.detector} "
-        f"detector, release {config.pick.release}",
+        f"detector, release {config.pick.release}, {config.pick.detach.mode} detach",
         ["figure", "value"],
         [
             ["picked", f"{summary['picked']} of {summary['picks_attempted']}"],
@@ -84,6 +93,8 @@ def main() -> None:
             ["harvest time per picked apple", f"{summary['harvest_s_per_picked']:.2f} s"],
             ["a picked apple's cycle, mean / p50 / p95",
              " / ".join(_s(v) for v in (per_picked.mean, per_picked.p50, per_picked.p95))],
+            ["detach, mean / p50 / p95 / max", " / ".join(
+                f"{summary['detach_s'][k]:.2f}" for k in ("mean", "p50", "p95", "max")) + " s"],
             ["approach error, measured (robot's belief), mean / p95 / max", _mm(err)],
             ["true error (plant: mouth at rest to target)", _mm(summary["true_error_mm"])],
             ["tube to apple (plant: at the detach)", _mm(summary["tube_to_apple_mm"])],
@@ -104,14 +115,14 @@ def main() -> None:
         f"Simulated {summary['sim_time_s']:.0f} s in {summary['wall_time_s']:.1f} s of wall "
         "time (the wall time depends on the machine and its load)."
     )
-    name = "harvest" if args.detector is None else f"harvest_{args.detector}"
-    if config.pick.release != "hold_and_return":
-        name += f"_{config.pick.release}"
+    options = (args.detector, args.release if args.release != "hold_and_return" else None)
+    name = "_".join(["harvest", *(a for a in (*options, args.detach) if a)])
     payload = {
         "picks": args.picks,
         "seed": args.seed,
         "detector": config.perception.detector,
         "release": config.pick.release,
+        "detach": config.pick.detach.mode,
         "per_picked_s": {
             "harvest": summary["harvest_s_per_picked"],
             "mean": per_picked.mean,

@@ -8,32 +8,32 @@ arm:
   d2_m: 0.0889
   # pan-tilt centre to tube mouth (> 0.0, <= 3.0)
   d3_m: 0.6985
-  # Pan (phi): a 45:1 parallel-shaft gearbox.
+  # Pan (phi): a 45:1 parallel-shaft gearbox. 400 deg/s is 40,000 steps/s at 800 counts per
   pan:
     # lower position limit (>= -90.0, <= 90.0)
     min_deg: -25.0
     # upper position limit (>= -90.0, <= 90.0)
     max_deg: 25.0
-    # joint speed limit; tube tip ~0.7 m/s at 60 deg/s (> 0.0, <= 600.0)
-    max_velocity_deg_s: 60.0
-    # joint acceleration limit (> 0.0, <= 20000.0)
-    max_acceleration_deg_s2: 400.0
+    # joint speed limit: the pulse board's step rate or the servo's 4000 rpm through the gearbox, whichever binds (docs/simulation.md, Joint limits) (> 0.0, <= 600.0)
+    max_velocity_deg_s: 400.0
+    # joint acceleration limit: the gearbox's rated torque on the arm's inertia with an apple held, halved (docs/simulation.md, Joint limits) (> 0.0, <= 20000.0)
+    max_acceleration_deg_s2: 1600.0
     # motor turns per joint turn (> 0.0, <= 1000.0)
     gear_ratio: 45.0
     # step pulses per motor turn (>= 100, <= 51200)
     counts_per_rev: 800
     # gearbox backlash, joint side: the counted angle is corrected for it by the last drive direction (docs/control.md) (>= 0.0, <= 5.0)
     backlash_deg: 0.1
-  # Tilt (theta): an 80:1 worm gearbox.
+  # Tilt (theta): an 80:1 worm gearbox. 225 deg/s is 40,000 steps/s at 800 counts per motor
   tilt:
     # lower position limit (>= -90.0, <= 90.0)
     min_deg: -25.0
     # upper position limit (>= -90.0, <= 90.0)
     max_deg: 25.0
-    # joint speed limit; tube tip ~0.7 m/s at 60 deg/s (> 0.0, <= 600.0)
-    max_velocity_deg_s: 60.0
-    # joint acceleration limit (> 0.0, <= 20000.0)
-    max_acceleration_deg_s2: 400.0
+    # joint speed limit: the pulse board's step rate or the servo's 4000 rpm through the gearbox, whichever binds (docs/simulation.md, Joint limits) (> 0.0, <= 600.0)
+    max_velocity_deg_s: 225.0
+    # joint acceleration limit: the gearbox's rated torque, less the arm's weight, on the arm's inertia with an apple held, halved (docs/simulation.md, Joint limits) (> 0.0, <= 20000.0)
+    max_acceleration_deg_s2: 1000.0
     # motor turns per joint turn (> 0.0, <= 1000.0)
     gear_ratio: 80.0
     # step pulses per motor turn (>= 100, <= 51200)
@@ -78,7 +78,7 @@ arm:
     tilt_deg: 0.0
     # home carriage position (>= 0.0, <= 2.0)
     prismatic_m: 0.0
-  # highest pulse rate the pulse board produces (> 0.0, <= 500000.0)
+  # highest pulse rate sent to the pulse board, per axis: 80 % of the firmware's 50,000 steps/s ceiling (both axes clean at it, docs/firmware.md) (> 0.0, <= 500000.0)
   max_step_rate_hz: 40000.0
 # The revolute joints' velocity loop (eq. 8) and what ends an approach.
 control:
@@ -140,9 +140,9 @@ pick:
     max_correction_m: 0.015
   # How the apple is taken off the tree once the tube mouth is on it.
   detach:
-    # vacuum for hold_s (paper), or judged from the pressure trace
-    mode: open_loop
-    # vacuum time before pulling back (> 0.0, <= 10.0)
+    # open_loop: vacuum for hold_s, then the return pulls (the paper's robot, which had no pressure sensor); pressure: ends when the pressure shows the apple off (needs pick.vacuum.pressure_sensor_fitted)
+    mode: pressure
+    # open_loop: vacuum time before the return (the paper's 1.0 s); pressure: the longest wait for the separation before the carriage pulls back (> 0.0, <= 10.0)
     hold_s: 1.0
     # pressure: wait for a seal (> 0.0, <= 10.0)
     seal_timeout_s: 0.6
@@ -152,12 +152,19 @@ pick:
     pull_back_m: 0.08
     # pressure: vacuum while holding (> 0.0, <= 50.0)
     held_kpa: 4.0
+    # pressure: a reading this far below the highest since the vacuum went on is the dip of the apple jumping into the mouth (30x the simulated sensor's 0.05 kPa noise; the dip is 3-4 kPa) (> 0.0, <= 50.0)
+    separation_dip_kpa: 1.5
+    # pressure: after the dip, a rise this far above its lowest reading is the apple seated in the foam (> 0.0, <= 50.0)
+    separation_rise_kpa: 1.0
+    # pressure: the rise must last this long, unbroken, to end the detach (>= 0.0, <= 1.0)
+    separation_hold_s: 0.02
     # extra attempts after no_seal or slipped (>= 0, <= 5)
     retries: 1
   # The shop vacuum behind the tube.
   vacuum:
     # state on any fault or stop
     safe_state: 'off'
+    # a sensor reads the tube's vacuum (on the real robot: drivers.pressure_sensor, at the pulse board)
     pressure_sensor_fitted: true
     # with the vacuum on, less than this (an open tube reads ~1 kPa) means it is not running: a fault (>= 0.0, <= 20.0)
     min_running_kpa: 0.4

@@ -118,10 +118,6 @@ class Carriage:
         self.hold_m = None
         self.overruns.forget()
 
-    def release_hold(self) -> None:
-        """The carriage is about to be moved by something else (a pull-back): stop checking it."""
-        self.hold_m = None
-
     async def go(self, target_m: float, now_s: float) -> None:
         """Send the carriage toward ``target_m``; ``tick`` every period says when it is there."""
         travel = abs(target_m - self.setpoint_m)

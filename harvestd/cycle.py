@@ -287,8 +287,6 @@ class PickCycle:
                 record.true_error = true_error(s.truth, (point.x_m, point.y_m, point.z_m))
                 standoff = s.config.planner.standoff_m
                 record.tube_to_apple = tube_to_apple(s.truth, s.model, standoff, *aimed_at)
-            if s.config.pick.detach.mode == "pressure":
-                s.carriage.release_hold()  # it pulls the carriage back
             async with TubeWatch(s.config, s.robot) if tube else contextlib.nullcontext() as watch:
                 result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))
                 if watch is None:
