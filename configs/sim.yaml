@@ -128,6 +128,10 @@ pick:
     frames: 3
     # a tube mouth by the marker this far from the counters' is a fault (marker_mismatch: steps lost, or the camera moved); home must then be declared (> 0.0, <= 0.2)
     mismatch_limit_m: 0.008
+    # with a marker fitted: the marker at home, before each pick, against where it was when home was declared (same camera, same pose: calibration error cancels); off by more than home_limit_m is marker_mismatch
+    home_check: true
+    # home check: the tube mouth at home this far (camera frame) from the declared home's is a fault (marker_mismatch: steps lost); home must then be declared (> 0.0, <= 0.2)
+    home_limit_m: 0.002
     # correct: a correction larger than this is a fault (marker_correction), not a move (> 0.0, <= 0.2)
     max_correction_m: 0.015
   # How the apple is taken off the tree once the tube mouth is on it.

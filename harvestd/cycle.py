@@ -19,8 +19,9 @@ import structlog
 from harvestd.control.kinematics import Joints, Point, forward, solve
 from harvestd.control.loop import LoopCounts
 from harvestd.detach import detach, holding
+from harvestd.drivers.interfaces import Frame
 from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
-from harvestd.measure import judge
+from harvestd.measure import HomeReference, judge, judge_home, take_home_reference
 from harvestd.motion import MotionResult, move_to
 from harvestd.perception.marker import MarkerNotSeen
 from harvestd.planner import Plan, Sighting, Target, plan
@@ -55,6 +56,8 @@ class PickCycle:
         self.loop_timing: dict[str, float] = {}  # the control loop's, over the last move
         self.loop_counts = LoopCounts()  # the control loop's ticks and overruns, every move
         self.target_base_m: tuple[float, float, float] | None = None  # of the running pick
+        self.home_reference: HomeReference | None = None  # the marker at the declared home
+        self._home_checked = False  # the home check passed since the arm last moved
 
     # -- homing and reset -----------------------------------------------------------------------
 
@@ -93,8 +96,54 @@ class PickCycle:
             s.counter_zeroed = True
             s.reference_lost = None
             await s.carriage.move(s.model.home.prismatic_m, s.config.control.prismatic_timeout_s)
+            await self._take_home_reference()
             return
         await self._move_arm(forward(s.model.links, s.model.home))
+        self._home_checked = False
+        await self._check_home()
+
+    # -- the home check (``measure``: the marker at home against the declared home's) -----------
+
+    def _home_checking(self) -> bool:
+        s = self.s
+        check = s.config.marker.fitted and s.config.pick.marker_check.home_check
+        return check and s.find_marker is not None
+
+    async def _take_home_reference(self) -> None:
+        s = self.s
+        self.home_reference = None
+        self._home_checked = False
+        if not self._home_checking() or s.find_marker is None:
+            return
+        ref = await take_home_reference(s.config, s.robot, s.feedback, s.find_marker)
+        if isinstance(ref, MarkerNotSeen):
+            log.warning("home_check_off", reason=f"marker not seen at home: {ref.reason}")
+            return
+        self.home_reference = ref
+        self._home_checked = True
+        log.info("home_reference", spread_m=ref.spread_m, seen=ref.seen)
+
+    async def _check_home(self, frame: Frame | None = None) -> None:
+        """The home check on ``frame`` (else one captured now), the arm counted at home: a
+        ``Fault`` (``marker_mismatch``) if the marker is off the declared home's
+        (``measure.judge_home``). Nothing to check against (no marker, no reference), pan or
+        tilt not at home, or the marker not seen: it passes, logged."""
+        s = self.s
+        ref = self.home_reference
+        if ref is None or s.find_marker is None or not self._home_checking():
+            return
+        q = await s.feedback.read(asyncio.get_running_loop().time())
+        home = s.model.home
+        if max(abs(q.pan_rad - home.pan_rad), abs(q.tilt_rad - home.tilt_rad)) > _AT_HOME_RAD:
+            log.info("home_check_skipped", reason="pan or tilt not at home")
+            return
+        found = await s.find_marker(frame if frame is not None else await s.robot.camera.capture())
+        if isinstance(found, MarkerNotSeen):
+            log.info("home_check_skipped", reason=found.reason)
+            return
+        offset = judge_home(ref, found, q.prismatic_m, s.config.pick)
+        self._home_checked = True
+        log.debug("home_check", offset_m=offset)
 
     async def reset(self, *, declare_home: bool = False) -> None:
         """From faulted or stopped to unhomed; the arm must be homed again before it picks.
@@ -150,7 +199,8 @@ class PickCycle:
             await s.fire("detect")
             t0 = loop.time()
             sightings = await s.run_motion("detect", self._sight())
-            self.last_survey_s["detect"] = loop.time() - t0
+            checked = self.last_survey_s.get("home_check", 0.0)
+            self.last_survey_s["detect"] = loop.time() - t0 - checked
             await s.fire("detected")
             t0 = loop.time()
             result = await s.run_motion("plan", self._plan(sightings))
@@ -161,7 +211,14 @@ class PickCycle:
         return result
 
     async def _sight(self) -> list[Sighting]:
+        """The survey's frame, taken at home: the home check's first (``_check_home``), then
+        the detector's."""
         frame = await self.s.robot.camera.capture()
+        if self.home_reference is not None:
+            loop = asyncio.get_running_loop()
+            t0 = loop.time()
+            await self._check_home(frame)
+            self.last_survey_s["home_check"] = loop.time() - t0
         return await self.s.locate(frame)
 
     async def _plan(self, sightings: list[Sighting]) -> Plan:
@@ -245,6 +302,9 @@ class PickCycle:
         for attempt in range(1, s.config.pick.detach.retries + 2):
             record.attempt = attempt
             await s.fire("approach")
+            if attempt == 1 and not self._home_checked and self.home_reference is not None:
+                await self._timed(record, "home_check", self._check_home())
+            self._home_checked = False  # the arm moves now
             motion = await self._timed(record, "approach", self._move_arm(point, trace=traces))
             record.joints_target = _joints_tuple(motion.joints_target)
             record.joints_final = _joints_tuple(motion.joints_final)
@@ -350,6 +410,9 @@ class PickCycle:
             advanced = False
             queue = fresh[: limit - s.session.picks_attempted]
             await self.walk(queue, self.survey_share(len(queue)))  # one survey served them
+
+
+_AT_HOME_RAD = math.radians(0.05)  # counted pan and tilt this close to home: the arm is home
 
 
 def _joints_tuple(q: Joints) -> tuple[float, float, float]:

@@ -6,6 +6,14 @@ forward kinematics of the counted pan and tilt and the carriage's reading (``con
 kinematics.forward``), read at each frame and averaged too, and, on the simulated robot, the
 plant's true mouth. Base frame, metres. It moves nothing: ``PickSession.measure`` calls it at rest,
 the pick cycle after an approach (``pick.measure``).
+
+The home check is differential: when home is declared, ``take_home_reference`` keeps the
+marker's mouth in the camera's optical frame (``frames`` frames averaged) and the tube's axis
+there; ``judge_home`` compares a later finding, the arm counted at home, against it. The same
+camera sees the same pose, so the camera's extrinsics error cancels: what is left is the
+finder's repeatability and how far the true home is from the counted one (steps lost). The
+carriage, read absolutely, may be elsewhere (``pick.release_carriage: stay``): the reference is
+moved along the tube's axis by the carriage's difference.
 """
 
 from __future__ import annotations
@@ -102,6 +110,77 @@ async def measure_tube(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class HomeReference:
+    """The marker at the declared home, in the camera's optical frame (metres): the tube mouth
+    (mean of ``seen`` frames, ``spread_m`` the farthest one was from it), the tube's axis toward
+    the apple (unit) and the carriage's reading then."""
+
+    mouth_camera_m: XYZ
+    axis_camera: XYZ
+    carriage_m: float
+    seen: int
+    spread_m: float
+
+
+async def take_home_reference(
+    config: HarvestdConfig, robot: Robot, feedback: Feedback, find: MarkerFinder
+) -> HomeReference | MarkerNotSeen:
+    """The home reference where the arm is now (``pick.marker_check.frames`` frames); the last
+    frame's reason when no frame showed the marker."""
+    loop = asyncio.get_running_loop()
+    mouths: list[XYZ] = []
+    carriage: list[float] = []
+    last: MarkerSeen | None = None
+    reason = "no frame taken"
+    for _ in range(config.pick.marker_check.frames):
+        frame = await robot.camera.capture()
+        q = await feedback.read(loop.time())
+        found = await find(frame)
+        if isinstance(found, MarkerNotSeen):
+            reason = found.reason
+            continue
+        mouths.append(found.mouth_camera_m)
+        carriage.append(q.prismatic_m)
+        last = found
+    if last is None:
+        return MarkerNotSeen(reason)
+    mouth = _mean(mouths)
+    axis = -last.marker_to_camera.rotation[:, 2]  # the plate faces back along the tube
+    return HomeReference(
+        mouth_camera_m=mouth,
+        axis_camera=(float(axis[0]), float(axis[1]), float(axis[2])),
+        carriage_m=sum(carriage) / len(carriage),
+        seen=len(mouths),
+        spread_m=max(math.dist(p, mouth) for p in mouths),
+    )
+
+
+def home_offset_m(ref: HomeReference, found: MarkerSeen, carriage_m: float) -> float:
+    """How far the marker's mouth in ``found`` is from the reference's, the reference moved
+    along the tube's axis by the carriage's difference (metres)."""
+    shift = carriage_m - ref.carriage_m
+    expected = tuple(
+        m + shift * a for m, a in zip(ref.mouth_camera_m, ref.axis_camera, strict=True)
+    )
+    return math.dist(found.mouth_camera_m, expected)
+
+
+def judge_home(ref: HomeReference, found: MarkerSeen, carriage_m: float, pick: PickConfig) -> float:
+    """The home check's offset (``home_offset_m``); a ``Fault`` (``marker_mismatch``) beyond
+    ``pick.marker_check.home_limit_m``: the counted home is not the declared one."""
+    offset = home_offset_m(ref, found, carriage_m)
+    limit = pick.marker_check.home_limit_m
+    if offset > limit:
+        raise Fault(
+            FaultKind.MARKER_MISMATCH,
+            f"at home the marker puts the tube mouth {offset * 1e3:.1f} mm from where it was "
+            f"when home was declared (limit {limit * 1e3:.1f} mm): steps lost, or the camera "
+            "moved",
+        )
+    return offset
+
+
 def judge(m: TubeMeasurement, target: XYZ, pick: PickConfig) -> XYZ | None:
     """What the marker check makes of ``m`` after an approach to ``target`` (base frame, m):
     a ``Fault`` (``marker_mismatch``) if the marker's mouth is more than
@@ -130,4 +209,12 @@ def judge(m: TubeMeasurement, target: XYZ, pick: PickConfig) -> XYZ | None:
     return (target[0] + shift[0], target[1] + shift[1], target[2] + shift[2])
 
 
-__all__ = ["TubeMeasurement", "judge", "measure_tube"]
+__all__ = [
+    "HomeReference",
+    "TubeMeasurement",
+    "home_offset_m",
+    "judge",
+    "judge_home",
+    "measure_tube",
+    "take_home_reference",
+]

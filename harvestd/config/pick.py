@@ -75,6 +75,19 @@ class MarkerCheckConfig(Section):
         description="a tube mouth by the marker this far from the counters' is a fault "
         "(marker_mismatch: steps lost, or the camera moved); home must then be declared",
     )
+    home_check: bool = Field(
+        True,
+        description="with a marker fitted: the marker at home, before each pick, against where "
+        "it was when home was declared (same camera, same pose: calibration error cancels); "
+        "off by more than home_limit_m is marker_mismatch",
+    )
+    home_limit_m: float = Field(
+        0.002,
+        gt=0.0,
+        le=0.2,
+        description="home check: the tube mouth at home this far (camera frame) from the "
+        "declared home's is a fault (marker_mismatch: steps lost); home must then be declared",
+    )
     max_correction_m: float = Field(
         0.015,
         gt=0.0,

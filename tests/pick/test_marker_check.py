@@ -15,8 +15,12 @@ from tests.pick.pickrig import config_from, rig
 
 SEED = "sim:\n  seed: 3\n"
 CHECK = SEED + "pick:\n  measure: check\n"
-LOST = CHECK.replace(
-    "sim:\n  seed: 3\n", "sim:\n  seed: 3\n  faults: [{name: lost-steps, fraction: 0.05}]\n"
+# The home check off: the check after the approach is the one under test.
+LOST = (
+    CHECK.replace(
+        "sim:\n  seed: 3\n", "sim:\n  seed: 3\n  faults: [{name: lost-steps, fraction: 0.05}]\n"
+    )
+    + "  marker_check:\n    home_check: false\n"
 )
 
 
