@@ -48,6 +48,7 @@ from harvestd.api import (
     ControlServer,
     EstopRequest,
     HomeRequest,
+    MeasureRequest,
     PickRequest,
     Request,
     ResetRequest,
@@ -76,6 +77,7 @@ from harvestd.errors import (
 from harvestd.events import Event, RecordEvent, StateEvent
 from harvestd.fsm import ACTIVE_STATES
 from harvestd.logs import get_logger
+from harvestd.measure import measurement_to_dict
 from harvestd.metrics import LiveReadings, ServiceMetrics
 from harvestd.notify import Notifier, Watchdog
 from harvestd.picklog import ThreadedPickLog
@@ -230,6 +232,8 @@ class Service:
         if isinstance(request, HomeRequest):
             await s.home(declare=request.declare)
             return self._readiness()
+        if isinstance(request, MeasureRequest):
+            return measurement_to_dict(await s.measure()) | {"state": s.state}
         if isinstance(request, ResetRequest):
             await s.reset(then_home=True)
             return self._readiness()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from harvestd.config import HarvestdConfig
 from harvestd.config.pick import PickConfig
@@ -181,6 +182,20 @@ def judge_home(ref: HomeReference, found: MarkerSeen, carriage_m: float, pick: P
     return offset
 
 
+def measurement_to_dict(m: TubeMeasurement) -> dict[str, Any]:
+    """``m`` as ``harvestd measure --json`` prints it (docs/cli.md)."""
+    d = m.difference
+    return {
+        "by_marker_m": list(m.by_marker_m),
+        "by_counters_m": list(m.by_counters_m),
+        "difference_m": {"total": d.total_m, "yz": d.yz_m, "x": d.x_m},
+        "true_m": None if m.true_m is None else list(m.true_m),
+        "frames": m.frames,
+        "seen": m.seen,
+        "spread_m": m.spread_m,
+    }
+
+
 def judge(m: TubeMeasurement, target: XYZ, pick: PickConfig) -> XYZ | None:
     """What the marker check makes of ``m`` after an approach to ``target`` (base frame, m):
     a ``Fault`` (``marker_mismatch``) if the marker's mouth is more than
@@ -216,5 +231,6 @@ __all__ = [
     "judge",
     "judge_home",
     "measure_tube",
+    "measurement_to_dict",
     "take_home_reference",
 ]

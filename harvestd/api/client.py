@@ -15,6 +15,7 @@ from harvestd import events
 from harvestd.api.protocol import (
     EstopRequest,
     HomeRequest,
+    MeasureRequest,
     PickRequest,
     Request,
     ResetRequest,
@@ -145,6 +146,9 @@ class ControlClient:
 
     async def home(self, on_event: EventCallback | None = None, *, declare: bool = False) -> Reply:
         return await self.request(HomeRequest(declare=declare), on_event=on_event)
+
+    async def measure(self) -> Reply:
+        return await self.request(MeasureRequest())
 
     async def stop(self) -> Reply:
         return await self.request(StopRequest())

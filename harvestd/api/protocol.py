@@ -61,6 +61,12 @@ class HomeRequest(_Request):
     declare: bool = False
 
 
+class MeasureRequest(_Request):
+    """Measure the tube mouth by the marker where the arm is (idle only; nothing moves)."""
+
+    request: Literal["measure"] = "measure"
+
+
 class StopRequest(_Request):
     """Stop the current motion safely; the arm holds, the vacuum goes to its safe state."""
 
@@ -93,6 +99,7 @@ Request: TypeAlias = Annotated[
     PickRequest
     | StatusRequest
     | HomeRequest
+    | MeasureRequest
     | StopRequest
     | EstopRequest
     | ResetRequest
@@ -100,7 +107,7 @@ Request: TypeAlias = Annotated[
     Field(discriminator="request"),
 ]
 _REQUEST = TypeAdapter[Request](Request)
-REQUEST_NAMES = ("pick", "status", "home", "stop", "estop", "reset", "watch")
+REQUEST_NAMES = ("pick", "status", "home", "measure", "stop", "estop", "reset", "watch")
 
 
 def _loose_id(line: bytes) -> RequestId | None:

@@ -1,4 +1,4 @@
-"""``harvestd pick | status | home | stop | estop | reset``: clients of the running daemon.
+"""``harvestd pick | status | home | measure | stop | estop | reset``: daemon clients.
 
 Each sends one request over the control socket and prints the reply; ``pick``, ``home`` and
 ``reset`` also print the state and phase events as they happen. Exit codes: 0 done; 2 bad
@@ -22,6 +22,7 @@ from harvestd.api import (
     ControlClient,
     EstopRequest,
     HomeRequest,
+    MeasureRequest,
     PickRequest,
     Request,
     ResetRequest,
@@ -112,6 +113,15 @@ def register(sub: Any) -> None:
     )
     _add(
         sub,
+        "measure",
+        "the tube mouth by the marker, beside the counters'",
+        "With the arm at rest (idle), find the end-effector's marker in pick.marker_check.frames "
+        "frames and print the tube mouth it gives, the mouth by the counters' forward "
+        "kinematics and the difference (total, (y, z), x); on the simulated robot the plant's "
+        "true mouth too. Nothing moves. Exit 4 if not idle, no marker is fitted, or none is seen.",
+    )
+    _add(
+        sub,
         "stop",
         "stop the current motion safely",
         "Stop the motion at once, servos at zero, carriage holding, vacuum in its safe state; "
@@ -153,6 +163,8 @@ def _request(args: argparse.Namespace) -> Request:
         return PickRequest(at=tuple(args.at) if args.at is not None else None)
     if command == "home":
         return HomeRequest(declare=args.declare)
+    if command == "measure":
+        return MeasureRequest()
     if command == "stop":
         return StopRequest()
     if command == "estop":
@@ -362,6 +374,24 @@ def _print_motion(r: dict[str, Any]) -> str:
     return text
 
 
+def _xyz(value: Any) -> str:
+    return "-" if value is None else "(" + ", ".join(f"{v:.4f}" for v in value) + ") m"
+
+
+def _print_measure(r: dict[str, Any]) -> str:
+    d = r["difference_m"]
+    lines = [
+        f"tube mouth by the marker   {_xyz(r['by_marker_m'])}   "
+        f"({r['seen']} of {r['frames']} frames, spread {_mm(r['spread_m'])})",
+        f"tube mouth by the counters {_xyz(r['by_counters_m'])}",
+        f"difference {_mm(d['total'])}   (y, z) {_mm(d['yz'])}   x {_mm(d['x'])}",
+    ]
+    if r.get("true_m") is not None:
+        lines.append(f"true tube mouth (simulation) {_xyz(r['true_m'])}")
+    lines.append(f"state {r['state']}")
+    return "\n".join(lines)
+
+
 def _print_stop(r: dict[str, Any]) -> str:
     did = "stopped the motion" if r.get("was_moving") else "nothing was moving"
     return f"{did}; state {r['state']}"
@@ -376,6 +406,7 @@ PRINTERS: Mapping[str, Printer] = {
     "status": _print_status,
     "home": _print_motion,
     "reset": _print_motion,
+    "measure": _print_measure,
     "stop": _print_stop,
     "estop": _print_estop,
 }

@@ -6,6 +6,7 @@ simulated robot, wall clock) serves the module."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import time
@@ -158,9 +159,34 @@ def test_status_json_into_a_closed_pipe_ends_quietly(daemon: DaemonProcess) -> N
     assert (proc.returncode, err) == (EXIT_PIPE_CLOSED, b"")
 
 
+def test_measure_prints_the_mouth_by_the_marker_and_is_refused_when_not_idle(
+    daemon: DaemonProcess,
+) -> None:
+    s = daemon.socket
+    done = client("measure", "--json", socket=s)
+    assert done.returncode == 0, done.stderr
+    m = as_json(done)
+    assert m["seen"] >= 1
+    marker, counters, true = m["by_marker_m"], m["by_counters_m"], m["true_m"]
+    # The marker sees the true mouth (the camera's seeded extrinsics error aside); the
+    # difference is the marker's against the counters'.
+    assert math.dist(marker, true) < 0.012
+    assert abs(m["difference_m"]["total"] - math.dist(marker, counters)) < 1e-9
+    text = client("measure", socket=s)
+    assert text.returncode == 0
+    assert "by the marker" in text.stdout
+    assert "true tube mouth" in text.stdout
+    assert client("estop", socket=s).returncode == 0
+    refused = client("measure", socket=s)
+    assert refused.returncode == 4
+    assert refused.stderr.startswith("harvestd measure: not_ready: ")
+    assert len(refused.stderr.strip().splitlines()) == 1
+
+
 def test_every_field_the_clients_print_is_documented(daemon: DaemonProcess) -> None:
     s = daemon.socket
     outputs = {
+        "`harvestd measure --json`": [client("measure", "--json", socket=s)],
         "`harvestd status --json`": [client("status", "--json", socket=s)],
         "`harvestd pick --json`": [client("pick", *at_args(REACHABLE), "--json", socket=s)],
         "`harvestd home --json`, `harvestd reset --json`": [client("home", "--json", socket=s)],
