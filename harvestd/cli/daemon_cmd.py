@@ -17,7 +17,8 @@ def register(sub: Any) -> None:
         "run",
         help="run the daemon: own the robot, serve the control socket",
         description="Bring up the drivers, home the arm, listen on the control socket for the "
-        "client commands (pick, status, home, stop, estop, reset) and tell systemd READY=1. "
+        "client commands (pick, status, home, measure, stop, estop, reset) and tell systemd "
+        "READY=1. "
         "Always on the wall clock, the simulated robot included. SIGTERM or SIGINT stops the "
         "motion safely and exits 0. Logs at info: JSON lines on stderr, or readable on a "
         "terminal. With --http, also the operator's dashboard and /metrics (docs/operations.md). "

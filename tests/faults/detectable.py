@@ -170,8 +170,29 @@ def detectable_s(
         wait = detach.hold_s if detach.mode == "open_loop" else detach.seal_timeout_s
         starts = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s >= inject_s]
         return starts[0] + wait if starts else None
+    if spec.key == "lost-steps":
+        return _home_check_seen_s(config, inject_s, marks)
     if spec.key in ("valve-stuck", "air-loss"):
         return _carriage_fault_seen_s(config, inject_s, marks, motions, world)
+    return None
+
+
+# The marker finder's repeatability at home, measured (docs/marker.md): a home check must see an
+# arm this much beyond the limit off its counted home.
+_FINDER_REPEATABILITY_M = 0.001
+
+
+def _home_check_seen_s(config: HarvestdConfig, inject_s: float, marks: list[Mark]) -> float | None:
+    """The home check (``cycle.PickCycle._check_home``) runs at the start of a survey's
+    ``detect`` and of a pick's ``home_check``, the arm at home: the first one that starts with
+    the true mouth off the counted one by more than the limit (and the finder's repeatability)
+    sees it within one capture."""
+    limit = config.pick.marker_check.home_limit_m + _FINDER_REPEATABILITY_M
+    for mark in marks:
+        if mark.t_s < inject_s or not is_phase(mark, ("detect", "home_check"), "start"):
+            continue
+        if pose_error_m(config, mark) > limit:
+            return mark.t_s + config.camera.capture_timeout_s
     return None
 
 

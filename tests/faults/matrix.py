@@ -213,7 +213,13 @@ async def _run_case(spec: FaultSpec, point: InjectionPoint) -> CaseResult:
         # No platform: when the tree is done the harvest ends (the soak covers moving on).
         robot: SimRobot = dataclasses.replace(sim, platform=None)
         holder: list[_Case] = []
-        session = PickSession(config, robot, locate, on_event=lambda e: holder[0].on_event(e))
+        session = PickSession(
+            config,
+            robot,
+            locate,
+            on_event=lambda e: holder[0].on_event(e),
+            find_marker=locate.find_marker,
+        )
         case = _Case(spec, point, world, session)
         holder.append(case)
         async with session:

@@ -95,13 +95,15 @@ FAULTS: tuple[FaultSpec, ...] = (
         key="lost-steps",
         sim_name="lost-steps",
         params={"fraction": 0.3},
-        kind="undetected",
-        kinds=frozenset(),
-        detected_by="**not detected**: the counter counts the pulses the motor missed, so the "
-        "counted pose follows the reference while the arm falls short",
-        reaction="none: picks miss (`slipped` / `no_seal`) and the harvest goes on",
-        recovery="none automatic: the arm stays off its counted pose until the operator puts it "
-        "home and declares it (`home --declare`)",
+        kind="fatal",
+        kinds=frozenset({FaultKind.MARKER_MISMATCH}),
+        detected_by="the counter counts the pulses the motor missed, so no motion sees it; the "
+        "home check (`pick.marker_check.home_check`, a marker fitted) before each pick: the "
+        "marker at home more than `pick.marker_check.home_limit_m` from where it was when home "
+        "was declared (`marker_mismatch`)",
+        reaction=f"{_SAFE}; `faulted` with `marker_mismatch` before the pick moves",
+        recovery="reset; home is refused until the operator puts the arm home and declares it "
+        "(`home --declare`), which takes a new home reference",
         points=MOTION_POINTS,
     ),
     FaultSpec(
