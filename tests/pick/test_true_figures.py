@@ -13,7 +13,12 @@ from harvestd.summary import summarize
 from tests.pick.pickrig import config_from, rig
 
 HARVEST = "sim:\n  seed: 3\n"
-LOST_STEPS = HARVEST + "  faults: [{name: lost-steps, fraction: 0.05}]\n"
+# The home check off (tests/pick/test_home_check.py has it on): what the counters alone see.
+LOST_STEPS = (
+    HARVEST
+    + "  faults: [{name: lost-steps, fraction: 0.05}]\n"
+    + "pick:\n  marker_check:\n    home_check: false\n"
+)
 
 
 def harvest(yaml_text: str, picks: int, *, truth: bool = True) -> list[PickRecord]:
