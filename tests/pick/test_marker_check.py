@@ -13,10 +13,16 @@ from harvestd.measure import TubeMeasurement
 from harvestd.records import PickRecord
 from tests.pick.pickrig import config_from, rig
 
-SEED = "sim:\n  seed: 3\n"
+# A calibrated camera (no seeded extrinsics error): these check the measurement, not the
+# calibration (tests/calibration does that).
+SEED = "sim:\n  seed: 3\n  disturbances:\n    camera_extrinsics: false\n"
 CHECK = SEED + "pick:\n  measure: check\n"
-LOST = CHECK.replace(
-    "sim:\n  seed: 3\n", "sim:\n  seed: 3\n  faults: [{name: lost-steps, fraction: 0.05}]\n"
+# The home check off: the check after the approach is the one under test.
+LOST = (
+    CHECK.replace(
+        "sim:\n  seed: 3\n", "sim:\n  seed: 3\n  faults: [{name: lost-steps, fraction: 0.05}]\n"
+    )
+    + "  marker_check:\n    home_check: false\n"
 )
 
 
