@@ -302,8 +302,8 @@ calibration:
   settle_s: 0.5
   # frames taken at each pose; the marker's corners are averaged over them (>= 1, <= 30)
   frames_per_pose: 4
-  # also solve the marker's position on the tube (marker.x_m/y_m/z_m)
-  solve_marker: true
+  # also solve the marker's position on the tube (marker.x_m/y_m/z_m); its x along the tube trades with the camera's position (docs/operations.md)
+  solve_marker: false
   # corner residual past which the robust (soft L1) loss grows linearly, px (> 0.0, <= 100.0)
   loss_scale_px: 1.0
   # fewer poses with the marker found is no solution (>= 3, <= 100)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import NamedTuple, Protocol
 
+from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.drivers import Frame
 from harvestd.perception.marker import MarkerResult
 from harvestd.planner import Sighting
@@ -52,6 +53,10 @@ class PlantTruth(Protocol):
     def rest_mouth_m(self) -> XYZ:
         """Where the true tube mouth comes to rest if nothing more is commanded (the servos'
         lag and backlash played out)."""
+        ...
+
+    def camera_extrinsics(self) -> ExtrinsicsConfig:
+        """The camera's true pose (base frame), which a calibration is checked against."""
         ...
 
     def apple_near(self, point: XYZ, within_m: float) -> TrueApple | None:

@@ -29,7 +29,6 @@ from typing import Any, Self, TypeVar
 import structlog
 from transitions import MachineError
 
-from harvestd.calibration.sweep import MarkerFinder as CornerFinder
 from harvestd.calibration.sweep import Sweep, sweep
 from harvestd.carriage import Carriage
 from harvestd.config import HarvestdConfig
@@ -468,9 +467,15 @@ class PickSession:
         """One pick with the tube mouth sent to ``point`` (base frame)."""
         return await self.exclusive("pick", lambda: self.cycle.pick_at(point))
 
-    async def calibrate(self, poses: Sequence[Joints], find: CornerFinder) -> Sweep:
-        """Visit the calibration ``poses`` and look for the marker at each (``calibration
-        .sweep``); from ``idle`` only (homed, not faulted)."""
+    async def calibrate(self, poses: Sequence[Joints]) -> Sweep:
+        """Visit the calibration ``poses`` and look for the marker at each with ``find_marker``
+        (``calibration.sweep``); from ``idle`` only (homed, not faulted), and ``NotReady``
+        (nothing moved) if no marker is fitted or the session has no marker finder."""
+        find = self.find_marker
+        if not self.config.marker.fitted:
+            raise NotReady("no marker is fitted on the end-effector (marker.fitted: false)")
+        if find is None:
+            raise NotReady("this session has no marker finder")
         return await self.exclusive("calibrate", lambda: sweep(self, poses, find))
 
     async def pick_seen(self) -> HarvestSummary:

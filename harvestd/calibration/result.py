@@ -3,16 +3,19 @@
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from harvestd.calibration.solve import Solution
 from harvestd.config.camera import ExtrinsicsConfig
+from harvestd.perception.geometry import optical_rotation
 
 
 def result_yaml(solution: Solution, source: str) -> str:
@@ -75,4 +78,21 @@ def solution_json(solution: Solution, start: ExtrinsicsConfig) -> dict[str, Any]
         "sigma_position_mm": list(solution.sigma_position_mm),
         "sigma_angles_deg": list(solution.sigma_angles_deg),
         "sigma_marker_mm": list(solution.sigma_marker_mm),
+    }
+
+
+def pose_error(e: ExtrinsicsConfig, true: ExtrinsicsConfig) -> dict[str, float]:
+    """How far extrinsics ``e`` are from ``true``: the distance between the positions (mm) and
+    the angle of the rotation that takes one orientation to the other (deg)."""
+
+    def rotation(x: ExtrinsicsConfig) -> np.ndarray:
+        return optical_rotation(
+            math.radians(x.roll_deg), math.radians(x.pitch_deg), math.radians(x.yaw_deg)
+        )
+
+    relative = rotation(e).T @ rotation(true)
+    cos_angle = (float(np.trace(relative)) - 1.0) / 2.0
+    return {
+        "position_mm": math.dist((e.x_m, e.y_m, e.z_m), (true.x_m, true.y_m, true.z_m)) * 1e3,
+        "angle_deg": math.degrees(math.acos(max(-1.0, min(1.0, cos_angle)))),
     }

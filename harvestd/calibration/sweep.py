@@ -3,13 +3,16 @@ few frames there; then the arm goes home. Runs as the session's command ``calibr
 ``idle`` only: homed, not faulted); each pose is one ``calibrating`` state, its move the
 session's motion, so a stop, an e-stop, a timeout or a fault ends it as it ends a pick.
 
-The joint readings at rest (the pulse counter, the carriage transducer or set-point) are what
-the solver is given: the robot's own belief, as it will be used."""
+The marker is found by the session's own finder (``ports.MarkerFinder``, the one ``measure``
+uses), its corners taken from each ``MarkerSeen`` and averaged over the pose's frames. The
+joint readings at rest (``Feedback.read``: the counted pan and tilt corrected for the backlash,
+the carriage transducer or set-point) are what the solver is given: the robot's own belief, as
+it will be used."""
 
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -18,15 +21,14 @@ import numpy.typing as npt
 
 from harvestd.calibration.solve import Observation
 from harvestd.control.kinematics import Joints, forward
-from harvestd.drivers import Frame
 from harvestd.motion import move_to
+from harvestd.perception.marker import MarkerSeen
+from harvestd.ports import MarkerFinder
 
 if TYPE_CHECKING:
     from harvestd.session import PickSession
 
 FloatArray = npt.NDArray[np.float64]
-MarkerFinder = Callable[[Frame], FloatArray | None]
-"""A frame -> the marker's 4 corners (4, 2) in pixels (OpenCV's order), or None if not found."""
 
 
 @dataclass(slots=True)
@@ -78,9 +80,9 @@ async def _visit(s: PickSession, q: Joints, find: MarkerFinder) -> Observation |
     found: list[FloatArray] = []
     for _ in range(cal.frames_per_pose):
         frame = await s.robot.camera.capture()
-        corners = find(frame)
-        if corners is not None:
-            found.append(np.asarray(corners, dtype=np.float64))
+        seen = await find(frame)
+        if isinstance(seen, MarkerSeen):
+            found.append(np.asarray(seen.corners_px, dtype=np.float64))
     if not found:
         return None
     return Observation(reading, np.mean(found, axis=0))

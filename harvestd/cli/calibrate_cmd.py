@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from harvestd import clock
-from harvestd.calibration.finder import marker_finder
 from harvestd.calibration.poses import calibration_poses
-from harvestd.calibration.result import result_yaml, solution_json, write_result
+from harvestd.calibration.result import pose_error, result_yaml, solution_json, write_result
 from harvestd.calibration.solve import CalibrationRefused, Solution, solve
-from harvestd.calibration.sweep import MarkerFinder, Sweep
+from harvestd.calibration.sweep import Sweep
 from harvestd.cli.common import (
     EXIT_FAULT,
     EXIT_OK,
@@ -23,13 +22,16 @@ from harvestd.cli.common import (
     print_json,
 )
 from harvestd.config import HarvestdConfig
+from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.config.overrides import with_overrides
 from harvestd.control.kinematics import ArmModel, Joints
 from harvestd.drivers import Frame, open_robot
-from harvestd.errors import Fault
+from harvestd.drivers.sim.truth import plant_truth
+from harvestd.errors import ConfigError, Fault
 from harvestd.perception.geometry import intrinsics_from_config
 from harvestd.planner import Sighting
 from harvestd.session import PickSession
+from harvestd.vision import PerceptionRunner
 
 EXIT_REFUSED = 6  # the solution did not meet the calibration's limits; nothing written
 
@@ -68,18 +70,29 @@ async def _no_apples(frame: Frame) -> list[Sighting]:
     return []  # a calibration looks for the marker, not for apples
 
 
-async def run_sweep(
-    config: HarvestdConfig, poses: list[Joints], find: MarkerFinder
-) -> tuple[Sweep | None, str, str | None]:
-    """Home and sweep on the configured robot: (the sweep, the final state, the fault)."""
-    async with open_robot(config) as robot:
-        session = PickSession(config, robot, _no_apples)
+class SweepRun(NamedTuple):
+    """A sweep on the configured robot: what it saw (None if a fault ended it), the final
+    state, the fault, and the camera's true pose if the robot is simulated (else None)."""
+
+    sweep: Sweep | None
+    state: str
+    fault: str | None
+    true_extrinsics: ExtrinsicsConfig | None
+
+
+async def run_sweep(config: HarvestdConfig, poses: list[Joints]) -> SweepRun:
+    """Home and sweep on the configured robot, the marker found by the perception's finder
+    (``PerceptionRunner.find_marker``)."""
+    async with open_robot(config) as robot, PerceptionRunner(config) as locate:
+        truth = plant_truth(robot)
+        true = truth.camera_extrinsics() if truth is not None else None
+        session = PickSession(config, robot, _no_apples, find_marker=locate.find_marker)
         async with session:
             try:
                 await session.home()
-                return await session.calibrate(poses, find), session.state, None
+                return SweepRun(await session.calibrate(poses), session.state, None, true)
             except Fault as exc:
-                return None, session.state, exc.reason
+                return SweepRun(None, session.state, exc.reason, true)
 
 
 def solve_sweep(config: HarvestdConfig, result: Sweep) -> Solution:
@@ -98,22 +111,39 @@ def _calibrate(args: argparse.Namespace) -> int:
     config = config_from(args)
     if args.poses is not None:
         config = with_overrides(config, {"calibration": {"poses": args.poses}})
-    poses = calibration_poses(config)  # a ConfigError here: nothing has moved
-    find = marker_finder(config)
-    out = output_path(args, config)
+    code, report, result = calibrate(config, output_path(args, config), preview=args.preview)
+    if args.json:
+        print_json(report)
+    else:
+        print(format_report(report, result))
+    return code
+
+
+def calibrate(
+    config: HarvestdConfig, out: Path, preview: bool = False
+) -> tuple[int, dict[str, Any], Sweep | None]:
+    """Sweep, solve, and (unless ``preview`` or refused) write ``out``: (the exit code, the
+    report of ``harvestd calibrate --json``, the sweep). ``ConfigError`` before anything moves
+    if no marker is fitted or the workspace holds too few safe poses."""
+    if not config.marker.fitted:
+        raise ConfigError(["marker.fitted: false: calibration needs the end-effector's marker"])
+    poses = calibration_poses(config)
     realtime = config.drivers.kind == "serial" or config.sim.realtime
-    result, state, fault = clock.run(run_sweep(config, poses, find), realtime=realtime)
+    run = clock.run(run_sweep(config, poses), realtime=realtime)
+    result, true = run.sweep, run.true_extrinsics
     report: dict[str, Any] = {
         "poses": len(poses),
         "seen": len(result.seen_at) if result else 0,
         "missed": result.missed if result else [],
-        "final_state": state,
-        "fault": fault,
+        "final_state": run.state,
+        "fault": run.fault,
         "refused": None,
         "written": None,
         "solution": None,
+        "true_error": None,
     }
     code = EXIT_OK
+    solution: Solution | None = None
     if result is None:
         code = EXIT_FAULT
     else:
@@ -121,19 +151,20 @@ def _calibrate(args: argparse.Namespace) -> int:
             solution = solve_sweep(config, result)
         except CalibrationRefused as exc:
             report["refused"] = exc.reason
-            if exc.solution is not None:
-                report["solution"] = solution_json(exc.solution, config.camera.extrinsics)
+            solution = exc.solution
             code = EXIT_REFUSED
         else:
-            report["solution"] = solution_json(solution, config.camera.extrinsics)
-            if not args.preview:
+            if not preview:
                 write_result(out, result_yaml(solution, f"{len(result.seen_at)} poses seen"))
                 report["written"] = str(out)
-    if args.json:
-        print_json(report)
-    else:
-        print(format_report(report, result))
-    return code
+    if solution is not None:
+        report["solution"] = solution_json(solution, config.camera.extrinsics)
+    if true is not None:
+        report["true_error"] = {
+            "configured": pose_error(config.camera.extrinsics, true),
+            "solved": pose_error(solution.extrinsics, true) if solution is not None else None,
+        }
+    return code, report, result
 
 
 def format_report(r: dict[str, Any], result: Sweep | None) -> str:
@@ -175,6 +206,16 @@ def format_report(r: dict[str, Any], result: Sweep | None) -> str:
                     result.seen_at, s["pose_rms_px"], s["pose_rms_mm"], strict=True
                 )
             ]
+    t = r["true_error"]
+    if t is not None:
+        rows += [
+            (
+                f"true error, {name}",
+                "{position_mm:.2f} mm, {angle_deg:.3f} deg".format(**t[name]),
+            )
+            for name in ("configured", "solved")
+            if t[name] is not None
+        ]
     rows += [
         ("final state", r["final_state"]),
         ("fault", r["fault"] or "none"),

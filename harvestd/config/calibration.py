@@ -56,7 +56,9 @@ class CalibrationConfig(Section):
         description="frames taken at each pose; the marker's corners are averaged over them",
     )
     solve_marker: bool = Field(
-        True, description="also solve the marker's position on the tube (marker.x_m/y_m/z_m)"
+        False,
+        description="also solve the marker's position on the tube (marker.x_m/y_m/z_m); its x "
+        "along the tube trades with the camera's position (docs/operations.md)",
     )
     loss_scale_px: float = Field(
         1.0,

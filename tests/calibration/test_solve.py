@@ -1,5 +1,6 @@
 """The solver against synthetic corners: a camera a few millimetres and tenths of a degree off
-the configured one, seen through the pinhole with pixel noise (``synthetic.py``)."""
+the configured one, seen through the pinhole with pixel noise (``synthetic.py``), the marker a
+few millimetres off its configured place and solved with the camera."""
 
 from __future__ import annotations
 
@@ -12,11 +13,12 @@ from harvestd.calibration.poses import calibration_poses
 from harvestd.calibration.solve import CalibrationRefused, Observation, Solution, solve
 from harvestd.config import HarvestdConfig
 from harvestd.config.camera import ExtrinsicsConfig
+from harvestd.config.overrides import with_overrides
 from harvestd.control.kinematics import ArmModel, Joints
 from harvestd.perception.geometry import intrinsics_from_config
 from tests.calibration.synthetic import observe, perturbed
 
-CONFIG = HarvestdConfig()
+CONFIG = with_overrides(HarvestdConfig(), {"calibration": {"solve_marker": True}})
 LINKS = ArmModel.from_config(CONFIG.arm).links
 INTRINSICS = intrinsics_from_config(CONFIG.camera.intrinsics)
 # The finder's corner noise after averaging calibration.frames_per_pose frames, px.
