@@ -609,7 +609,7 @@ sim:
     spike_probability: 0.003
     # longest such spike (uniform from 0) (>= 0.0, <= 0.1)
     spike_max_s: 0.003
-  # When the simulated camera's frames arrive, and how far its true pose is from the
+  # When the simulated camera's frames arrive, and where it truly is (a seeded error off
   camera:
     # exposure to the frame at the host, at least (readout, USB transfer) (>= 0.0, <= 1.0)
     frame_latency_s: 0.015
@@ -621,6 +621,8 @@ sim:
     extrinsics_sigma_m: 0.003
     # 1-sigma error of its true roll, pitch and yaw, each (>= 0.0, <= 10.0)
     extrinsics_sigma_deg: 0.3
+    # where the camera is truly mounted, before the seeded error (null: camera.extrinsics); a calibration on the simulated robot writes the camera.extrinsics it started from here, so that the camera stays put once its result is included
+    mount: null
   # The switchboard of the seeded disturbances (docs/simulation.md, Disturbances): each
   disturbances:
     # false: every disturbance below is off

@@ -18,13 +18,17 @@ from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.perception.geometry import optical_rotation
 
 
-def result_yaml(solution: Solution, source: str) -> str:
+def result_yaml(solution: Solution, source: str, mount: ExtrinsicsConfig | None = None) -> str:
     """The file's text: ``camera.extrinsics`` whole, and the marker's centre if it was solved.
-    ``source`` says what produced it (a comment)."""
+    ``source`` says what produced it (a comment). ``mount``: on the simulated robot, where its
+    camera truly is mounted (``sim.camera.mount``), kept so that the simulated camera does not
+    move with the configured one once the file is included."""
     data: dict[str, Any] = {"camera": {"extrinsics": _rounded(solution.extrinsics)}}
     if solution.marker_solved:
         x, y, z = solution.marker_m
         data["marker"] = {"x_m": round(x, 6), "y_m": round(y, 6), "z_m": round(z, 6)}
+    if mount is not None:
+        data["sim"] = {"camera": {"mount": mount.model_dump()}}
     head = (
         "# Written by harvestd calibrate; included by the robot's configuration "
         "(include_optional).\n"

@@ -155,7 +155,11 @@ def calibrate(
             code = EXIT_REFUSED
         else:
             if not preview:
-                write_result(out, result_yaml(solution, f"{len(result.seen_at)} poses seen"))
+                mount = config.sim.camera.mount or config.camera.extrinsics
+                text = result_yaml(
+                    solution, f"{len(result.seen_at)} poses seen", mount if true else None
+                )
+                write_result(out, text)
                 report["written"] = str(out)
     if solution is not None:
         report["solution"] = solution_json(solution, config.camera.extrinsics)

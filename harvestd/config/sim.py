@@ -11,6 +11,7 @@ from typing import Annotated, Literal, Self, get_args
 from pydantic import Field, model_validator
 
 from harvestd.config.base import Section
+from harvestd.config.camera import ExtrinsicsConfig
 
 
 class SceneConfig(Section):
@@ -182,9 +183,9 @@ class SchedulerSimConfig(Section):
 
 
 class CameraSimConfig(Section):
-    """When the simulated camera's frames arrive, and how far its true pose is from the
-    configured ``camera.extrinsics`` (with ``sim.disturbances.camera_frames`` and
-    ``camera_extrinsics``)."""
+    """When the simulated camera's frames arrive, and where it truly is (a seeded error off
+    ``mount``, else off the configured ``camera.extrinsics``), with ``sim.disturbances
+    .camera_frames`` and ``camera_extrinsics``."""
 
     frame_latency_s: float = Field(
         0.015,
@@ -216,6 +217,12 @@ class CameraSimConfig(Section):
         ge=0.0,
         le=10.0,
         description="1-sigma error of its true roll, pitch and yaw, each",
+    )
+    mount: ExtrinsicsConfig | None = Field(
+        None,
+        description="where the camera is truly mounted, before the seeded error (null: "
+        "camera.extrinsics); a calibration on the simulated robot writes the camera.extrinsics "
+        "it started from here, so that the camera stays put once its result is included",
     )
 
 

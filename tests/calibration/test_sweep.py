@@ -25,6 +25,7 @@ from harvestd.errors import NotReady
 from harvestd.perception.marker import MarkerNotSeen, MarkerResult
 from harvestd.planner import Sighting
 from harvestd.session import PickSession
+from tests.cli.json_docs import emitted, undocumented
 
 CONFIG = HarvestdConfig()
 
@@ -49,13 +50,16 @@ def test_calibrating_the_simulated_robot_recovers_the_seeded_camera_pose(tmp_pat
     true = World(CONFIG).camera_extrinsics
     robot = tmp_path / "robot.yaml"
     robot.write_text("include: [calibration.yaml]\n")
-    calibrated = load_config(robot).camera.extrinsics
+    included = load_config(robot)
+    calibrated = included.camera.extrinsics
+    assert World(included).camera_extrinsics == true  # the simulated camera stays put
     before = pose_error(CONFIG.camera.extrinsics, true)
     after = pose_error(calibrated, true)
     assert before["position_mm"] > 2.0  # the seeded error is there to be recovered
     assert after["position_mm"] <= 1.0
     assert after["angle_deg"] <= 0.2
     assert report["true_error"]["solved"] == pytest.approx(after, abs=1e-3)  # file rounding
+    assert undocumented(emitted(report), "`harvestd calibrate --json`") == []
 
 
 def test_a_sweep_that_never_sees_the_marker_is_refused_and_homes() -> None:
@@ -124,6 +128,7 @@ def test_a_refused_solution_writes_nothing(
     assert report["written"] is None
     assert report["solution"]["rms_px"] > 0.01
     assert not (tmp_path / "calibration.yaml").exists()
+    assert undocumented(emitted(report), "`harvestd calibrate --json`") == []
 
 
 @pytest.mark.parametrize(

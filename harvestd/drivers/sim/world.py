@@ -161,10 +161,11 @@ class World:
         )
         self.vacuum = VacuumPlant(sim.vacuum, self.home_mouth, self.rng_for("vacuum"))
         self._scene = generate_scene(sim.scene, self.rng_for("scene"))
+        mount = sim.camera.mount or config.camera.extrinsics
         self.camera_extrinsics = (
-            true_extrinsics(config.camera.extrinsics, sim.camera, self.rng_for("camera.pose"))
+            true_extrinsics(mount, sim.camera, self.rng_for("camera.pose"))
             if sim.disturbances.on("camera_extrinsics")
-            else config.camera.extrinsics
+            else mount
         )
         self._scene_k = -1
         self._candidate_cache: _Candidates | None = None
