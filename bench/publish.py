@@ -60,6 +60,7 @@ BENCHES = (
     Bench("sim_speed", "wall", quick=True),
     Bench("serial_link", "wall", quick=True),
     Bench("firmware", "virtual", quick=True),
+    Bench("calibrate", "virtual", quick=True),
     Bench("picklog_insert", "wall", quick=True),
     Bench("fault_table", "virtual", False, "safety.md#the-fault-table", _BY_SCRIPT),
     Bench("socket_load", "wall", False, "safety.md#the-control-socket-under-load", _BY_SCRIPT),
