@@ -42,7 +42,8 @@ def register(sub: Any) -> None:
         help="calibrate the camera's extrinsics from the end-effector's marker",
         description="Home the arm, move it through poses spread over the workspace (within "
         "the joint limits less calibration's margins), find the marker in frames taken at "
-        "rest at each, and solve the camera's extrinsics and the marker's offset on the tube. "
+        "rest at each, and solve the camera's extrinsics (and, with calibration.solve_marker, the "
+        "marker's offset on the tube). "
         "A solution that breaks a calibration: limit is refused (exit 6, nothing written); "
         "else it is written to calibration.output, which the robot's configuration includes. "
         "Runs the configured robot itself (stop the daemon first); on the simulated robot, "
