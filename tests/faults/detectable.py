@@ -181,17 +181,13 @@ def detectable_s(
     return None
 
 
-# The marker finder's repeatability at home, measured (docs/marker.md): a home check must see an
-# arm this much beyond the limit off its counted home.
-_FINDER_REPEATABILITY_M = 0.001
-
-
 def _home_check_seen_s(config: HarvestdConfig, inject_s: float, marks: list[Mark]) -> float | None:
     """The home check (``cycle.PickCycle._check_home``) runs at the start of a survey's
     ``detect`` and of a pick's ``home_check``, the arm at home: the first one that starts with
-    the true mouth off the counted one by more than the limit (and the finder's repeatability)
-    sees it within one capture."""
-    limit = config.pick.marker_check.home_limit_m + _FINDER_REPEATABILITY_M
+    the true mouth off the counted one by more than the limit sees it within one capture.
+    (Lost steps out and back largely cancel, so the offset grows slowly and can sit near the
+    limit; the finder's repeatability, 0.3 mm median at home, decides the trip there.)"""
+    limit = config.pick.marker_check.home_limit_m
     for mark in marks:
         if mark.t_s < inject_s or not is_phase(mark, ("detect", "home_check"), "start"):
             continue

@@ -56,8 +56,9 @@ from tests.faults.specs import (
 # The tree of every case: two apples well inside the workspace, in view, apart.
 APPLES_M: tuple[tuple[float, float, float], ...] = ((1.00, 0.02, 0.12), (1.02, 0.22, -0.06))
 APPLE_RADIUS_M = 0.04
-# The apple hung for the recovery pick.
-FRESH_APPLE_M = (0.98, 0.12, 0.02)
+# The apple hung for the recovery pick: below the end-effector's marker plate as the camera sees
+# it with the arm at home (the plate would hide an apple at (0.98, 0.12, 0.02)).
+FRESH_APPLE_M = (0.98, 0.12, -0.15)
 # Half the D435i's resolution (same field of view): rendering the tree is most of a case's wall
 # time, and the detector's sizes are fractions of the image.
 SCENARIO_YAML = """
