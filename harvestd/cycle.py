@@ -23,7 +23,14 @@ from harvestd.control.kinematics import Joints, Point, forward, solve
 from harvestd.control.loop import LoopCounts
 from harvestd.detach import DetachOutcome, DetachResult, detach, holding
 from harvestd.drivers.interfaces import Frame
-from harvestd.errors import Fault, NotReady, PickLogError, ResetRefused, UnreachableError
+from harvestd.errors import (
+    DriverError,
+    Fault,
+    NotReady,
+    PickLogError,
+    ResetRefused,
+    UnreachableError,
+)
 from harvestd.measure import HomeReference, judge, judge_home, take_home_reference
 from harvestd.motion import MotionResult, move_to
 from harvestd.perception.marker import MarkerNotSeen
@@ -131,9 +138,25 @@ class PickCycle:
         self._home_checked = False
         if not self._home_checking() or s.find_marker is None:
             return
-        ref = await take_home_reference(s.config, s.robot, s.feedback, s.find_marker)
+        try:
+            ref = await take_home_reference(s.config, s.robot, s.feedback, s.find_marker)
+        except DriverError as exc:
+            # The camera failing is the survey's fault to raise, when a survey needs it: homing
+            # goes on, without the check, as for a marker not seen.
+            ref = MarkerNotSeen(f"the camera failed: {type(exc).__name__}: {exc}")
         if isinstance(ref, MarkerNotSeen):
             log.warning("home_check_off", reason=f"marker not seen at home: {ref.reason}")
+            return
+        limit = s.config.pick.marker_check.home_limit_m
+        if ref.spread_m > HOME_SPREAD_OF_LIMIT * limit:
+            # Frames of the same pose disagree by a good share of the limit (a small marker in a
+            # coarse picture): checks against it would trip on the finder's own noise.
+            log.warning(
+                "home_check_off",
+                reason=f"the marker's frames at home spread {ref.spread_m * 1e3:.2f} mm, over "
+                f"{HOME_SPREAD_OF_LIMIT:.0%} of pick.marker_check.home_limit_m "
+                f"({limit * 1e3:.1f} mm)",
+            )
             return
         self.home_reference = ref
         self._home_checked = True
@@ -513,6 +536,9 @@ class PickCycle:
             await self.walk(queue, self.survey_share(len(queue)), survey.order)
 
 
+# A home reference whose frames spread more than this share of the home check's limit is too
+# noisy to check against (the check is left off, and says so).
+HOME_SPREAD_OF_LIMIT = 0.5
 _AT_HOME_RAD = math.radians(0.05)  # counted pan and tilt this close to home: the arm is home
 
 

@@ -53,8 +53,9 @@ from tests.faults.specs import (
     Kind,
 )
 
-# The tree of every case: two apples well inside the workspace, in view, apart.
-APPLES_M: tuple[tuple[float, float, float], ...] = ((1.00, 0.02, 0.12), (1.02, 0.22, -0.06))
+# The tree of every case: two apples well inside the workspace, in view, apart, and clear of the
+# end-effector's marker plate as the camera sees it with the arm at home (it hid one at z 0.12).
+APPLES_M: tuple[tuple[float, float, float], ...] = ((1.00, 0.02, 0.24), (1.02, 0.22, -0.06))
 APPLE_RADIUS_M = 0.04
 # The apple hung for the recovery pick: below the end-effector's marker plate as the camera sees
 # it with the arm at home (the plate would hide an apple at (0.98, 0.12, 0.02)).

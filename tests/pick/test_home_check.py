@@ -82,3 +82,22 @@ def test_the_check_is_off_when_switched_off_or_no_marker_is_fitted() -> None:
         assert state == "idle", off
         assert len(records) == 3
         assert all("home_check" not in r.phases_s for r in records), off
+
+
+def test_the_check_is_off_where_the_marker_is_too_coarse_to_check_to_its_limit() -> None:
+    """A quarter-size picture: the marker's home frames spread a good share of the 2 mm limit,
+    so a check would trip on the finder's noise; it is left off, and picks go on."""
+    coarse = (
+        "camera:\n  intrinsics: {width_px: 320, height_px: 180, fx_px: 227.5, fy_px: 227.5, "
+        "cx_px: 160.0, cy_px: 90.0}\nperception:\n  detector: colour\n"
+    )
+
+    async def main() -> tuple[bool, str, list[PickRecord]]:
+        async with rig(config_from(SEED + coarse)) as r:
+            summary = await r.session.harvest(2)
+            return r.session.cycle.home_reference is None, r.session.state, summary.records
+
+    off, state, records = clock.run(main(), realtime=False)
+    assert off
+    assert state == "idle"
+    assert records and all("home_check" not in r.phases_s for r in records)

@@ -185,7 +185,7 @@ async def test_malformed_and_oversized_requests_get_errors_and_the_connection_st
 
 
 async def _unknown_message() -> str:
-    return "unknown request 'dance' (known: pick, status, home, stop, estop, reset, watch)"
+    return "unknown request 'dance' (known: pick, status, home, measure, stop, estop, reset, watch)"
 
 
 async def test_random_garbage_never_takes_the_server_down(

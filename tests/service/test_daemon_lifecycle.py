@@ -39,6 +39,7 @@ STALLED = CONFIG.replace(
     f"duration_s: {STALL_S}}}\n",
 )
 WATCHDOG_USEC = 200_000  # pings every 0.1 s (daemon.watchdog_ping_fraction 0.5)
+READY_LAG_S = 2.5  # the most READY may come after the robot came up (homing, its home frames)
 
 
 @pytest.fixture
@@ -135,8 +136,9 @@ def test_watchdog_pings_only_while_the_feedback_flows(
             now = time.monotonic()
             if message == "WATCHDOG=1":
                 pings.append(now)
-            # Since READY, about as long as since the robot came up (just before READY).
-            stall_began = pings and pings[-1] - t_ready > STALL_START_S - 1.0
+            # Since READY, a little less than since the robot came up: homing (its marker
+            # frames among them) comes between.
+            stall_began = pings and pings[-1] - t_ready > STALL_START_S - READY_LAG_S
             if stalled_status is None and stall_began and now - pings[-1] > 0.8:
                 with Conn(d.socket) as conn:  # in the middle of the stall
                     stalled_status = conn.request({"request": "status"})
@@ -145,7 +147,7 @@ def test_watchdog_pings_only_while_the_feedback_flows(
                 (
                     i
                     for i, g in enumerate(gaps)
-                    if g > 1.5 and pings[i] - t_ready > STALL_START_S - 1.0
+                    if g > 1.5 and pings[i] - t_ready > STALL_START_S - READY_LAG_S
                 ),
                 None,
             )

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
+from harvestd.config import HarvestdConfig
 from tests.service.test_daemon import REACHABLE, DaemonProcess, status
 from tests.web.metrics_text import samples
 from tests.web.served import HttpDaemon
@@ -69,8 +70,13 @@ def test_a_command_without_the_token_is_refused_and_nothing_moves(idle: HttpDaem
         "unauthorized",
     ]
     assert (after["state"], after["counts"], after["busy"]) == ("idle", before["counts"], None)
-    for joint in ("pan_deg", "tilt_deg", "prismatic_m"):
+    for joint in ("pan_deg", "tilt_deg"):  # counted: exact
         assert after["joints"][joint] == pytest.approx(before["joints"][joint], abs=1e-9)
+    # The BTL6 reading: its noise may flip it by a step of its resolution.
+    step = HarvestdConfig().sim.carriage.transducer_resolution_m
+    assert after["joints"]["prismatic_m"] == pytest.approx(
+        before["joints"]["prismatic_m"], abs=step + 1e-9
+    )
 
 
 def test_a_pick_over_http_is_counted_by_outcome_with_its_record_and_trace(
