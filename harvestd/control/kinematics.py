@@ -66,6 +66,14 @@ class ArmModel:
 
     @classmethod
     def from_config(cls, arm: ArmConfig) -> ArmModel:
+        """The model of ``arm``; built once per configuration (both are frozen), since the
+        control code asks for it on every move and every counter reading."""
+        return _model_of(arm)
+
+    @classmethod
+    def build(cls, arm: ArmConfig) -> ArmModel:
+        """The model of ``arm``, built afresh (``from_config`` keeps them)."""
+
         def revolute(j: RevoluteJointConfig) -> JointLimits:
             return JointLimits(
                 j.min_rad, j.max_rad, j.max_velocity_rad_s, j.max_acceleration_rad_s2
@@ -83,6 +91,18 @@ class ArmModel:
                 arm.home.prismatic_m,
             ),
         )
+
+
+_MODELS: dict[int, tuple[ArmConfig, ArmModel]] = {}  # by the config's identity (hashing it costs)
+
+
+def _model_of(arm: ArmConfig) -> ArmModel:
+    kept = _MODELS.get(id(arm))
+    if kept is None or kept[0] is not arm:
+        if len(_MODELS) >= 64:
+            _MODELS.clear()
+        kept = _MODELS[id(arm)] = (arm, ArmModel.build(arm))
+    return kept[1]
 
 
 def forward(links: Links, q: Joints) -> Point:

@@ -5,10 +5,11 @@ background (sky, the ground plane, the next tree row as a textured wall), branch
 capsules), leaves (pointed ellipses at depths in front of and among the apples), and the
 apples (ray-traced spheres: Lambert shading, a specular highlight, a ground-colour patch and
 blush stripes).
-The first three are static: they are built once per scene and cached. Apples are traced only
-inside their bounding boxes, and the whole clean picture is reused while no apple moved. The
-end-effector's marker plate moves with the arm: it is drawn per frame over copies of the clean
-picture (``marker_plate.py``), so the cache stays the scene's alone.
+The first three are static: they are built once per scene and cached (the background, which
+depends on the camera alone, once per renderer). Apples are traced only inside their bounding
+boxes, and the whole clean picture is reused while no apple moved. The end-effector's marker
+plate moves with the arm: it is drawn per frame over copies of the clean picture
+(``marker_plate.py``), so the cache stays the scene's alone.
 
 The depth map then gets the D435's errors: Gaussian noise with sigma growing as z^2, a band of
 missing pixels around each depth discontinuity, random dropouts, and nothing outside the
@@ -20,8 +21,9 @@ Every rendering carries the truth per apple (``AppleTruth``) so tests can score 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -174,6 +176,9 @@ class Renderer:
         self._grain: F32 = bank_rng.uniform(-1.0, 1.0, (h, w)).astype(np.float32)
         self._static: _Layer | None = None
         self._static_scene: Scene | None = None
+        # The background depends on the camera alone: drawn for the first tree, then copied,
+        # with the static layers' generator as it was left (``_build_static``).
+        self._backdrop: tuple[_Layer, Mapping[str, Any]] | None = None
         self._clean: _Clean | None = None
         self._looks: dict[int, _Look] = {}
         self._marker_noise = np.random.default_rng([self._seed, 4])
@@ -429,7 +434,12 @@ class Renderer:
 
     def _build_static(self, scene: Scene) -> _Layer:
         rng = np.random.default_rng([self._seed, 3])
-        layer = self._background(rng)
+        if self._backdrop is None:
+            backdrop = self._background(rng)
+            self._backdrop = (backdrop, rng.bit_generator.state)
+        else:
+            backdrop, rng.bit_generator.state = self._backdrop
+        layer = _Layer(backdrop.rgb.copy(), backdrop.depth.copy(), backdrop.holes.copy())
         lo, hi = canopy_box(scene)
         for segment in branch_segments(rng, lo, hi, self._cfg):
             self._draw_capsule(layer, *segment)
