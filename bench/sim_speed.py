@@ -135,9 +135,9 @@ def _run_in(tree: Path, case: str, seconds: float, picks: int) -> dict[str, floa
 
 def _git_head(tree: Path) -> str:
     out = subprocess.run(
-        ["git", "-C", str(tree), "log", "-1", "--format=%h %s"], capture_output=True, text=True
+        ["git", "-C", str(tree), "log", "-1", "--format=%h"], capture_output=True, text=True
     )
-    return out.stdout.strip()[:60] or str(tree)
+    return out.stdout.strip() or str(tree)
 
 
 def main() -> None:
