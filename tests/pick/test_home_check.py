@@ -100,4 +100,5 @@ def test_the_check_is_off_where_the_marker_is_too_coarse_to_check_to_its_limit()
     off, state, records = clock.run(main(), realtime=False)
     assert off
     assert state == "idle"
-    assert records and all("home_check" not in r.phases_s for r in records)
+    assert records
+    assert all("home_check" not in r.phases_s for r in records)
