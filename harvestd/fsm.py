@@ -59,8 +59,8 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition("detach_done", ("detaching",), "returning"),
     Transition("returned", ("returning",), "releasing"),
     Transition("released", ("releasing",), "idle"),
-    Transition("calibrate", ("idle",), "calibrating"),
-    Transition("calibrated", ("calibrating",), "idle"),
+    Transition("to_pose", ("idle",), "calibrating"),
+    Transition("at_pose", ("calibrating",), "idle"),
     # Through-tube release (pick.release: tube): the apple goes down the tube while the carriage
     # pulls the mouth clear of the canopy; from idle the next approach starts where it is.
     Transition("into_tube", ("detaching",), "transiting"),
@@ -94,7 +94,7 @@ COMMAND_SOURCES: dict[str, frozenset[str]] = {
     "declare_home": sources("declare_home") | sources("clear"),
     "reset": sources("clear") | sources("go_home"),
     "measure": frozenset({"idle"}),  # moves nothing: the arm at rest, homed
-    "calibrate": sources("calibrate"),  # homed first: the poses are joint angles
+    "calibrate": sources("to_pose"),  # homed first: the poses are joint angles
 }
 
 

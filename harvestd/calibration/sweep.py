@@ -48,17 +48,17 @@ async def sweep(session: PickSession, poses: Sequence[Joints], find: MarkerFinde
     result = Sweep(len(poses))
     async with s.ends_work():
         for number, q in enumerate(poses, start=1):
-            await s.fire("calibrate")
+            await s.fire("to_pose")
             seen = await s.run_motion("calibrate", _visit(s, q, find))
-            await s.fire("calibrated")
+            await s.fire("at_pose")
             if seen is None:
                 result.missed.append(number)
             else:
                 result.observations.append(seen)
                 result.seen_at.append(number)
-        await s.fire("calibrate")
+        await s.fire("to_pose")
         await s.run_motion("calibrate", _home(s))
-        await s.fire("calibrated")
+        await s.fire("at_pose")
     return result
 
 
