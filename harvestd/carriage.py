@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections import deque
+from collections.abc import Callable
 
 from harvestd.config import HarvestdConfig
 from harvestd.control.loop import Ticker
@@ -212,16 +213,7 @@ class Carriage:
     async def move(self, target_m: float, timeout_s: float) -> float:
         """Drive the carriage to ``target_m`` and wait until it has arrived; its position.
         ``carriage_stalled`` if it has not within ``timeout_s``."""
-        loop = asyncio.get_running_loop()
-        start = loop.time()
-        await self.go(target_m, start)
-        try:
-            async with Ticker(self._period_s, self._overruns_allowed, timing_samples=0) as ticker:
-                while not await self.tick((await ticker.next()).now_s, self._period_s):
-                    if loop.time() - start > timeout_s:
-                        raise self.stalled(timeout_s)
-        finally:
-            await self.finish()
+        await self._drive(target_m, timeout_s, lambda: False)
         return self.position_m if self.measured else target_m
 
     async def pull_to(self, target_m: float, timeout_s: float) -> None:
@@ -230,13 +222,23 @@ class Carriage:
         far back it is matters (the S2 comes to rest on its own; the next move starts from
         wherever it is). Without a transducer, its arrival by the time rule. ``carriage_stalled``
         if it is not there within ``timeout_s``."""
+        tolerance = self._tolerance
+        await self._drive(
+            target_m, timeout_s, lambda: self.measured and self.position_m <= target_m + tolerance
+        )
+
+    async def _drive(
+        self, target_m: float, timeout_s: float, far_enough: Callable[[], bool]
+    ) -> None:
+        """Send the carriage to ``target_m`` and tick its move until it has arrived or is
+        ``far_enough``; ``carriage_stalled`` if neither within ``timeout_s``."""
         loop = asyncio.get_running_loop()
         start = loop.time()
         await self.go(target_m, start)
         try:
             async with Ticker(self._period_s, self._overruns_allowed, timing_samples=0) as ticker:
                 while not await self.tick((await ticker.next()).now_s, self._period_s):
-                    if self.measured and self.position_m <= target_m + self._tolerance:
+                    if far_enough():
                         return
                     if loop.time() - start > timeout_s:
                         raise self.stalled(timeout_s)
