@@ -195,9 +195,7 @@ def test_a_version_2_trace_reads_with_the_series_it_lacks_as_nan(
         else:
             assert all(math.isnan(v) for v in getattr(back, name)), name
             assert len(getattr(back, name)) == len(record.trace.t_s)
-    with closing(sqlite3.connect(path)) as conn:
-        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([2] if readonly else [2, 3, 4, 5, 6])  # opened for writing: migrated
+    assert _versions(path) == ([2] if readonly else [2, 3, 4, 5, 6])  # opened for writing
 
 
 def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
@@ -210,13 +208,25 @@ def test_a_migrated_log_writes_whole_traces(tmp_path: Path) -> None:
         assert log.pick("p2") == record
 
 
-def version_3_log(path: Path, record: PickRecord) -> None:
-    """A log as version 3 wrote it: no true-figure columns."""
+def older_log(path: Path, record: PickRecord, version: int) -> None:
+    """A log of ``record`` as ``version`` (3 to 5) wrote it: without the later columns."""
+    drop = {3: _drop_true_figures, 4: _drop_marker_figures, 5: _drop_queue_place}[version]
     with PickLog(path) as log:
         log.write_pick(record)
     with closing(sqlite3.connect(path, isolation_level=None)) as conn:
-        _drop_true_figures(conn)
-        conn.execute("UPDATE schema_version SET version = 3")
+        drop(conn)
+        conn.execute("UPDATE schema_version SET version = ?", (version,))
+
+
+def _versions(path: Path) -> list[int]:
+    """The schema versions a log has recorded, oldest first."""
+    with closing(sqlite3.connect(path)) as conn:
+        return [v for (v,) in conn.execute("SELECT version FROM schema_version")]
+
+
+def version_3_log(path: Path, record: PickRecord) -> None:
+    """A log as version 3 wrote it: no true-figure columns."""
+    older_log(path, record, 3)
 
 
 @pytest.mark.parametrize("readonly", [True, False])
@@ -232,9 +242,7 @@ def test_a_version_3_log_reads_without_true_figures_and_migrates(
     assert back.tube_to_apple is None
     assert back.approach_error_m == record.approach_error_m
     assert back.trace == record.trace
-    with closing(sqlite3.connect(path)) as conn:
-        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([3] if readonly else [3, 4, 5, 6])
+    assert _versions(path) == ([3] if readonly else [3, 4, 5, 6])
     if not readonly:  # migrated: a new attempt keeps its true figures
         fresh = make_record("p2")
         with PickLog(path) as log:
@@ -249,18 +257,12 @@ def test_a_version_4_log_reads_without_the_marker_error_and_migrates(
     path = tmp_path / "picks.db"
     record = make_record("p1")
     record.marker_error = Miss(0.003, 0.002, 0.001)
-    with PickLog(path) as log:
-        log.write_pick(record)
-    with closing(sqlite3.connect(path, isolation_level=None)) as conn:
-        _drop_marker_figures(conn)
-        conn.execute("UPDATE schema_version SET version = 4")
+    older_log(path, record, 4)
     with PickLog(path, readonly=readonly) as log:
         back = log.pick("p1")
     assert back.marker_error is None
     assert back.true_error == record.true_error
-    with closing(sqlite3.connect(path)) as conn:
-        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([4] if readonly else [4, 5, 6])
+    assert _versions(path) == ([4] if readonly else [4, 5, 6])
     if not readonly:  # migrated: a new attempt keeps the marker's error
         measured = make_record("p2")
         measured.marker_error = Miss(0.004, 0.003, 0.002)
@@ -276,18 +278,12 @@ def test_a_version_5_log_reads_without_the_queue_order_and_migrates(
 ) -> None:
     path = tmp_path / "picks.db"
     record = make_record("p1")
-    with PickLog(path) as log:
-        log.write_pick(record)
-    with closing(sqlite3.connect(path, isolation_level=None)) as conn:
-        _drop_queue_place(conn)
-        conn.execute("UPDATE schema_version SET version = 5")
+    older_log(path, record, 5)
     with PickLog(path, readonly=readonly) as log:
         back = log.pick("p1")
     assert (back.pick_order, back.queue_index) == (None, None)
     assert back.true_error == record.true_error
-    with closing(sqlite3.connect(path)) as conn:
-        versions = [v for (v,) in conn.execute("SELECT version FROM schema_version")]
-    assert versions == ([5] if readonly else [5, 6])
+    assert _versions(path) == ([5] if readonly else [5, 6])
     if not readonly:  # migrated: a new attempt keeps its order and place
         fresh = make_record("p2")
         fresh.pick_order, fresh.queue_index = "replanned", 3
