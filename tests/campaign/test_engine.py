@@ -124,6 +124,17 @@ def test_a_run_lost_from_the_results_is_the_only_one_recomputed(
     assert _table(resumed) == rows
 
 
+def _sockets() -> set[str]:
+    """The sockets this process has open (their /proc link targets)."""
+    out = set()
+    for fd in os.listdir("/proc/self/fd"):
+        with contextlib.suppress(OSError):
+            target = os.readlink(f"/proc/self/fd/{fd}")
+            if target.startswith("socket:"):
+                out.add(target)
+    return out
+
+
 def _scale(client: Client, workers: int) -> None:
     cluster = client.cluster
     assert cluster is not None
@@ -153,6 +164,7 @@ def test_a_killed_workers_runs_are_redone(
     client: Client, reference: tuple[Path, list[Any]], tmp_path: Path
 ) -> None:
     _, rows = reference
+    sockets_before = _sockets()
     # Last in the file: the cluster is back to 2 workers, and the nanny starts a new worker in
     # place of the one killed; the test retires them all at its end (the leak check's due).
     _scale(client, 2)
@@ -184,3 +196,8 @@ def test_a_killed_workers_runs_are_redone(
     assert any(k.startswith("run-") for k in keys)
     assert _table(result) == rows
     _scale(client, 0)
+    # The scheduler closes its connections to the retired workers in its own time.
+    deadline = time.monotonic() + 30.0
+    while _sockets() - sockets_before:
+        assert time.monotonic() < deadline, "the retired workers' connections stayed open"
+        time.sleep(0.05)
