@@ -160,7 +160,9 @@ def detectable_s(
         last = world.pulse_board.last_frame_s
         return None if last is None else last + link.watchdog_ms / 1000.0
     if spec.key == "camera-timeout":
-        starts = [m.t_s for m in marks if is_phase(m, ("detect",), "start") and m.t_s >= inject_s]
+        # The next capture: a survey's, or a pick's home check (the arm back home).
+        captures = ("detect", "home_check")
+        starts = [m.t_s for m in marks if is_phase(m, captures, "start") and m.t_s >= inject_s]
         return starts[0] + config.camera.capture_timeout_s if starts else None
     if spec.key == "counter-stall":
         return _stall_seen_s(config, inject_s, inject_counts, motions)
