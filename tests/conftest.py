@@ -108,7 +108,8 @@ def no_leaks(request: pytest.FixtureRequest) -> Iterator[None]:
     finally:
         asyncio_log.removeHandler(errors)
     orphans = [t for loop in loops for t in asyncio.all_tasks(loop) if not t.done()]
-    deadline = time.monotonic() + GRACE_S
+    grace = request.node.get_closest_marker("leak_grace")
+    deadline = time.monotonic() + (grace.args[0] if grace is not None else GRACE_S)
     while True:
         gc.collect()
         threads = [t for t in threading.enumerate() if t not in threads_before and t.is_alive()]

@@ -48,6 +48,16 @@ def _warm() -> None:
     importlib.import_module("harvestd.cli.sim_cmd")
 
 
+# A worker a test retires lets go of the scheduler's connections to it in the cluster's own
+# time, which can be seconds on a loaded machine, and some only when they are collected: the
+# leak check waits for them, and their collection's warning is distributed's, not this code's.
+pytestmark = [
+    pytest.mark.leak_grace(15.0),
+    pytest.mark.filterwarnings("ignore::ResourceWarning"),
+    pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning"),
+]
+
+
 @pytest.fixture(scope="module")
 def client() -> Iterator[Client]:
     with (
