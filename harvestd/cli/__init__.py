@@ -8,6 +8,7 @@ Exit codes: 0 success; 2 bad usage or config; 3 target unreachable; 4 a fault en
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import re
@@ -55,7 +56,13 @@ class Parser(argparse.ArgumentParser):
 
 
 def _stopped_before_start(signum: int, frame: FrameType | None) -> None:
-    raise SystemExit(0)  # nothing is open yet: a SIGTERM before the daemon's loop is a clean stop
+    """Nothing is open before the daemon's loop runs, so a SIGTERM then is a clean stop: exit 0
+    at once. Not ``SystemExit``: raised where Python runs a callback (a weakref's, the import
+    lock's, a ``__del__``), it is printed and ignored, and the daemon would go on to start."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):  # a write this signal interrupted: not re-entrant
+            stream.flush()
+    os._exit(0)
 
 
 def _stop_cleanly_until_the_loop_runs(argv: Sequence[str]) -> None:

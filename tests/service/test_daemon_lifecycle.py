@@ -9,6 +9,8 @@ from __future__ import annotations
 import itertools
 import os
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -335,6 +337,35 @@ def test_sigterm_at_any_moment_of_bring_up_exits_0_with_nothing_pending(
     assert code == 0, tail
     assert "was destroyed but it is pending" not in tail
     assert "Traceback" not in tail
+
+
+# SIGTERM delivered while Python runs a weakref's callback, as it can land in the import lock's
+# during ``harvestd run``'s imports; "went on" is printed only if the daemon would have started.
+SIGTERM_IN_A_CALLBACK = """
+import os, signal, sys, weakref
+from harvestd.cli import _stop_cleanly_until_the_loop_runs
+_stop_cleanly_until_the_loop_runs(["run"])
+class Module: pass
+held = Module()
+watch = weakref.ref(held, lambda ref: os.kill(os.getpid(), signal.SIGTERM))
+del held
+print("went on", flush=True)
+sys.exit(3)
+"""
+
+
+def test_sigterm_that_lands_in_a_callback_still_stops_before_start() -> None:
+    """A SIGTERM before the daemon's loop runs exits 0 wherever it lands: not an exception that
+    a callback swallows and the bring-up outlives."""
+    done = subprocess.run(
+        [sys.executable, "-c", SIGTERM_IN_A_CALLBACK],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert (done.returncode, done.stdout) == (0, ""), done.stderr
+    assert "Exception ignored" not in done.stderr
 
 
 KILL_RUNS = int(os.environ.get("HARVESTD_KILL_RUNS", "5"))  # 50 for the full campaign
