@@ -82,17 +82,21 @@ def open_client(
     workers: int, scheduler: str | None = None, dashboard_address: str | None = ":8787"
 ) -> Iterator[Client]:
     """A client of the cluster at ``scheduler``, or of a ``LocalCluster`` of ``workers``
-    single-threaded worker processes on this machine (closed on exit)."""
+    single-threaded worker processes on this machine (closed on exit). ``dashboard_address``
+    None: no dashboard, and the scheduler's HTTP server (health and metrics, which Dask always
+    starts, by default on 8787) on a free port of the loopback only."""
     if scheduler is not None:
         with Client(scheduler) as client:  # type: ignore[no-untyped-call]
             yield client
         return
+    no_dashboard = {"dashboard_address": "127.0.0.1:0"} if dashboard_address is None else {}
     with (
         LocalCluster(  # type: ignore[no-untyped-call]
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
             dashboard_address=dashboard_address,
+            scheduler_kwargs=no_dashboard,
             silence_logs=logging.ERROR,
         ) as cluster,
         Client(cluster) as client,  # type: ignore[no-untyped-call]

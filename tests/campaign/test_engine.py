@@ -11,6 +11,8 @@ import signal
 import sqlite3
 import threading
 import time
+import urllib.error
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,9 +22,9 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
-from distributed import Client, LocalCluster
+from distributed import Client
 
-from harvestd.campaign.engine import RESULTS_FILE, CampaignResult, run_campaign
+from harvestd.campaign.engine import RESULTS_FILE, CampaignResult, open_client, run_campaign
 from harvestd.campaign.spec import CampaignSpec, parse_spec
 from harvestd.campaign.table import read_table
 
@@ -60,14 +62,32 @@ pytestmark = [
 
 @pytest.fixture(scope="module")
 def client() -> Iterator[Client]:
-    with (
-        LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as c,
-    ):
+    with open_client(2, dashboard_address=None) as c:
         c.run(_warm)  # the workers' imports, before any run is timed by a test
         yield c
+
+
+def _http_server(dask_scheduler: Any) -> tuple[str, int]:
+    return dask_scheduler.http_server.address, dask_scheduler.http_server.port
+
+
+def _get(url: str) -> int:
+    try:
+        with urllib.request.urlopen(url, timeout=10) as answer:
+            return int(answer.status)
+    except urllib.error.HTTPError as refused:
+        with refused:  # its response, still open
+            return refused.code
+
+
+def test_no_dashboard_opens_no_public_port(client: Client) -> None:
+    """``--dashboard none``: Dask's HTTP server (which it always starts, on 8787 by default)
+    listens on the loopback only, on a free port, and serves its health check but no
+    dashboard."""
+    address, port = client.run_on_scheduler(_http_server)
+    assert (address, port != 8787) == ("127.0.0.1", True)
+    assert _get(f"http://{address}:{port}/health") == 200
+    assert _get(f"http://{address}:{port}/status") == 404
 
 
 def _run(client: Client, out: Path, **kwargs: Any) -> CampaignResult:
