@@ -11,8 +11,6 @@ import signal
 import sqlite3
 import threading
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -67,27 +65,18 @@ def client() -> Iterator[Client]:
         yield c
 
 
-def _http_server(dask_scheduler: Any) -> tuple[str, int]:
-    return dask_scheduler.http_server.address, dask_scheduler.http_server.port
-
-
-def _get(url: str) -> int:
-    try:
-        with urllib.request.urlopen(url, timeout=10) as answer:
-            return int(answer.status)
-    except urllib.error.HTTPError as refused:
-        with refused:  # its response, still open
-            return refused.code
+def _http_server(dask_scheduler: Any) -> tuple[str, int, int]:
+    """The scheduler's HTTP server: its address, port and mounted dashboard applications."""
+    server = dask_scheduler.http_server
+    return server.address, server.port, len(dask_scheduler.http_application.applications)
 
 
 def test_no_dashboard_opens_no_public_port(client: Client) -> None:
     """``--dashboard none``: Dask's HTTP server (which it always starts, on 8787 by default)
-    listens on the loopback only, on a free port, and serves its health check but no
-    dashboard."""
-    address, port = client.run_on_scheduler(_http_server)
-    assert (address, port != 8787) == ("127.0.0.1", True)
-    assert _get(f"http://{address}:{port}/health") == 200
-    assert _get(f"http://{address}:{port}/status") == 404
+    listens on the loopback only, on a free port, and mounts no dashboard. (Asked of the
+    scheduler, not over HTTP: a request's connection would outlive the leak check.)"""
+    address, port, dashboards = client.run_on_scheduler(_http_server)
+    assert (address, port != 8787, dashboards) == ("127.0.0.1", True, 0)
 
 
 def _run(client: Client, out: Path, **kwargs: Any) -> CampaignResult:
