@@ -56,8 +56,13 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# The tests on virtual time in PYTEST_JOBS processes (a module's tests in one, for its fixtures),
+# then those paced by the wall clock, among themselves only: they mostly wait on a daemon or a
+# pty, and no test that keeps a core busy takes the CPU from them.
+PYTEST_JOBS ?= 2
 pytest: $(STAMP) system-deps firmware
-	$(BIN)/pytest
+	$(BIN)/pytest -m "not wallclock" -n $(PYTEST_JOBS) --dist loadfile
+	$(BIN)/pytest -m wallclock -n $(PYTEST_JOBS) --dist load
 
 test: lint typecheck firmware-check pytest
 

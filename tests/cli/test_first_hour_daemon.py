@@ -29,6 +29,9 @@ from tests.service.test_daemon import (
     at_args,
 )
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 # Seed 6, three apples: two in reach, one past the pan limit.
 SCENE = CONFIG + "  seed: 6\n"
 

@@ -92,6 +92,7 @@ def test_one_good_tick_resets_the_run() -> None:
     assert clock.run(main(), realtime=False) == 2
 
 
+@pytest.mark.wallclock
 @pytest.mark.skipif(sys.platform != "linux", reason="timerfd is Linux-only")
 def test_real_time_uses_timerfd_and_never_wakes_early() -> None:
     async def main() -> tuple[bool, list[float]]:

@@ -14,6 +14,9 @@ from harvestd.errors import FaultKind
 from harvestd.picklog import PickLog
 from tests.service.test_daemon import CONFIG, DaemonProcess, cli_json, status
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 DEVICE_TIMEOUT = str(FaultKind.DEVICE_TIMEOUT)
 DEAD_CAMERA = CONFIG + "  faults: [{name: camera-timeout}]\ncamera: {capture_timeout_s: 0.5}\n"
 

@@ -26,6 +26,9 @@ from tests.faults.by_hand import push_home_by_hand
 from tests.hardware.emulated_rig import emulated_config, wait_for
 from tests.pick.test_harvest import _approach_point
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 JITTER_S = 0.02
 INTO_APPROACH_S = 0.15
 # The kinds a lost link may fault with, per board: a pulse-board call's, or the supervisor's

@@ -23,7 +23,11 @@ from harvestd.drivers.sim.backend import SimRobot
 from harvestd.errors import DriverError, InvalidCommand, LinkLost, NotFitted, SensorFault
 from tests.hardware.emulated_rig import emulated_config, pulses_stopped_since
 
-BACKENDS = [pytest.param("sim", marks=pytest.mark.looptime), "emulated"]
+# The emulated boards answer over ptys on the wall clock (`make pytest`: with the wall clock's).
+BACKENDS = [
+    pytest.param("sim", marks=pytest.mark.looptime),
+    pytest.param("emulated", marks=pytest.mark.wallclock),
+]
 
 pytestmark = pytest.mark.parametrize("kind", BACKENDS)
 

@@ -21,6 +21,9 @@ from tests.hardware.emulated_rig import (
     wait_for,
 )
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 
 async def test_a_faulted_transducer_reading_is_a_sensor_fault() -> None:
     # A BTL6 that has lost its magnet drives its output out of range.

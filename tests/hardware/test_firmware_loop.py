@@ -33,6 +33,9 @@ from tests.hardware.emulated_rig import wait_for
 from tests.hardware.firmware_rig import firmware_config
 from tests.pick.test_harvest import _approach_point
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 CONFIG = firmware_config()
 
 

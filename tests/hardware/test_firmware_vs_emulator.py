@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import asyncio
 
+import pytest
+
 from harvestd.drivers import wire
 from harvestd.drivers.sim.avr import RawPort, open_harness
 from harvestd.drivers.sim.firmware import PulseBoardFirmware
 from harvestd.drivers.sim.world import World
 from tests.hardware.firmware_rig import firmware_config
+
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
 
 CONFIG = firmware_config()
 

@@ -26,6 +26,9 @@ from tests.hardware.emulated_rig import (
 )
 from tests.hardware.strategies import MESSAGES, SEQS
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 
 async def test_handshake_identifies_and_arms_the_board() -> None:
     async with pulse_link_rig(emulated_config()) as rig:

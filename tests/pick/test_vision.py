@@ -5,10 +5,15 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
+import pytest
+
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.sim.backend import open_sim_robot
 from harvestd.vision import PerceptionRunner, sight_apples
+
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
 
 
 def test_worker_sightings_equal_inline_ones_and_the_shared_file_is_removed() -> None:

@@ -24,6 +24,9 @@ from harvestd.errors import PickLogError
 from harvestd.picklog import PickLog
 from harvestd.records import PHASES, PickRecord
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 HARVESTD = (sys.executable, "-m", "harvestd.cli")
 START_TIMEOUT_S = 60.0  # a loaded 2-core machine: imports, worker processes, bring-up
 CLI_TIMEOUT_S = 60.0

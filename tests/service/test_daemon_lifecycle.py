@@ -30,10 +30,13 @@ from .test_daemon import (
     state_is,
 )
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 # Fixed 2 s trajectories: an approach long enough to be interrupted in its middle.
 SLOW = CONFIG.replace("duration_s: 1.5", "duration_s: 2.0")
-# The counter board's link is lost from 3 s to 5.5 s after the robot came up.
-STALL_START_S, STALL_S = 3.0, 2.5
+# The counter board's link is lost from 6 s to 8.5 s after the robot came up.
+STALL_START_S, STALL_S = 6.0, 2.5
 STALLED = CONFIG.replace(
     "  scene: {apples: 3}\n",
     "  scene: {apples: 3}\n  faults:\n"
@@ -41,7 +44,9 @@ STALLED = CONFIG.replace(
     f"duration_s: {STALL_S}}}\n",
 )
 WATCHDOG_USEC = 200_000  # pings every 0.1 s (daemon.watchdog_ping_fraction 0.5)
-READY_LAG_S = 2.5  # the most READY may come after the robot came up (homing, its home frames)
+# The most READY may come after the robot came up (homing, its home frames): 2.5 s seen with
+# another daemon's test beside it on 2 cores.
+READY_LAG_S = 5.0
 
 
 @pytest.fixture

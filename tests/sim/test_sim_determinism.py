@@ -58,6 +58,7 @@ def test_same_seed_is_bit_identical_and_another_seed_differs() -> None:
     assert a[2] != c[2]  # another tree
 
 
+@pytest.mark.wallclock
 def test_the_same_code_runs_on_the_wall_clock() -> None:
     config = make_config("sim: {realtime: true}\n")
     t0 = time.monotonic()
@@ -67,5 +68,7 @@ def test_the_same_code_runs_on_the_wall_clock() -> None:
     stamps = [r[2] for r in readings]
     assert stamps == sorted(stamps)
     assert stamps[-1] - stamps[0] == pytest.approx(0.3, abs=0.05)
-    assert trace[-1][0] - trace[0][0] == pytest.approx(0.3, abs=0.05)  # the plant kept up
+    # The plant kept up: stepped through the loop's 0.3 s, and no further than the wall clock
+    # went (later on a loaded machine, where the loop's last wake-up comes late).
+    assert 0.3 - 0.05 <= trace[-1][0] - trace[0][0] <= wall
     assert readings[-1][0] > 0  # and the pan moved

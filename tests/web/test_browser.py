@@ -40,10 +40,13 @@ TABLET = {"width": 1024, "height": 768}
 WAIT_MS = 20_000  # for what the page shows, on a loaded 2-core machine
 SCREENSHOT = os.environ.get("HARVESTD_DASHBOARD_SCREENSHOT")
 
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists(),
-    reason="/usr/bin/chromium is missing: `make system-deps` installs Debian's chromium",
-)
+pytestmark = [
+    pytest.mark.skipif(
+        not CHROMIUM.exists(),
+        reason="/usr/bin/chromium is missing: `make system-deps` installs Debian's chromium",
+    ),
+    pytest.mark.wallclock,  # a daemon and a browser on the wall clock (`make pytest`)
+]
 
 
 @pytest.fixture

@@ -18,6 +18,9 @@ from tests.service.test_daemon import REACHABLE, DaemonProcess, status
 from tests.web.metrics_text import samples
 from tests.web.served import HttpDaemon
 
+# Paced by the wall clock: run after the others, among themselves (`make pytest`).
+pytestmark = pytest.mark.wallclock
+
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HttpDaemon]:
