@@ -45,8 +45,13 @@ def _event_s(world: World, kind: str) -> float | None:
 
 @pytest.mark.parametrize("stem_hold_s", [0.15, 0.3, 0.5, 0.9])
 @pytest.mark.parametrize("lateral_m", [0.0, 0.015])
-def test_it_fires_soon_after_the_stem_lets_go(stem_hold_s: float, lateral_m: float) -> None:
-    world = quiet_world()
+@pytest.mark.parametrize("release", ["hold_and_return", "tube"])
+def test_it_fires_soon_after_the_stem_lets_go(
+    stem_hold_s: float, lateral_m: float, release: str
+) -> None:
+    """On the paper's end-effector the apple seats at the mouth; through the tube it goes on
+    down the tube, which it closes on its way: the same dip, the same recovery."""
+    world = quiet_world(f"pick: {{release: {release}}}\n")
     place_apple(world, stem_hold_s=stem_hold_s, lateral_m=lateral_m)
     fired = _watch(world, 3.0)
     let_go = _event_s(world, "detach")

@@ -23,12 +23,13 @@ a rise to the sealed level (seal), a short dip then the seated level (detach), a
 open level (slip or a seal pulled off).
 
 A through-tube end-effector (``through_tube``, the robot's ``pick.release: tube``): a detached
-apple leaves the mouth at once and travels down the tube to the bin in ``transit_s`` (plus or
-minus ``transit_spread_s``, uniform, per apple), vacuum or not (the tube runs down to the bin).
-While it is in the tube it closes it: the pressure sensor, on the vacuum's side of the tube,
-reads the sealed level with the mouth open, and no seal forms at the mouth (no air flows
-there). In the bin, the tube is open again. The fault ``tube-blocked`` stops an apple in the
-tube until it ends. ``binned`` counts the apples that reached the bin, either way.
+apple jumps into the mouth as it does on a held design (the same dip), and goes on at once down
+the tube to the bin in ``transit_s`` (plus or minus ``transit_spread_s``, uniform, per apple),
+vacuum or not (the tube runs down to the bin). While it is in the tube it closes it: the
+pressure sensor, on the vacuum's side of the tube, reads the sealed level with the mouth open,
+and no seal forms at the mouth (no air flows there). In the bin, the tube is open again. The
+fault ``tube-blocked`` stops an apple in the tube until it ends. ``binned`` counts the apples
+that reached the bin, either way.
 """
 
 from __future__ import annotations
@@ -66,10 +67,12 @@ class Seal:
 
 @dataclass(slots=True)
 class Transit:
-    """An apple on its way down the tube, and how much of its travel is left (s)."""
+    """An apple on its way down the tube since ``entered_s`` (loop s), and how much of its
+    travel is left (s)."""
 
     apple: Apple
     left_s: float
+    entered_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,14 +163,12 @@ class VacuumPlant:
             seal = self.seal
             if not running:
                 target = 0.0
-            elif self.transit is not None:
-                target = sealed_level  # the apple in the tube closes it
+            elif self.transit is not None:  # the apple in the tube closes it
+                target = self._off_the_stem(t, self.transit.entered_s, sealed_level)
             elif seal is None:
                 target = cfg.open_kpa
             elif seal.detached:
-                target = sealed_level
-                if t < seal.detached_s + cfg.detach_dip_s:
-                    target = cfg.open_kpa + 0.3 * (sealed_level - cfg.open_kpa)
+                target = self._off_the_stem(t, seal.detached_s, sealed_level)
             else:
                 target = sealed_level * seal.quality
             p += (target - p) * (rise if target > p else fall)
@@ -208,6 +209,14 @@ class VacuumPlant:
             out.append(p)
         self.pressure_kpa = p
         return out
+
+    def _off_the_stem(self, t: float, detached_s: float, sealed_level: float) -> float:
+        """The level an apple off its stem since ``detached_s`` pulls toward: a dip for
+        ``detach_dip_s`` as it jumps into the mouth, then the sealed level (it is seated in the
+        foam, or closes the tube on its way down)."""
+        if t < detached_s + self.cfg.detach_dip_s:
+            return self.cfg.open_kpa + 0.3 * (sealed_level - self.cfg.open_kpa)
+        return sealed_level
 
     def _try_seal(
         self,
@@ -280,7 +289,7 @@ class VacuumPlant:
             spread = cfg.transit_spread_s * float(self._rng.uniform(-1.0, 1.0))
             seal.apple.state = AppleState.IN_TUBE
             self.seal = None
-            self.transit = Transit(seal.apple, cfg.transit_s + spread)
+            self.transit = Transit(seal.apple, cfg.transit_s + spread, t)
             self.events.append(VacuumEvent(t, "detach", seal.apple.apple_id))
             return
         seal.detached = True
