@@ -124,6 +124,8 @@ pick:
   tube:
     # carriage pull-back from the apple after the detach (metres, toward the base): clear of the canopy, and past the stem's stretch to pull the apple off (> 0.0, <= 0.6)
     clear_m: 0.1
+    # the pull clear sends the S2 this much further toward the base (metres, not past the stroke's end, with a transducer fitted): its speed falls with the distance to its goal, so it crosses the clear pose at speed instead of creeping into it; the next approach starts from wherever it then is (0: sent to the clear pose) (>= 0.0, <= 0.3)
+    pull_lead_m: 0.05
     # from the detach's end: the tube still closed after this is a blocked tube (fault tube_blocked) (> 0.0, <= 30.0)
     transit_timeout_s: 1.5
   # hold_and_return: home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage

@@ -216,15 +216,18 @@ class Carriage:
         await self._drive(target_m, timeout_s, lambda: False)
         return self.position_m if self.measured else target_m
 
-    async def pull_to(self, target_m: float, timeout_s: float) -> None:
+    async def pull_to(self, target_m: float, timeout_s: float, lead_m: float = 0.0) -> None:
         """Pull the carriage toward the base to ``target_m`` and return once it is there or
         past it, without waiting for it to settle: a pull clear of the canopy, where only how
         far back it is matters (the S2 comes to rest on its own; the next move starts from
-        wherever it is). Without a transducer, its arrival by the time rule. ``carriage_stalled``
-        if it is not there within ``timeout_s``."""
+        wherever it is). With a transducer the S2 is sent ``lead_m`` further (not past the
+        stroke's base end), so that it crosses ``target_m`` at speed; without one, to
+        ``target_m``, and its arrival by the time rule. ``carriage_stalled`` if it is not there
+        within ``timeout_s``."""
         tolerance = self._tolerance
+        goal = max(self._axis.min_m, target_m - lead_m) if self.measured else target_m
         await self._drive(
-            target_m, timeout_s, lambda: self.measured and self.position_m <= target_m + tolerance
+            goal, timeout_s, lambda: self.measured and self.position_m <= target_m + tolerance
         )
 
     async def _drive(

@@ -440,7 +440,9 @@ class PickCycle:
         self._vacuum_kept = True
         clear = self._release_after(at).prismatic_m
         if clear < result.carriage_m:  # a pressure detach may have pulled back further
-            await s.carriage.pull_to(clear, s.config.control.prismatic_timeout_s)
+            await s.carriage.pull_to(
+                clear, s.config.control.prismatic_timeout_s, s.config.pick.tube.pull_lead_m
+            )
         went = await watch.through(deadline_s)
         if last:
             await self._vacuum_off()

@@ -149,6 +149,15 @@ class TubeConfig(Section):
         description="carriage pull-back from the apple after the detach (metres, toward the "
         "base): clear of the canopy, and past the stem's stretch to pull the apple off",
     )
+    pull_lead_m: float = Field(
+        0.05,
+        ge=0.0,
+        le=0.3,
+        description="the pull clear sends the S2 this much further toward the base (metres, "
+        "not past the stroke's end, with a transducer fitted): its speed falls with the "
+        "distance to its goal, so it crosses the clear pose at speed instead of creeping into "
+        "it; the next approach starts from wherever it then is (0: sent to the clear pose)",
+    )
     transit_timeout_s: float = Field(
         1.5,
         gt=0.0,
