@@ -24,10 +24,10 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import save, say, show
-from distributed import Client, LocalCluster
+from distributed import Client
 
 from harvestd import clock
-from harvestd.campaign.engine import run_campaign
+from harvestd.campaign.engine import open_client, run_campaign
 from harvestd.campaign.spec import CampaignSpec, parse_spec
 from harvestd.cli.sim_cmd import run_sim
 from harvestd.config import HarvestdConfig
@@ -70,16 +70,12 @@ def main() -> None:
     args = parser.parse_args()
     logging.getLogger("distributed").setLevel(logging.ERROR)
     _warm()
-    clusters = {
-        n: LocalCluster(
-            n_workers=n, threads_per_worker=1, dashboard_address=None, silence_logs=logging.ERROR
-        )
-        for n in (1, 2)
-    }
-    clients = {n: Client(c) for n, c in clusters.items()}
     times: dict[str, list[float]] = {"1 worker": [], "2 workers": [], "bare": []}
     loads: list[float] = []
-    try:
+    with contextlib.ExitStack() as clusters:  # the clusters `harvestd campaign` makes
+        clients = {
+            n: clusters.enter_context(open_client(n, dashboard_address=None)) for n in (1, 2)
+        }
         for c in clients.values():
             c.run(_warm)
         seed = 1000
@@ -93,11 +89,6 @@ def main() -> None:
                 seed += args.runs
                 loads.append(os.getloadavg()[0])
                 times[name].append(measure(spec))
-    finally:
-        for c in clients.values():
-            c.close()
-        for cluster in clusters.values():
-            cluster.close()
     per_min = {k: [60.0 * args.runs / t for t in v] for k, v in times.items()}
     med = {k: statistics.median(v) for k, v in per_min.items()}
     per_run = {k: statistics.median(v) / args.runs for k, v in times.items()}

@@ -20,6 +20,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import dask.config
 from distributed import Client, Future, LocalCluster, as_completed
 
 from harvestd import clock
@@ -35,6 +36,12 @@ TABLE_FILE = "runs.parquet"
 
 # (finished, to compute): called once before the first run finishes and after each one.
 Progress = Callable[[int, int], None]
+
+# Dask's nannies start their workers with MALLOC_TRIM_THRESHOLD_ set, to hand freed memory back
+# to the system. Set, it also pins glibc's mmap threshold, so each large array a run allocates
+# (the renderer's frames) is mapped afresh and its pages faulted in again: 8-15 % more CPU per
+# run on this code (docs/campaigns.md). The local cluster's workers start without it.
+_TRIM_VARIABLE = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
 
 
 @cache
@@ -90,17 +97,16 @@ def open_client(
             yield client
         return
     no_dashboard = {"dashboard_address": "127.0.0.1:0"} if dashboard_address is None else {}
-    with (
-        LocalCluster(  # type: ignore[no-untyped-call]
+    with dask.config.set({_TRIM_VARIABLE: None}):  # the nannies read it as they are made
+        cluster = LocalCluster(  # type: ignore[no-untyped-call]
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
             dashboard_address=dashboard_address,
             scheduler_kwargs=no_dashboard,
             silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,  # type: ignore[no-untyped-call]
-    ):
+        )
+    with cluster, Client(cluster) as client:  # type: ignore[no-untyped-call]
         yield client
 
 

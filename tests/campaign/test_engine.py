@@ -65,6 +65,15 @@ def client() -> Iterator[Client]:
         yield c
 
 
+def _trim_threshold() -> str | None:
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+
+def test_the_workers_start_without_dask_s_malloc_trim_threshold(client: Client) -> None:
+    """Dask's nanny would set it; it costs a run 8-15 % more CPU (``engine._TRIM_VARIABLE``)."""
+    assert set(client.run(_trim_threshold).values()) == {None}
+
+
 def _http_server(dask_scheduler: Any) -> tuple[str, int, int]:
     """The scheduler's HTTP server: its address, port and mounted dashboard applications."""
     server = dask_scheduler.http_server
