@@ -65,27 +65,31 @@ def client() -> Iterator[Client]:
         yield c
 
 
-def _trim_threshold() -> str | None:
-    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
-
-
-def test_the_workers_start_without_dask_s_malloc_trim_threshold(client: Client) -> None:
-    """Dask's nanny would set it; it costs a run 8-15 % more CPU (``engine._TRIM_VARIABLE``)."""
-    assert set(client.run(_trim_threshold).values()) == {None}
-
-
 def _http_server(dask_scheduler: Any) -> tuple[str, int, int]:
     """The scheduler's HTTP server: its address, port and mounted dashboard applications."""
     server = dask_scheduler.http_server
     return server.address, server.port, len(dask_scheduler.http_application.applications)
 
 
-def test_no_dashboard_opens_no_public_port(client: Client) -> None:
+def _started_with(pid: int) -> list[bytes]:
+    """A process's environment as it was started."""
+    return Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+
+
+def test_the_local_cluster_serves_no_dashboard_and_spares_its_workers_the_trim() -> None:
     """``--dashboard none``: Dask's HTTP server (which it always starts, on 8787 by default)
-    listens on the loopback only, on a free port, and mounts no dashboard. (Asked of the
-    scheduler, not over HTTP: a request's connection would outlive the leak check.)"""
-    address, port, dashboards = client.run_on_scheduler(_http_server)
+    listens on the loopback only, on a free port, and mounts no dashboard. The workers start
+    without the MALLOC_TRIM_THRESHOLD_ Dask's nanny would give them (``engine._TRIM_VARIABLE``:
+    8-15 % more CPU per run), read from each one's environment in ``/proc``. A cluster of its
+    own, closed in the test: the module's, young, opens connections past the leak check."""
+    with open_client(2, dashboard_address=None) as client:
+        address, port, dashboards = client.run_on_scheduler(_http_server)
+        environs = [_started_with(nanny.pid) for nanny in client.cluster.workers.values()]
     assert (address, port != 8787, dashboards) == ("127.0.0.1", True, 0)
+    assert len(environs) == 2
+    for environ in environs:
+        assert b"OMP_NUM_THREADS=1" in environ  # the rest of Dask's pre-spawn environment
+        assert not [v for v in environ if v.startswith(b"MALLOC_TRIM_THRESHOLD_=")]
 
 
 def _run(client: Client, out: Path, **kwargs: Any) -> CampaignResult:
