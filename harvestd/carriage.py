@@ -140,9 +140,11 @@ class Carriage:
 
     async def _next_leg(self) -> None:
         """Send the S2 the set-point of its next leg from ``position_m``; none if it is there
-        (a leg that short would not move)."""
+        (a leg that short would not move): then the valve holds, or the S2 would go on to the
+        set-point of the last leg (a pull clear that returned before it came to rest)."""
         self._leg = None
         if abs(self.position_m - self.target_m) <= self._tolerance:
+            await self._robot.prismatic.hold()
             return
         axis = self._axis
         command = s2_setpoint(
