@@ -53,3 +53,31 @@ def test_a_lead_stops_at_the_stroke_s_base_end() -> None:
     config = HarvestdConfig()
     *_, goal = _pull(config, 0.25)
     assert goal == config.arm.prismatic.min_m
+
+
+def test_a_move_to_where_the_carriage_already_is_stops_it_there() -> None:
+    """After a pull clear with a lead the S2 is still on its way to the lead's set-point; a
+    move whose target is within tolerance of where the carriage then is sends no new leg, so it
+    must hold the valve: the carriage stops within its stopping distance and stays, instead of
+    going on to the old set-point 5 cm on (judged by the plant's true position)."""
+    config = HarvestdConfig()
+    lead_m = 0.05
+
+    async def main() -> tuple[float, float, float]:
+        async with open_sim_robot(config) as robot:
+            assert isinstance(robot, SimRobot)
+            feedback = Feedback(config, robot)
+            carriage = Carriage(config, robot, feedback)
+            await carriage.move(START_M, timeout_s=5.0)
+            await asyncio.sleep(0.3)
+            await carriage.pull_to(CLEAR_M, timeout_s=5.0, lead_m=lead_m)
+            here = await feedback.carriage()
+            await carriage.go(here, asyncio.get_running_loop().time())
+            await asyncio.sleep(0.5)
+            stopped = robot.world.joint_truth().prismatic_m
+            await asyncio.sleep(0.3)
+            return here, stopped, robot.world.joint_truth().prismatic_m
+
+    here, stopped, later = clock.run(main(), realtime=False)
+    assert here - stopped < 0.5 * lead_m  # it stopped, well short of the lead's set-point
+    assert later == pytest.approx(stopped, abs=1e-6)  # and stays stopped
