@@ -1,7 +1,8 @@
 """Campaign throughput: runs per minute on 1 and 2 local Dask workers, measured side by side
 (alternating, on one warm cluster of each size, fresh seeds each time so nothing is cached), and
-the overhead per run against a bare ``harvestd sim`` (``run_sim`` in this process, the same runs
-one after another). Medians over the repeats; the load is stated.
+the overhead per run against a bare ``harvestd sim`` (``run_sim`` in a warm process of its own,
+as a worker is, with no cluster in it: the same runs one after another). Medians over the
+repeats; the load is stated.
 
     .venv/bin/python bench/campaign.py [--picks 20] [--runs 4] [--repeats 2]
 
@@ -12,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -54,12 +57,50 @@ def _campaign_s(client: Client, spec: CampaignSpec) -> float:
     return elapsed
 
 
-def _bare_s(spec: CampaignSpec) -> float:
+def _bare_s(runs: list[tuple[str, int]]) -> float:
+    """Wall seconds for the runs (configuration JSON, picks), one after another in this
+    process."""
     t0 = time.perf_counter()
-    for run in spec.runs:
-        config = HarvestdConfig.model_validate_json(run.config_json)
-        clock.run(run_sim(config, run.picks, None), realtime=False)
+    for config_json, picks in runs:
+        config = HarvestdConfig.model_validate_json(config_json)
+        clock.run(run_sim(config, picks, None), realtime=False)
     return time.perf_counter() - t0
+
+
+class BareProcess:
+    """A warm interpreter of its own that times bare runs: the clusters' schedulers and
+    nannies live in this one, and would take the CPU from runs timed here."""
+
+    def __init__(self) -> None:
+        self._proc = subprocess.Popen(
+            [sys.executable, __file__, "--bare-worker"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+
+    def __call__(self, spec: CampaignSpec) -> float:
+        assert self._proc.stdin is not None
+        assert self._proc.stdout is not None
+        runs = [(run.config_json, run.picks) for run in spec.runs]
+        self._proc.stdin.write(json.dumps(runs) + "\n")
+        self._proc.stdin.flush()
+        answer = self._proc.stdout.readline()
+        if not answer:
+            raise RuntimeError(f"the bare process ended (exit {self._proc.wait()})")
+        return float(answer)
+
+    def close(self) -> None:
+        assert self._proc.stdin is not None
+        self._proc.stdin.close()
+        self._proc.wait(timeout=30)
+
+
+def _bare_worker() -> None:
+    """``--bare-worker``: one JSON list of runs per line in, their wall seconds out."""
+    _warm()
+    for line in sys.stdin:
+        print(_bare_s([(config, picks) for config, picks in json.loads(line)]), flush=True)
 
 
 def main() -> None:
@@ -67,12 +108,18 @@ def main() -> None:
     parser.add_argument("--picks", type=int, default=20, help="attempts per run (default 20)")
     parser.add_argument("--runs", type=int, default=4, help="runs per measurement (default 4)")
     parser.add_argument("--repeats", type=int, default=2, help="measurements of each (default 2)")
+    parser.add_argument("--bare-worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.bare_worker:
+        _bare_worker()
+        return
     logging.getLogger("distributed").setLevel(logging.ERROR)
     _warm()
     times: dict[str, list[float]] = {"1 worker": [], "2 workers": [], "bare": []}
     loads: list[float] = []
     with contextlib.ExitStack() as clusters:  # the clusters `harvestd campaign` makes
+        bare = BareProcess()
+        clusters.callback(bare.close)
         clients = {
             n: clusters.enter_context(open_client(n, dashboard_address=None)) for n in (1, 2)
         }
@@ -83,7 +130,7 @@ def main() -> None:
             for name, measure in (
                 ("1 worker", lambda s: _campaign_s(clients[1], s)),
                 ("2 workers", lambda s: _campaign_s(clients[2], s)),
-                ("bare", _bare_s),
+                ("bare", bare),
             ):
                 spec = _spec(args.picks, args.runs, seed)
                 seed += args.runs
