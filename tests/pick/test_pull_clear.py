@@ -5,6 +5,8 @@ the plant's true carriage position, never by the host's reading alone."""
 from __future__ import annotations
 
 import asyncio
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 
 import pytest
 
@@ -17,17 +19,24 @@ from harvestd.feedback import Feedback
 START_M, CLEAR_M = 0.30, 0.20
 
 
+@asynccontextmanager
+async def _at_start(config: HarvestdConfig) -> AsyncIterator[tuple[SimRobot, Feedback, Carriage]]:
+    """The simulated robot with its carriage moved to ``START_M`` and come to rest."""
+    async with open_sim_robot(config) as robot:
+        assert isinstance(robot, SimRobot)
+        feedback = Feedback(config, robot)
+        carriage = Carriage(config, robot, feedback)
+        await carriage.move(START_M, timeout_s=5.0)
+        await asyncio.sleep(0.3)
+        yield robot, feedback, carriage
+
+
 def _pull(config: HarvestdConfig, lead_m: float) -> tuple[float, float, float]:
     """From ``START_M`` at rest, pull to ``CLEAR_M``: how long it took (s), where the plant's
     carriage truly was when the pull returned (m), and the set-point the S2 was sent (m)."""
 
     async def main() -> tuple[float, float, float]:
-        async with open_sim_robot(config) as robot:
-            assert isinstance(robot, SimRobot)
-            feedback = Feedback(config, robot)
-            carriage = Carriage(config, robot, feedback)
-            await carriage.move(START_M, timeout_s=5.0)
-            await asyncio.sleep(0.3)
+        async with _at_start(config) as (robot, feedback, carriage):
             loop = asyncio.get_running_loop()
             t0 = loop.time()
             await carriage.pull_to(CLEAR_M, timeout_s=5.0, lead_m=lead_m)
@@ -64,12 +73,7 @@ def test_a_move_to_where_the_carriage_already_is_stops_it_there() -> None:
     lead_m = 0.05
 
     async def main() -> tuple[float, float, float]:
-        async with open_sim_robot(config) as robot:
-            assert isinstance(robot, SimRobot)
-            feedback = Feedback(config, robot)
-            carriage = Carriage(config, robot, feedback)
-            await carriage.move(START_M, timeout_s=5.0)
-            await asyncio.sleep(0.3)
+        async with _at_start(config) as (robot, feedback, carriage):
             await carriage.pull_to(CLEAR_M, timeout_s=5.0, lead_m=lead_m)
             here = await feedback.carriage()
             await carriage.go(here, asyncio.get_running_loop().time())
