@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 from types import TracebackType
 from typing import Literal, Self
 
@@ -45,6 +46,7 @@ class TubeWatch:
         self.closed_seen = False  # at or above detach.seal_kpa since entry
         self.reading: TubeReading | None = None  # the latest, None before the first
         self.kpa = 0.0
+        self.highest_kpa = -math.inf  # since entry
         self._sampler: asyncio.Task[None] | None = None
         self._sampled = asyncio.Event()
 
@@ -66,6 +68,7 @@ class TubeWatch:
         while True:
             kpa = (await self._robot.vacuum.read_pressure()).vacuum_kpa
             self.kpa = kpa
+            self.highest_kpa = max(self.highest_kpa, kpa)
             self.closed_seen = self.closed_seen or kpa >= rules.detach.seal_kpa
             self.reading = tube_reading(kpa, rules.detach.held_kpa, rules.vacuum.min_running_kpa)
             self._sampled.set()
@@ -90,12 +93,15 @@ class TubeWatch:
 
     async def through(self, deadline_s: float) -> bool:
         """Wait until the tube is clear: True if an apple went through it since entry, False if
-        nothing closed it. ``tube_blocked`` if it is still closed at loop time ``deadline_s``,
-        ``vacuum_fail`` if the vacuum is not running then."""
+        nothing closed it. Clear: the reading is (``clear``), or, closed, it has fallen
+        ``pick.tube.open_drop_kpa`` below its highest since entry (the apple has left the tube
+        and the pressure, which lags, is on its way down). ``tube_blocked`` if it is still
+        closed at loop time ``deadline_s``, ``vacuum_fail`` if the vacuum is not running then."""
         loop = asyncio.get_running_loop()
+        drop = self._config.pick.tube.open_drop_kpa
         while True:
             reading = await self._next()
-            if reading == "clear":
+            if reading == "clear" or (self.closed_seen and self.kpa <= self.highest_kpa - drop):
                 return self.closed_seen
             if loop.time() >= deadline_s:
                 break

@@ -158,6 +158,15 @@ class TubeConfig(Section):
         "distance to its goal, so it crosses the clear pose at speed instead of creeping into "
         "it; the next approach starts from wherever it then is (0: sent to the clear pose)",
     )
+    open_drop_kpa: float = Field(
+        1.5,
+        gt=0.0,
+        le=20.0,
+        description="the tube is clear once its pressure, closed, has fallen this far below "
+        "its highest reading since the detach began (kPa; the apple has left the tube's end "
+        "and air flows), or is below detach.held_kpa: the fall is seen as it starts, not when "
+        "the lagging pressure reaches the open level",
+    )
     transit_timeout_s: float = Field(
         1.5,
         gt=0.0,

@@ -232,3 +232,33 @@ def test_a_blocked_tube_is_the_fault_tube_blocked_and_clears_to_the_bin() -> Non
     assert not r.robot.world.vacuum.on  # the safe state
     assert stuck.count("in_tube") == 1
     assert binned == 1  # the operator cleared the tube: the apple goes on to the bin
+
+
+def test_the_tube_is_clear_as_its_pressure_starts_to_fall_not_once_it_has() -> None:
+    """Each transit ends after its apple reached the plant's bin, and within 60 ms of it:
+    the fall is seen as it starts (``pick.tube.open_drop_kpa``), where the lagging pressure
+    takes about 0.1 s to reach ``detach.held_kpa``."""
+    config = config_from(TUBE_YAML)
+    left_transit: list[float] = []
+    states: list[str] = []
+
+    def on_event(event: Event) -> None:
+        state = getattr(event, "state", None)
+        if state is None or event.kind != "state":
+            return
+        if states and states[-1] == "transiting" and state != "transiting":
+            left_transit.append(asyncio.get_running_loop().time())
+        states.append(state)
+
+    async def main() -> list[float]:
+        async with rig(config, on_event) as r:
+            _hang(r)
+            await r.session.home()
+            await r.session.harvest(len(APPLES_M))
+            world = r.robot.world
+            return [e.t_s for e in world.vacuum.events if e.kind == "harvested"]
+
+    binned = clock.run(main(), realtime=False)
+    assert len(binned) == len(left_transit) == len(APPLES_M)
+    for in_bin, clear in zip(binned, left_transit, strict=True):
+        assert in_bin < clear < in_bin + 0.06
