@@ -4,8 +4,9 @@ apple is through it, by the pressure sensor alone.
 The sensor sits on the vacuum's side of the tube: with the vacuum running it reads the sealed
 level whenever something closes the tube (an apple on the mouth, or one on its way down) and the
 open level once the tube is clear. So an attempt's apple went down the tube if the tube was
-closed (at or above ``pick.detach.seal_kpa``) after the detach began and is clear (below
-``pick.detach.held_kpa``) at the end; never closed, nothing was picked (``no_seal``). Still
+closed (at or above ``pick.detach.seal_kpa``) after the detach began and is clear at the end
+(below ``pick.detach.held_kpa``, or fallen ``pick.tube.open_drop_kpa`` below its highest: the
+pressure lags the opening by about 0.1 s); never closed, nothing was picked (``no_seal``). Still
 closed ``pick.tube.transit_timeout_s`` after the detach's end, the tube is blocked (the fault
 ``tube_blocked``); below ``pick.vacuum.min_running_kpa`` the vacuum is not running and nothing can
 be told (``vacuum_fail`` if it stays so). An apple pulled out of the mouth by the pull-back, not
