@@ -5,12 +5,13 @@ The sensor sits on the vacuum's side of the tube: with the vacuum running it rea
 level whenever something closes the tube (an apple on the mouth, or one on its way down) and the
 open level once the tube is clear. So an attempt's apple went down the tube if the tube was
 closed (at or above ``pick.detach.seal_kpa``) after the detach began and is clear at the end
-(below ``pick.detach.held_kpa``, or fallen ``pick.tube.open_drop_kpa`` below its highest: the
-pressure lags the opening by about 0.1 s); never closed, nothing was picked (``no_seal``). Still
-closed ``pick.tube.transit_timeout_s`` after the detach's end, the tube is blocked (the fault
-``tube_blocked``); below ``pick.vacuum.min_running_kpa`` the vacuum is not running and nothing can
-be told (``vacuum_fail`` if it stays so). An apple pulled out of the mouth by the pull-back, not
-off its stem, reads as one that went through: the pressure cannot tell them apart.
+(below ``pick.detach.held_kpa``; or, after a detach that saw the separation, opening:
+``Opening``, the lagging pressure's fall as it starts, about 0.1 s sooner); never closed,
+nothing was picked (``no_seal``). Still closed ``pick.tube.transit_timeout_s`` after the
+detach's end, the tube is blocked (the fault ``tube_blocked``); below
+``pick.vacuum.min_running_kpa`` the vacuum is not running and nothing can be told
+(``vacuum_fail`` if it stays so). An apple pulled out of the mouth by the pull-back, not off its
+stem, reads as one that went through: the pressure cannot tell them apart.
 """
 
 from __future__ import annotations
@@ -37,9 +38,32 @@ def tube_reading(kpa: float, held_kpa: float, min_running_kpa: float) -> TubeRea
     return "clear" if kpa >= min_running_kpa else "off"
 
 
+class Opening:
+    """The tube opening, seen as its pressure starts to fall: once the pressure has fallen
+    ``drop_kpa`` below its highest reading since the watch began. Begun at the end of a detach
+    that saw the separation (``separation.py``), the pressure then recovering from the dip: it
+    rises to the closed tube's level as the apple goes down and falls as it leaves. Begun
+    sooner, the separation's dip itself would read as the opening. Pure: fed one sample at a
+    time. kPa below ambient."""
+
+    def __init__(self, drop_kpa: float) -> None:
+        if not (math.isfinite(drop_kpa) and drop_kpa > 0.0):
+            raise ValueError(f"drop_kpa must be a positive number of kPa, got {drop_kpa}")
+        self.drop_kpa = drop_kpa
+        self._highest_kpa = -math.inf
+        self.seen = False
+
+    def feed(self, kpa: float) -> bool:
+        """One sample; True from the first that shows the opening on."""
+        self._highest_kpa = max(self._highest_kpa, kpa)
+        self.seen = self.seen or kpa <= self._highest_kpa - self.drop_kpa
+        return self.seen
+
+
 class TubeWatch:
     """Samples the tube's pressure every control period from entry (just before the detach) to
-    exit: whether the tube was closed since, and what it reads now. ``async with``."""
+    exit: whether the tube was closed since, what it reads now, and (after a detach that saw
+    the separation, ``detach_ended``) whether it is opening. ``async with``."""
 
     def __init__(self, config: HarvestdConfig, robot: Robot) -> None:
         self._config = config
@@ -47,7 +71,7 @@ class TubeWatch:
         self.closed_seen = False  # at or above detach.seal_kpa since entry
         self.reading: TubeReading | None = None  # the latest, None before the first
         self.kpa = 0.0
-        self.highest_kpa = -math.inf  # since entry
+        self.opening: Opening | None = None  # from a separated detach's end
         self._sampler: asyncio.Task[None] | None = None
         self._sampled = asyncio.Event()
 
@@ -69,11 +93,19 @@ class TubeWatch:
         while True:
             kpa = (await self._robot.vacuum.read_pressure()).vacuum_kpa
             self.kpa = kpa
-            self.highest_kpa = max(self.highest_kpa, kpa)
+            if self.opening is not None:
+                self.opening.feed(kpa)
             self.closed_seen = self.closed_seen or kpa >= rules.detach.seal_kpa
             self.reading = tube_reading(kpa, rules.detach.held_kpa, rules.vacuum.min_running_kpa)
             self._sampled.set()
             await asyncio.sleep(period)
+
+    def detach_ended(self, separated: bool) -> None:
+        """The detach has ended; if it saw the separation, watch for the tube opening from now
+        on (``Opening``). Without it the pressure may dip still, and only the open level
+        (below ``pick.detach.held_kpa``) says the tube is clear."""
+        if separated and self.opening is None:
+            self.opening = Opening(self._config.pick.tube.open_drop_kpa)
 
     async def _next(self) -> TubeReading:
         """The next sample's reading; the sampler's error if it failed (a lost link)."""
@@ -94,15 +126,15 @@ class TubeWatch:
 
     async def through(self, deadline_s: float) -> bool:
         """Wait until the tube is clear: True if an apple went through it since entry, False if
-        nothing closed it. Clear: the reading is (``clear``), or, closed, it has fallen
-        ``pick.tube.open_drop_kpa`` below its highest since entry (the apple has left the tube
-        and the pressure, which lags, is on its way down). ``tube_blocked`` if it is still
-        closed at loop time ``deadline_s``, ``vacuum_fail`` if the vacuum is not running then."""
+        nothing closed it. Clear: the reading is (``clear``), or, closed, the tube is opening
+        (``detach_ended``): the apple has left the tube and the pressure, which lags, is on its
+        way down. ``tube_blocked`` if it is still closed at loop time ``deadline_s``,
+        ``vacuum_fail`` if the vacuum is not running then."""
         loop = asyncio.get_running_loop()
-        drop = self._config.pick.tube.open_drop_kpa
         while True:
             reading = await self._next()
-            if reading == "clear" or (self.closed_seen and self.kpa <= self.highest_kpa - drop):
+            opening = self.opening is not None and self.opening.seen
+            if reading == "clear" or (self.closed_seen and opening):
                 return self.closed_seen
             if loop.time() >= deadline_s:
                 break
@@ -120,4 +152,4 @@ class TubeWatch:
         )
 
 
-__all__ = ["TubeReading", "TubeWatch", "tube_reading"]
+__all__ = ["Opening", "TubeReading", "TubeWatch", "tube_reading"]

@@ -163,9 +163,9 @@ class TubeConfig(Section):
         gt=0.0,
         le=20.0,
         description="the tube is clear once its pressure, closed, has fallen this far below "
-        "its highest reading since the detach began (kPa; the apple has left the tube's end "
-        "and air flows), or is below detach.held_kpa: the fall is seen as it starts, not when "
-        "the lagging pressure reaches the open level",
+        "its highest reading since the end of a detach that saw the separation (kPa; the "
+        "apple has left the tube's end and air flows), or is below detach.held_kpa: the fall "
+        "is seen as it starts, not when the lagging pressure reaches the open level",
     )
     transit_timeout_s: float = Field(
         1.5,

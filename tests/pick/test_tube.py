@@ -9,6 +9,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from harvestd import clock
 from harvestd.config import HarvestdConfig
@@ -18,6 +19,7 @@ from harvestd.events import Event, PhaseEvent
 from harvestd.fsm import mermaid
 from harvestd.planner import Sighting, clear_pose, order_queue, plan
 from harvestd.records import PickRecord
+from harvestd.tube import Opening
 from tests.pick.pickrig import Rig, config_from, rig
 
 APPLES_M = ((1.00, 0.02, 0.12), (1.02, 0.22, -0.06))
@@ -232,6 +234,47 @@ def test_a_blocked_tube_is_the_fault_tube_blocked_and_clears_to_the_bin() -> Non
     assert not r.robot.world.vacuum.on  # the safe state
     assert stuck.count("in_tube") == 1
     assert binned == 1  # the operator cleared the tube: the apple goes on to the bin
+
+
+def test_a_blocked_tube_is_caught_at_its_own_pick_when_there_is_no_pull_clear() -> None:
+    """With the carriage already clear after the detach (``clear_m`` 1 mm: no pull), the tube is
+    watched from the separation's dip on: the recovery from it is no opening, so the apple stuck
+    in the tube is the fault of the pick that sent it there, not a pick reported done."""
+    config = config_from(
+        TUBE_YAML.replace("  release: tube\n", "  release: tube\n  tube: {clear_m: 0.001}\n")
+    )
+
+    async def main() -> tuple[Rig, list[PickRecord]]:
+        async with rig(config) as r:
+            _hang(r)
+            await r.session.home()
+            r.robot.world.faults.inject("tube-blocked")
+            summary = await r.session.harvest(len(APPLES_M))
+            await asyncio.sleep(0.1)
+            r.robot.world.advance_to(asyncio.get_running_loop().time())
+            return r, summary.records
+
+    r, records = clock.run(main(), realtime=False)
+    assert [record.fault_kind for record in records] == ["tube_blocked"]
+    assert records[0].outcome != "picked"
+    assert not r.robot.world.vacuum.on  # the safe state
+
+
+def test_the_opening_is_a_fall_from_the_highest_since_the_separated_detach() -> None:
+    """Fed from the end of a detach that saw the separation: the recovery from the dip going on
+    and the sensor's noise are no opening; a fall of ``drop_kpa`` is, from that sample on."""
+    opening = Opening(1.5)
+    recovery = [30.0, 33.0, 36.0, 38.0, 38.2, 38.1]
+    assert not any(opening.feed(kpa) for kpa in recovery)
+    assert not opening.feed(37.0)  # 1.2 below the highest
+    assert opening.feed(36.6)
+    assert opening.feed(38.0)  # once open, open
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf])
+def test_an_opening_needs_a_positive_drop(bad: float) -> None:
+    with pytest.raises(ValueError, match="drop_kpa"):
+        Opening(bad)
 
 
 def test_the_tube_is_clear_as_its_pressure_starts_to_fall_not_once_it_has() -> None:
