@@ -1,10 +1,11 @@
 """Campaign throughput: runs per minute on 1 and 2 local Dask workers, measured side by side
-(alternating, on one warm cluster of each size, fresh seeds each time so nothing is cached), and
-the overhead per run against a bare ``harvestd sim`` (``run_sim`` in a warm process of its own,
-as a worker is, with no cluster in it: the same runs one after another). Medians over the
-repeats; the load is stated.
+(alternating, on one warm cluster of each size), and the overhead per run against a bare
+``harvestd sim`` (``run_sim`` in a warm process of its own, as a worker is, with no cluster in
+it: the same runs one after another). Each repeat times the three on the same seeds, fresh for
+each repeat (each campaign has a results file of its own, so nothing is cached). Medians over
+the repeats; the load is stated.
 
-    .venv/bin/python bench/campaign.py [--picks 20] [--runs 4] [--repeats 2]
+    .venv/bin/python bench/campaign.py [--picks 20] [--runs 4] [--repeats 3]
 
 Writes bench/results/campaign.json.
 """
@@ -57,6 +58,10 @@ def _campaign_s(client: Client, spec: CampaignSpec) -> float:
     return elapsed
 
 
+def _runs(spec: CampaignSpec) -> list[tuple[str, int]]:
+    return [(run.config_json, run.picks) for run in spec.runs]
+
+
 def _bare_s(runs: list[tuple[str, int]]) -> float:
     """Wall seconds for the runs (configuration JSON, picks), one after another in this
     process."""
@@ -79,21 +84,40 @@ class BareProcess:
             text=True,
         )
 
-    def __call__(self, spec: CampaignSpec) -> float:
+    def start(self, runs: list[tuple[str, int]]) -> None:
+        """Start the runs (configuration JSON, picks), one after another."""
         assert self._proc.stdin is not None
-        assert self._proc.stdout is not None
-        runs = [(run.config_json, run.picks) for run in spec.runs]
         self._proc.stdin.write(json.dumps(runs) + "\n")
         self._proc.stdin.flush()
+
+    def seconds(self) -> float:
+        """The wall seconds of the runs last started, once they have finished."""
+        assert self._proc.stdout is not None
         answer = self._proc.stdout.readline()
         if not answer:
             raise RuntimeError(f"the bare process ended (exit {self._proc.wait()})")
         return float(answer)
 
+    def __call__(self, spec: CampaignSpec) -> float:
+        self.start(_runs(spec))
+        return self.seconds()
+
     def close(self) -> None:
         assert self._proc.stdin is not None
         self._proc.stdin.close()
         self._proc.wait(timeout=30)
+
+
+def _bare_pair_s(pair: tuple[BareProcess, BareProcess], spec: CampaignSpec) -> float:
+    """Wall seconds for the spec's runs shared between two bare processes at once: the
+    machine's own scaling for this work, with no engine in it."""
+    runs = _runs(spec)
+    t0 = time.perf_counter()
+    for i, proc in enumerate(pair):
+        proc.start(runs[i::2])
+    for proc in pair:
+        proc.seconds()
+    return time.perf_counter() - t0
 
 
 def _bare_worker() -> None:
@@ -107,7 +131,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--picks", type=int, default=20, help="attempts per run (default 20)")
     parser.add_argument("--runs", type=int, default=4, help="runs per measurement (default 4)")
-    parser.add_argument("--repeats", type=int, default=2, help="measurements of each (default 2)")
+    parser.add_argument("--repeats", type=int, default=3, help="measurements of each (default 3)")
     parser.add_argument("--bare-worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.bare_worker:
@@ -115,36 +139,45 @@ def main() -> None:
         return
     logging.getLogger("distributed").setLevel(logging.ERROR)
     _warm()
-    times: dict[str, list[float]] = {"1 worker": [], "2 workers": [], "bare": []}
+    times: dict[str, list[float]] = {
+        "1 worker": [],
+        "2 workers": [],
+        "bare": [],
+        "2 bare at once": [],
+    }
     loads: list[float] = []
     with contextlib.ExitStack() as clusters:  # the clusters `harvestd campaign` makes
         bare = BareProcess()
         clusters.callback(bare.close)
+        second = BareProcess()
+        clusters.callback(second.close)
         clients = {
             n: clusters.enter_context(open_client(n, dashboard_address=None)) for n in (1, 2)
         }
         for c in clients.values():
             c.run(_warm)
-        seed = 1000
-        for _ in range(args.repeats):
+        for repeat in range(args.repeats):
+            # One set of seeds for the three, fresh each repeat: a run's time varies by 15 %
+            # from seed to seed, which would swamp the engine's overhead.
+            spec = _spec(args.picks, args.runs, 1000 + repeat * args.runs)
             for name, measure in (
                 ("1 worker", lambda s: _campaign_s(clients[1], s)),
                 ("2 workers", lambda s: _campaign_s(clients[2], s)),
                 ("bare", bare),
+                ("2 bare at once", lambda s: _bare_pair_s((bare, second), s)),
             ):
-                spec = _spec(args.picks, args.runs, seed)
-                seed += args.runs
                 loads.append(os.getloadavg()[0])
                 times[name].append(measure(spec))
     per_min = {k: [60.0 * args.runs / t for t in v] for k, v in times.items()}
     med = {k: statistics.median(v) for k, v in per_min.items()}
     per_run = {k: statistics.median(v) / args.runs for k, v in times.items()}
     scaling = med["2 workers"] / med["1 worker"]
+    machine = med["2 bare at once"] / med["bare"]
     overhead_s = per_run["1 worker"] - per_run["bare"]
     overhead = overhead_s / per_run["bare"]
     show(
         f"Runs per minute, {args.runs} runs of {args.picks} picks per measurement, median of "
-        f"{args.repeats} (each: 1 worker, 2 workers and bare in turn)",
+        f"{args.repeats} (each: 1 worker, 2 workers, bare and 2 bare processes at once in turn)",
         ["", "runs/min (median)", "all", "s per run (median)"],
         [
             [k, f"{med[k]:.2f}", ", ".join(f"{v:.2f}" for v in per_min[k]), f"{per_run[k]:.1f}"]
@@ -152,6 +185,10 @@ def main() -> None:
         ],
     )
     say(f"scaling: 2 workers give {scaling:.2f}x the runs per minute of 1 (goal >= 1.8x)")
+    say(
+        f"the machine's own: 2 bare processes at once give {machine:.2f}x the runs per minute "
+        f"of 1 (no engine: the ceiling for the line above)"
+    )
     say(
         f"overhead per run on 1 worker against a bare run: {overhead_s:+.2f} s, "
         f"{100 * overhead:+.1f} % of a {args.picks}-pick run (goal <= 5 %)"
@@ -164,6 +201,7 @@ def main() -> None:
         "seconds": times,
         "runs_per_min_median": med,
         "scaling": scaling,
+        "machine_scaling": machine,
         "overhead_s_per_run": overhead_s,
         "overhead_fraction": overhead,
         "load_1min": loads,

@@ -41,7 +41,18 @@ Progress = Callable[[int, int], None]
 # to the system. Set, it also pins glibc's mmap threshold, so each large array a run allocates
 # (the renderer's frames) is mapped afresh and its pages faulted in again: 8-15 % more CPU per
 # run on this code (docs/campaigns.md). The local cluster's workers start without it.
-_TRIM_VARIABLE = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+# The local cluster's processes also keep their housekeeping to what a campaign uses. By
+# default each worker samples its running thread's stack every 10 ms for the dashboard's
+# profile (taking the GIL from the run each time), each process times its event loop every
+# 20 ms, and each nanny reads its worker's memory every 100 ms; on two cores shared by the
+# runs, the scheduler and the nannies, that is CPU the runs lack (docs/campaigns.md).
+_LOCAL_CLUSTER_CONFIG: dict[str, object] = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 @cache
@@ -97,7 +108,7 @@ def open_client(
             yield client
         return
     no_dashboard = {"dashboard_address": "127.0.0.1:0"} if dashboard_address is None else {}
-    with dask.config.set({_TRIM_VARIABLE: None}):  # the nannies read it as they are made
+    with dask.config.set(_LOCAL_CLUSTER_CONFIG):  # the nannies pass it to their workers
         cluster = LocalCluster(  # type: ignore[no-untyped-call]
             n_workers=workers,
             threads_per_worker=1,

@@ -5,6 +5,7 @@ recomputes nothing it has."""
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import os
 import signal
@@ -20,7 +21,7 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
-from distributed import Client
+from distributed import Client, Worker
 
 from harvestd.campaign.engine import RESULTS_FILE, CampaignResult, open_client, run_campaign
 from harvestd.campaign.spec import CampaignSpec, parse_spec
@@ -76,20 +77,29 @@ def _started_with(pid: int) -> list[bytes]:
     return Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
 
 
-def test_the_local_cluster_serves_no_dashboard_and_spares_its_workers_the_trim() -> None:
+def _housekeeping(dask_worker: Worker) -> tuple[bool, float]:
+    """In a worker: whether it samples its threads for the profile, and its tick (s)."""
+    profiling = "profile" in dask_worker.periodic_callbacks
+    return profiling, dask_worker.periodic_callbacks["tick"].callback_time / 1000.0
+
+
+def test_the_local_cluster_serves_no_dashboard_and_spares_its_workers() -> None:
     """``--dashboard none``: Dask's HTTP server (which it always starts, on 8787 by default)
     listens on the loopback only, on a free port, and mounts no dashboard. The workers start
-    without the MALLOC_TRIM_THRESHOLD_ Dask's nanny would give them (``engine._TRIM_VARIABLE``:
-    8-15 % more CPU per run), read from each one's environment in ``/proc``. A cluster of its
-    own, closed in the test: the module's, young, opens connections past the leak check."""
+    without the MALLOC_TRIM_THRESHOLD_ Dask's nanny would give them (8-15 % more CPU per run),
+    read from each one's environment in ``/proc``, and without the profiler's sampling or the
+    20 ms tick (``engine._LOCAL_CLUSTER_CONFIG``). A cluster of its own, closed in the test:
+    the module's, young, opens connections past the leak check."""
     with open_client(2, dashboard_address=None) as client:
         address, port, dashboards = client.run_on_scheduler(_http_server)
         environs = [_started_with(nanny.pid) for nanny in client.cluster.workers.values()]
+        housekeeping = sorted(client.run(_housekeeping).values())
     assert (address, port != 8787, dashboards) == ("127.0.0.1", True, 0)
     assert len(environs) == 2
     for environ in environs:
         assert b"OMP_NUM_THREADS=1" in environ  # the rest of Dask's pre-spawn environment
         assert not [v for v in environ if v.startswith(b"MALLOC_TRIM_THRESHOLD_=")]
+    assert housekeeping == [(False, 0.5), (False, 0.5)]
 
 
 def _run(client: Client, out: Path, **kwargs: Any) -> CampaignResult:
@@ -228,8 +238,10 @@ def test_a_killed_workers_runs_are_redone(
     assert any(k.startswith("run-") for k in keys)
     assert _table(result) == rows
     _scale(client, 0)
-    # The scheduler closes its connections to the retired workers in its own time.
+    # The scheduler closes its connections to the retired workers in its own time, and some
+    # only when they are collected (in reference cycles, which no allocation may collect soon).
     deadline = time.monotonic() + 30.0
     while _sockets() - sockets_before:
         assert time.monotonic() < deadline, "the retired workers' connections stayed open"
         time.sleep(0.05)
+        gc.collect()
