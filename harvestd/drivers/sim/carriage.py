@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from harvestd.config.sim import CarriageSimConfig
+from harvestd.drivers.sim.rest import play_out
 
 HOLD = 0
 SETPOINT = 1
@@ -162,14 +163,12 @@ class Carriage:
         substeps of ``dt`` until it is still and the valve closed (at most ``horizon_s``: under
         ``air-loss`` or ``valve-stuck`` it never is). This carriage is left as it is."""
         ghost = copy.copy(self)
-        chunk = 50
-        sink: list[float] = []
-        for _ in range(math.ceil(horizon_s / (chunk * dt))):
+
+        def still() -> bool:
             drifting = ghost.air_lost or ghost.stuck
-            if ghost.speed_m_s == 0.0 and not drifting and ghost._valve_flow() == 0.0:
-                break
-            ghost.run(chunk, dt, sink)
-            sink.clear()
+            return ghost.speed_m_s == 0.0 and not drifting and ghost._valve_flow() == 0.0
+
+        play_out(lambda n, h: ghost.run(n, h, []), still, dt, horizon_s)
         return ghost.position_m
 
     # --- the transducer ------------------------------------------------------------------

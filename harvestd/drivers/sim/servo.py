@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harvestd.config.sim import ServoSimConfig
+from harvestd.drivers.sim.rest import play_out
 
 VELOCITY = 0
 POSITION = 1
@@ -177,13 +178,7 @@ class ServoAxis:
         plays out its lag and the joint its backlash; this axis is left as it is."""
         ghost = copy.copy(self)
         ghost.stop()
-        chunk = 50
-        sink: list[float] = []
-        for _ in range(math.ceil(horizon_s / (chunk * dt))):
-            if ghost.is_idle():
-                break
-            ghost.run(chunk, dt, sink, sink, sink)
-            sink.clear()
+        play_out(lambda n, h: ghost.run(n, h, [], [], []), ghost.is_idle, dt, horizon_s)
         return ghost.joint_rad
 
     # --- integration ---------------------------------------------------------------------
