@@ -126,7 +126,7 @@ pick:
     clear_m: 0.1
     # the pull clear sends the S2 this much further toward the base (metres, not past the stroke's end, with a transducer fitted): its speed falls with the distance to its goal, so it crosses the clear pose at speed instead of creeping into it; the next approach starts from wherever it then is (0: sent to the clear pose) (>= 0.0, <= 0.3)
     pull_lead_m: 0.05
-    # the tube is clear once its pressure, closed, has fallen this far below its highest reading since the detach began (kPa; the apple has left the tube's end and air flows), or is below detach.held_kpa: the fall is seen as it starts, not when the lagging pressure reaches the open level (> 0.0, <= 20.0)
+    # the tube is clear once its pressure, closed, has fallen this far below its highest reading since the end of a detach that saw the separation (kPa; the apple has left the tube's end and air flows), or is below detach.held_kpa: the fall is seen as it starts, not when the lagging pressure reaches the open level (> 0.0, <= 20.0)
     open_drop_kpa: 1.5
     # from the detach's end: the tube still closed after this is a blocked tube (fault tube_blocked) (> 0.0, <= 30.0)
     transit_timeout_s: 1.5
