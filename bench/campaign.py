@@ -27,6 +27,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import psutil
 from _common import save, say, show
 from distributed import Client
 
@@ -46,6 +47,26 @@ def _warm() -> None:
     from harvestd.perception.pipeline import make_detector
 
     make_detector(HarvestdConfig().perception)
+
+
+def _tree_cpu_s() -> float:
+    """CPU-seconds (user + system) of this process and all its children alive: both
+    clusters' nannies and workers, and the bare processes. Time the host steals from the VM is
+    in none of them, so this moves far less with the load than wall time."""
+    me = psutil.Process()
+    total = sum(me.cpu_times()[:2])
+    for child in me.children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            times = child.cpu_times()
+            total += times.user + times.system
+    return total
+
+
+def _cpu_ticks() -> tuple[int, int]:
+    """The machine's (stolen, all) CPU ticks so far (``/proc/stat``): what share of the CPU the
+    host took from this VM between two readings."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return fields[7], sum(fields[:8])
 
 
 def _campaign_s(client: Client, spec: CampaignSpec) -> float:
@@ -145,7 +166,9 @@ def main() -> None:
         "bare": [],
         "2 bare at once": [],
     }
+    cpu: dict[str, list[float]] = {k: [] for k in times}
     loads: list[float] = []
+    steal: list[float] = []
     with contextlib.ExitStack() as clusters:  # the clusters `harvestd campaign` makes
         bare = BareProcess()
         clusters.callback(bare.close)
@@ -167,10 +190,15 @@ def main() -> None:
                 ("2 bare at once", lambda s: _bare_pair_s((bare, second), s)),
             ):
                 loads.append(os.getloadavg()[0])
+                cpu0, (stolen0, all0) = _tree_cpu_s(), _cpu_ticks()
                 times[name].append(measure(spec))
+                cpu[name].append((_tree_cpu_s() - cpu0) / args.runs)
+                stolen, every = _cpu_ticks()
+                steal.append((stolen - stolen0) / max(every - all0, 1))
     per_min = {k: [60.0 * args.runs / t for t in v] for k, v in times.items()}
     med = {k: statistics.median(v) for k, v in per_min.items()}
     per_run = {k: statistics.median(v) / args.runs for k, v in times.items()}
+    cpu_run = {k: statistics.median(v) for k, v in cpu.items()}
     scaling = med["2 workers"] / med["1 worker"]
     machine = med["2 bare at once"] / med["bare"]
     overhead_s = per_run["1 worker"] - per_run["bare"]
@@ -178,9 +206,15 @@ def main() -> None:
     show(
         f"Runs per minute, {args.runs} runs of {args.picks} picks per measurement, median of "
         f"{args.repeats} (each: 1 worker, 2 workers, bare and 2 bare processes at once in turn)",
-        ["", "runs/min (median)", "all", "s per run (median)"],
+        ["", "runs/min (median)", "all", "s per run (median)", "CPU-s per run (median)"],
         [
-            [k, f"{med[k]:.2f}", ", ".join(f"{v:.2f}" for v in per_min[k]), f"{per_run[k]:.1f}"]
+            [
+                k,
+                f"{med[k]:.2f}",
+                ", ".join(f"{v:.2f}" for v in per_min[k]),
+                f"{per_run[k]:.1f}",
+                f"{cpu_run[k]:.2f}",
+            ]
             for k in times
         ],
     )
@@ -193,7 +227,16 @@ def main() -> None:
         f"overhead per run on 1 worker against a bare run: {overhead_s:+.2f} s, "
         f"{100 * overhead:+.1f} % of a {args.picks}-pick run (goal <= 5 %)"
     )
+    cpu_overhead = cpu_run["1 worker"] / cpu_run["bare"] - 1.0
+    say(
+        f"CPU per run on 1 worker against a bare run: {100 * cpu_overhead:+.1f} % (every "
+        "process of the bench counted, the idle ones too)"
+    )
     say(f"load average (1 min) at each measurement: {', '.join(f'{v:.1f}' for v in loads)}")
+    say(
+        "CPU the host took from this VM during each measurement (steal): "
+        f"{', '.join(f'{100 * v:.0f} %' for v in steal)}"
+    )
     payload: dict[str, Any] = {
         "picks": args.picks,
         "runs": args.runs,
@@ -204,7 +247,10 @@ def main() -> None:
         "machine_scaling": machine,
         "overhead_s_per_run": overhead_s,
         "overhead_fraction": overhead,
+        "cpu_s_per_run": cpu,
+        "cpu_overhead_fraction": cpu_overhead,
         "load_1min": loads,
+        "steal_fraction": steal,
     }
     print(save("campaign", payload))
 
