@@ -9,9 +9,11 @@ closed (at or above ``pick.detach.seal_kpa``) after the detach began and is clea
 ``Opening``, the lagging pressure's fall as it starts, about 0.1 s sooner); never closed,
 nothing was picked (``no_seal``). Still closed ``pick.tube.transit_timeout_s`` after the
 detach's end, the tube is blocked (the fault ``tube_blocked``); below
-``pick.vacuum.min_running_kpa`` the vacuum is not running and nothing can be told
-(``vacuum_fail`` if it stays so). An apple pulled out of the mouth by the pull-back, not off its
-stem, reads as one that went through: the pressure cannot tell them apart.
+``pick.vacuum.min_running_kpa`` the vacuum is not running (``vacuum_fail`` at once: an open
+tube with the vacuum running reads well above it). An apple pulled out of the mouth by the
+pull-back, not off its stem, reads as one that went through: the pressure cannot tell them
+apart; nor a vacuum failing while the watch waits from an apple leaving the tube, which the next
+pick's seal wait then finds.
 """
 
 from __future__ import annotations
@@ -128,22 +130,22 @@ class TubeWatch:
         """Wait until the tube is clear: True if an apple went through it since entry, False if
         nothing closed it. Clear: the reading is (``clear``), or, closed, the tube is opening
         (``detach_ended``): the apple has left the tube and the pressure, which lags, is on its
-        way down. ``tube_blocked`` if it is still closed at loop time ``deadline_s``,
-        ``vacuum_fail`` if the vacuum is not running then."""
+        way down. ``vacuum_fail`` as soon as a reading says the vacuum is not running,
+        ``tube_blocked`` if the tube is still closed at loop time ``deadline_s``."""
         loop = asyncio.get_running_loop()
         while True:
             reading = await self._next()
+            if reading == "off":
+                floor = self._config.pick.vacuum.min_running_kpa
+                raise Fault(
+                    FaultKind.VACUUM_FAIL,
+                    f"{self.kpa:.2f} kPa watching the tube (running reads at least {floor})",
+                )
             opening = self.opening is not None and self.opening.seen
             if reading == "clear" or (self.closed_seen and opening):
                 return self.closed_seen
             if loop.time() >= deadline_s:
                 break
-        if reading == "off":
-            floor = self._config.pick.vacuum.min_running_kpa
-            raise Fault(
-                FaultKind.VACUUM_FAIL,
-                f"{self.kpa:.2f} kPa watching the tube (running reads at least {floor})",
-            )
         raise Fault(
             FaultKind.TUBE_BLOCKED,
             f"the tube still closed ({self.kpa:.1f} kPa) "

@@ -277,6 +277,44 @@ def test_an_opening_needs_a_positive_drop(bad: float) -> None:
         Opening(bad)
 
 
+def test_a_vacuum_that_fails_in_the_detach_is_the_fault_vacuum_fail_without_waiting() -> None:
+    """The vacuum running on the second apple (the seal formed as the arm settled) fails as its
+    detach begins: the tube reads not running by the end of the pull clear, and that is the
+    fault at once, in the safe state, not once the transit's time has run out (1.5 s later)."""
+    config = config_from(TUBE_YAML)
+    detaches: list[float] = []
+    faulted: list[float] = []
+    rigs: list[Rig] = []
+
+    def on_event(event: Event) -> None:
+        state = getattr(event, "state", None)
+        now = asyncio.get_running_loop().time()
+        if event.kind == "state" and state == "detaching":
+            detaches.append(now)
+            if len(detaches) == 2:
+                rigs[0].robot.world.faults.inject("vacuum-fail")
+        if event.kind == "state" and state == "faulted":
+            faulted.append(now)
+
+    async def main() -> list[PickRecord]:
+        async with rig(config, on_event) as r:
+            rigs.append(r)
+            _hang(r)
+            await r.session.home()
+            summary = await r.session.harvest(len(APPLES_M))
+            await asyncio.sleep(0.1)
+            r.robot.world.advance_to(asyncio.get_running_loop().time())
+            return summary.records
+
+    records = clock.run(main(), realtime=False)
+    r = rigs[0]
+    assert [record.fault_kind for record in records] == [None, "vacuum_fail"]
+    assert len(faulted) == 1
+    assert faulted[0] - detaches[1] < 0.5
+    assert r.session.state == "faulted"
+    assert not r.robot.world.vacuum.on  # the safe state
+
+
 def test_the_tube_is_clear_as_its_pressure_starts_to_fall_not_once_it_has() -> None:
     """Each transit ends after its apple reached the plant's bin, and within 60 ms of it:
     the fall is seen as it starts (``pick.tube.open_drop_kpa``), where the lagging pressure
