@@ -166,6 +166,8 @@ pick:
     separation_rise_kpa: 1.0
     # pressure: the rise must last this long, unbroken, to end the detach (>= 0.0, <= 1.0)
     separation_hold_s: 0.02
+    # pressure: a held seal lost (below held_kpa), how long to watch the fall before calling it a slip: an open tube settles at its flow's level (~1 kPa), a vacuum that has stopped goes on down below vacuum.min_running_kpa (the fault vacuum_fail) (> 0.0, <= 5.0)
+    loss_judge_s: 0.3
     # extra attempts after no_seal or slipped (>= 0, <= 5)
     retries: 1
   # The shop vacuum behind the tube.
@@ -178,6 +180,8 @@ pick:
     min_running_kpa: 0.4
     # vacuum off at home: time for the apple to drop (> 0.0, <= 10.0)
     release_s: 0.3
+    # when the vacuum goes on for a pick: approach (as the arm sets off: the tube draws the apple onto the mouth as it arrives, and the seal forms while the arm settles); detach (the paper's order: on once the arm is at the apple, the seal then waiting for the vacuum to build). Through-tube release keeps it on between the picks of a queue either way
+    on_from: approach
   # Longest time each active state may take before it is a fault.
   timeouts:
     # (> 0.0, <= 120.0)

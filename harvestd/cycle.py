@@ -358,6 +358,8 @@ class PickCycle:
             if attempt == 1 and not self._home_checked and self.home_reference is not None:
                 await self._timed(record, "home_check", self._check_home())
             self._home_checked = False  # the arm moves now
+            if s.config.pick.vacuum.on_from == "approach":
+                await s.robot.vacuum.set(True)
             motion = await self._timed(record, "approach", self._move_arm(point, trace=traces))
             record.joints_target = _joints_tuple(motion.joints_target)
             record.joints_final = _joints_tuple(motion.joints_final)

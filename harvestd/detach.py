@@ -4,8 +4,9 @@
 ``pressure``: vacuum on, wait for the seal, then hold still until the pressure shows the apple
 come off (``separation.py``: the dip as it jumps into the mouth, the recovery as it seats), and
 end there. Without that signature within ``hold_s``, pull the carriage back as the paper's
-return would, and judge from the pressure whether the apple came with the tube. Seconds on the
-loop clock, kPa below ambient, metres.
+return would, and judge from the pressure whether the apple came with the tube. A held seal
+lost is a slip, unless the pressure goes on down below a running vacuum's floor: the vacuum has
+stopped (``vacuum_fail``). Seconds on the loop clock, kPa below ambient, metres.
 """
 
 from __future__ import annotations
@@ -62,6 +63,20 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> De
         at = carriage.position_m if carriage.measured else carriage.setpoint_m
         return DetachResult(outcome, loop.time() - t0, at, separated)
 
+    async def lost() -> DetachResult:
+        """A held seal lost: a slip (the apple left the mouth, the tube is open), unless the
+        pressure goes on falling below a running vacuum's floor within ``loss_judge_s``: then
+        the vacuum has stopped (the fault ``vacuum_fail``)."""
+        until = loop.time() + rules.loss_judge_s
+        while loop.time() < until:
+            await asyncio.sleep(period)
+            try:
+                await _check_running(config, robot)
+            except Fault:
+                await carriage.finish()
+                raise
+        return await result("slipped")
+
     watch = SeparationDetector(
         rules.separation_dip_kpa, rules.separation_rise_kpa, rules.separation_hold_s, rules.held_kpa
     )
@@ -85,7 +100,7 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> De
             if separated:
                 return await result("detached", separated=True)
             if kpa < rules.held_kpa:
-                return await result("slipped")
+                return await lost()
             if loop.time() - t0 >= rules.hold_s:
                 break
         await asyncio.sleep(period)
@@ -102,7 +117,7 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> De
         if separated:
             return await result("detached", separated=True)
         if kpa < rules.held_kpa:
-            return await result("slipped")
+            return await lost()
         if arrived:
             return await result("detached")
         if loop.time() > pull_until:

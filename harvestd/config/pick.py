@@ -50,6 +50,14 @@ class DetachConfig(Section):
         le=1.0,
         description="pressure: the rise must last this long, unbroken, to end the detach",
     )
+    loss_judge_s: float = Field(
+        0.3,
+        gt=0.0,
+        le=5.0,
+        description="pressure: a held seal lost (below held_kpa), how long to watch the fall "
+        "before calling it a slip: an open tube settles at its flow's level (~1 kPa), a vacuum "
+        "that has stopped goes on down below vacuum.min_running_kpa (the fault vacuum_fail)",
+    )
     retries: int = Field(1, ge=0, le=5, description="extra attempts after no_seal or slipped")
 
 
@@ -71,6 +79,14 @@ class VacuumConfig(Section):
     )
     release_s: float = Field(
         0.3, gt=0.0, le=10.0, description="vacuum off at home: time for the apple to drop"
+    )
+    on_from: Literal["approach", "detach"] = Field(
+        "approach",
+        description="when the vacuum goes on for a pick: approach (as the arm sets off: the "
+        "tube draws the apple onto the mouth as it arrives, and the seal forms while the arm "
+        "settles); detach (the paper's order: on once the arm is at the apple, the seal then "
+        "waiting for the vacuum to build). Through-tube release keeps it on between the picks "
+        "of a queue either way",
     )
 
 

@@ -167,11 +167,7 @@ def detectable_s(
     if spec.key == "counter-stall":
         return _stall_seen_s(config, inject_s, inject_counts, motions)
     if spec.key == "vacuum-fail":
-        # Checked when the detach's hold ends (open loop) or its seal wait runs out.
-        detach = config.pick.detach
-        wait = detach.hold_s if detach.mode == "open_loop" else detach.seal_timeout_s
-        starts = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s >= inject_s]
-        return starts[0] + wait if starts else None
+        return _vacuum_fail_seen_s(config, inject_s, marks, world)
     if spec.key == "tube-blocked":
         # Judged each control period from the transit's start, the detach's end.
         starts = [m.t_s for m in marks if is_phase(m, ("release",), "start") and m.t_s >= inject_s]
@@ -181,6 +177,31 @@ def detectable_s(
     if spec.key in ("valve-stuck", "air-loss"):
         return _carriage_fault_seen_s(config, inject_s, marks, motions, world)
     return None
+
+
+def _vacuum_fail_seen_s(
+    config: HarvestdConfig, inject_s: float, marks: list[Mark], world: World
+) -> float | None:
+    """A pressure detach under way with a seal held when the vacuum stops: it reads the seal
+    lost, then (``detach.lost``) each control period whether the pressure is below a running
+    vacuum's floor, so the next read after the plant's pressure crosses it. Otherwise the next
+    detach's check: when its hold ends (open loop) or its seal wait runs out."""
+    detach = config.pick.detach
+    period = config.control.period_s
+    before = [e for e in world.vacuum.events if e.t_s <= inject_s]
+    sealed = bool(before) and before[-1].kind in ("seal", "detach")
+    starts = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s <= inject_s]
+    ends = [m.t_s for m in marks if is_phase(m, ("detach",), "end") and m.t_s <= inject_s]
+    in_detach = bool(starts) and (not ends or ends[-1] < starts[-1])
+    if detach.mode == "pressure" and sealed and in_detach:
+        floor = config.pick.vacuum.min_running_kpa
+        for sample in world.trace:
+            if sample.t_s >= inject_s and sample.vacuum_kpa < floor:
+                return sample.t_s + period
+        return None
+    wait = detach.hold_s if detach.mode == "open_loop" else detach.seal_timeout_s
+    later = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s >= inject_s]
+    return later[0] + wait if later else None
 
 
 def _home_check_seen_s(config: HarvestdConfig, inject_s: float, marks: list[Mark]) -> float | None:

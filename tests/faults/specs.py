@@ -140,7 +140,8 @@ FAULTS: tuple[FaultSpec, ...] = (
         kind="fatal",
         kinds=frozenset({FaultKind.VACUUM_FAIL}),
         detected_by="at the end of the detach's hold (a pressure-judged detach: when no seal "
-        "forms) the pressure is below `pick.vacuum.min_running_kpa`",
+        "forms) the pressure is below `pick.vacuum.min_running_kpa`; a seal held in the "
+        "detach, as the pressure falls below it after the seal's loss",
         reaction=f"{_SAFE}; `faulted` with `vacuum_fail` (a held apple falls)",
         recovery="reset, home, pick once the vacuum runs",
     ),

@@ -14,6 +14,9 @@ from harvestd.errors import CameraUnavailable, DeviceTimeout
 from harvestd.perception.geometry import deproject
 from tests.hardware import realsense_rig as rig
 
+# The SDK delivers framesets on threads of its own, in wall time.
+pytestmark = pytest.mark.wallclock
+
 
 def _config(timeout_s: float = 0.3) -> object:
     return parse_config(
@@ -24,7 +27,7 @@ def _config(timeout_s: float = 0.3) -> object:
 
 
 async def _wait_received(camera: RealSenseCamera, count: int) -> None:
-    for _ in range(500):
+    for _ in range(1000):  # 5 s of the wall clock, at most
         if camera.frames_received >= count:
             return
         await asyncio.sleep(0.005)
