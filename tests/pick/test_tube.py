@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -162,6 +163,33 @@ def test_a_failed_pick_re_plans_the_rest_of_the_tour_from_the_arm() -> None:
     assert [rec.queue_index for rec in records] == [1, 2, 3]
 
 
+def _harvest(
+    config: HarvestdConfig,
+    on_event: Callable[[Event], None] | None = None,
+    holder: list[Rig] | None = None,
+    inject: str | None = None,
+    settle_s: float = 0.3,
+) -> tuple[Rig, list[PickRecord]]:
+    """A harvest of the hung apples, ``inject`` (a simulator fault) once the arm is home; the
+    plant advanced ``settle_s`` past its end, to show the state it was left in. The rig goes
+    into ``holder`` as it opens, for ``on_event`` to act on."""
+
+    async def main() -> tuple[Rig, list[PickRecord]]:
+        async with rig(config, on_event) as r:
+            if holder is not None:
+                holder.append(r)
+            _hang(r)
+            await r.session.home()
+            if inject is not None:
+                r.robot.world.faults.inject(inject)
+            summary = await r.session.harvest(len(APPLES_M))
+            await asyncio.sleep(settle_s)
+            r.robot.world.advance_to(asyncio.get_running_loop().time())
+            return r, summary.records
+
+    return clock.run(main(), realtime=False)
+
+
 def _halt_in_transit(config: HarvestdConfig, how: str) -> tuple[Rig, float, list[PickRecord]]:
     holder: list[Rig] = []
     marks: list[float] = []
@@ -178,17 +206,8 @@ def _halt_in_transit(config: HarvestdConfig, how: str) -> tuple[Rig, float, list
             else:
                 holder[0].session.request_estop()
 
-    async def main() -> tuple[Rig, float, list[PickRecord]]:
-        async with rig(config, on_event) as r:
-            holder.append(r)
-            _hang(r)
-            await r.session.home()
-            summary = await r.session.harvest(len(APPLES_M))
-            await asyncio.sleep(0.3)
-            r.robot.world.advance_to(asyncio.get_running_loop().time())
-            return r, marks[0], summary.records
-
-    return clock.run(main(), realtime=False)
+    r, records = _harvest(config, on_event, holder)
+    return r, marks[0], records
 
 
 def test_a_stop_during_the_transit_ends_stopped_in_the_safe_state() -> None:
@@ -237,24 +256,14 @@ def test_a_blocked_tube_is_the_fault_tube_blocked_and_clears_to_the_bin() -> Non
 
 
 def test_a_blocked_tube_is_caught_at_its_own_pick_when_there_is_no_pull_clear() -> None:
-    """With the carriage already clear after the detach (``clear_m`` 1 mm: no pull), the tube is
-    watched from the separation's dip on: the recovery from it is no opening, so the apple stuck
-    in the tube is the fault of the pick that sent it there, not a pick reported done."""
+    """With the carriage already clear after the detach (``clear_m`` 1 mm: no pull), the watch
+    counts a fall only from the end of the detach that saw the separation, so the recovery from
+    the separation's dip is no opening: the apple stuck in the tube is the fault of the pick that
+    sent it there, not a pick reported done."""
     config = config_from(
         TUBE_YAML.replace("  release: tube\n", "  release: tube\n  tube: {clear_m: 0.001}\n")
     )
-
-    async def main() -> tuple[Rig, list[PickRecord]]:
-        async with rig(config) as r:
-            _hang(r)
-            await r.session.home()
-            r.robot.world.faults.inject("tube-blocked")
-            summary = await r.session.harvest(len(APPLES_M))
-            await asyncio.sleep(0.1)
-            r.robot.world.advance_to(asyncio.get_running_loop().time())
-            return r, summary.records
-
-    r, records = clock.run(main(), realtime=False)
+    r, records = _harvest(config, inject="tube-blocked", settle_s=0.1)
     assert [record.fault_kind for record in records] == ["tube_blocked"]
     assert records[0].outcome != "picked"
     assert not r.robot.world.vacuum.on  # the safe state
@@ -296,18 +305,7 @@ def test_a_vacuum_that_fails_in_the_detach_is_the_fault_vacuum_fail_without_wait
         if event.kind == "state" and state == "faulted":
             faulted.append(now)
 
-    async def main() -> list[PickRecord]:
-        async with rig(config, on_event) as r:
-            rigs.append(r)
-            _hang(r)
-            await r.session.home()
-            summary = await r.session.harvest(len(APPLES_M))
-            await asyncio.sleep(0.1)
-            r.robot.world.advance_to(asyncio.get_running_loop().time())
-            return summary.records
-
-    records = clock.run(main(), realtime=False)
-    r = rigs[0]
+    r, records = _harvest(config, on_event, rigs, settle_s=0.1)
     assert [record.fault_kind for record in records] == [None, "vacuum_fail"]
     assert len(faulted) == 1
     assert faulted[0] - detaches[1] < 0.5
