@@ -580,7 +580,11 @@ def test_the_log_is_one_json_object_per_line(daemon: DaemonProcess) -> None:
     assert ready["logger"] == "harvestd.daemon"
 
 
-def test_the_session_row_follows_the_attempts(daemon: DaemonProcess) -> None:
-    attempts = status(daemon)["counts"]["attempts"]
-    assert attempts > 0  # the tests before picked
-    wait_committed(daemon.db, attempts)  # the log writes on a thread of its own
+def test_the_session_row_follows_the_attempts(idle: DaemonProcess) -> None:
+    # A pick of its own: the tests of this module share a daemon per process, and those that
+    # pick may have run in another.
+    done = cli("pick", *at_args(REACHABLE), socket_path=idle.socket)
+    assert done.returncode == 0, done.stderr
+    attempts = status(idle)["counts"]["attempts"]
+    assert attempts > 0
+    wait_committed(idle.db, attempts)  # the log writes on a thread of its own
