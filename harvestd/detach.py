@@ -66,15 +66,13 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> De
     async def lost() -> DetachResult:
         """A held seal lost: a slip (the apple left the mouth, the tube is open), unless the
         pressure goes on falling below a running vacuum's floor within ``loss_judge_s``: then
-        the vacuum has stopped (the fault ``vacuum_fail``)."""
+        the vacuum has stopped (the fault ``vacuum_fail``). The carriage is left at once as a
+        slip leaves it (a host PI stops driving the valve)."""
+        await carriage.finish()
         until = loop.time() + rules.loss_judge_s
         while loop.time() < until:
             await asyncio.sleep(period)
-            try:
-                await _check_running(config, robot)
-            except Fault:
-                await carriage.finish()
-                raise
+            await _check_running(config, robot)
         return await result("slipped")
 
     watch = SeparationDetector(
