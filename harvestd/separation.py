@@ -46,17 +46,16 @@ class SeparationDetector:
     def update(self, t_s: float, kpa: float) -> bool:
         """Take one sample (its time in seconds, its vacuum in kPa); whether the separation has
         been seen, at this sample or before. A sample with the time of the previous one is the
-        same reading again (a sensor polled faster than it reports) and is ignored."""
+        same reading again (a sensor polled faster than it reports), and one older than it was
+        taken before it and came late (two reads in flight): both are ignored."""
         if not math.isfinite(kpa):
             raise ValueError(f"pressure sample at {t_s} s is not a number of kPa: {kpa}")
         if not math.isfinite(t_s):
             raise ValueError(f"pressure sample time is not a number of seconds: {t_s}")
-        if self._last_s is not None and t_s < self._last_s:
-            raise ValueError(f"pressure sample at {t_s} s is older than the last, {self._last_s} s")
         if self.separated_s is not None:
             return True
-        if t_s == self._last_s:
-            return False
+        if self._last_s is not None and t_s <= self._last_s:
+            return False  # the same reading again, or one taken before the last that came late
         self._last_s = t_s
         if kpa < self.floor_kpa:  # the seal is lost: no dip of a seating apple; start over
             self._peak_kpa = kpa

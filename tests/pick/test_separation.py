@@ -129,6 +129,16 @@ def test_a_repeated_sample_counts_once() -> None:
     assert detector.update(0.01, 9.5)
 
 
+def test_a_sample_that_came_late_is_ignored() -> None:
+    """Two reads in flight can answer out of order: the older reading says nothing new, and it
+    neither raises nor counts (here, as the rise it would otherwise complete)."""
+    detector = SeparationDetector(1.5, 1.0, 0.0, 4.0)
+    assert not detector.update(0.0, 11.0)
+    assert not detector.update(0.010, 8.0)
+    assert not detector.update(0.005, 9.5)  # taken before the last
+    assert detector.update(0.015, 9.5)
+
+
 @pytest.mark.parametrize(
     ("args", "named"),
     [
@@ -147,6 +157,5 @@ def test_bad_samples_are_named() -> None:
     detector = _detector()
     with pytest.raises(ValueError, match="not a number of kPa"):
         detector.update(0.0, math.nan)
-    detector.update(1.0, 5.0)
-    with pytest.raises(ValueError, match="older than the last"):
-        detector.update(0.5, 5.0)
+    with pytest.raises(ValueError, match="not a number of seconds"):
+        detector.update(math.inf, 5.0)
