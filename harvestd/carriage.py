@@ -96,6 +96,7 @@ class Carriage:
         self._blind_done_s = 0.0
         self._leg: tuple[float, float] | None = None  # (start, set-point) of the S2's leg
         self._trims_left = 0
+        self._arrived = False  # this move has arrived: final until the next go
         self.target_m = config.arm.home.prismatic_m
         self.position_m = self.target_m
         self.hold_m: float | None = None
@@ -127,6 +128,7 @@ class Carriage:
         self._feedback.carriage_setpoint_m = target_m
         self._history.clear()
         self._pi.reset()
+        self._arrived = False
         # Without a transducer, all we know is that the S2 settles a full stroke within ~1 s.
         self._blind_done_s = now_s + 0.2 + 1.3 * travel
         if self._axis.mode != "s2_setpoint":
@@ -174,13 +176,16 @@ class Carriage:
         self.overruns.learn(travel, math.copysign(1.0, travel) * (self.position_m - command))
 
     async def tick(self, now_s: float, dt_s: float) -> bool:
-        """One control period of the move; whether the carriage has now arrived (see the
-        module's rule). Arrived and measured, it holds there."""
+        """One control period of the move; whether the carriage has arrived (see the module's
+        rule). Arrived and measured, it holds there, and the move stays arrived: a later
+        reading is the supervisor's to judge (``hold_m``), not a reason for another leg."""
         if not self.measured:
             return now_s >= self._blind_done_s
         self.position_m = position = await self._feedback.carriage()
         if self._axis.mode == "host_pi":
             await self._robot.prismatic.set_valve(self._pi.step(self.target_m, position, dt_s))
+        if self._arrived:
+            return True
         if not self._still(now_s, position):
             return False
         if self._axis.mode == "s2_setpoint":
@@ -196,6 +201,7 @@ class Carriage:
             arrived = off <= 3 * self._tolerance
         if arrived:
             self.hold_m = position
+            self._arrived = True
         return arrived
 
     def _still(self, now_s: float, position_m: float) -> bool:

@@ -91,3 +91,33 @@ def test_a_recorded_trace_ends_where_the_motion_reports_it_ended() -> None:
     assert math.dist(mouth, (target.x_m, target.y_m, target.z_m)) == pytest.approx(
         motion.error_m, abs=1e-12
     )
+
+
+def test_an_arrived_carriage_stays_arrived_and_sends_the_s2_no_further_leg() -> None:
+    """A move's arrival is final. Nudged 6 mm off its target afterwards (beyond the 4 mm
+    tolerance), the carriage is the supervisor's to judge against its hold: the move sends no
+    trim leg, which would drive the carriage while it is meant to hold (a retry from where the
+    arm stands once tripped ``carriage_drift`` so)."""
+    config = config_from("")
+    period = config.control.period_s
+
+    async def main() -> tuple[list[bool], float, float | None]:
+        async with open_sim_robot(config) as robot:
+            feedback = Feedback(config, robot)
+            carriage = Carriage(config, robot, feedback)
+            await feedback.zero_at_home()
+            loop = asyncio.get_running_loop()
+            await carriage.move(0.2, config.control.prismatic_timeout_s)  # ticks until arrived
+            hold = carriage.hold_m
+            leg = robot.world.carriage.setpoint_m  # the S2's last command
+            robot.world.carriage.position_m += 0.006  # by hand
+            after = []
+            for _ in range(40):
+                await asyncio.sleep(period)
+                after.append(await carriage.tick(loop.time(), period))
+            return after, robot.world.carriage.setpoint_m - leg, hold
+
+    after, new_command_m, hold = clock.run(main(), realtime=False)
+    assert hold is not None
+    assert all(after)
+    assert new_command_m == 0.0
