@@ -152,8 +152,10 @@ pick:
     mode: pressure
     # open_loop: vacuum time before the return (the paper's 1.0 s); pressure: the longest wait for the separation before the carriage pulls back (> 0.0, <= 10.0)
     hold_s: 1.0
-    # pressure: wait for a seal (> 0.0, <= 10.0)
+    # pressure: wait for a seal, from the vacuum going on (it builds, and draws the apple onto the mouth), but at least seal_least_s once the mouth is at the apple (> 0.0, <= 10.0)
     seal_timeout_s: 0.6
+    # pressure: the least wait for a seal once the mouth is at the apple, with the vacuum running since the approach (vacuum.on_from: approach): a seal made as the arm arrives reads seal_kpa within the hose's rise (> 0.0, <= 10.0)
+    seal_least_s: 0.25
     # pressure: vacuum that means sealed (> 0.0, <= 50.0)
     seal_kpa: 6.0
     # carriage travel while pulling (> 0.0, <= 0.5)
@@ -178,8 +180,10 @@ pick:
     pressure_sensor_fitted: true
     # with the vacuum on, less than this (an open tube reads ~1 kPa) means it is not running: a fault (>= 0.0, <= 20.0)
     min_running_kpa: 0.4
-    # vacuum off at home: time for the apple to drop (> 0.0, <= 10.0)
+    # vacuum off: time for the apple to drop (> 0.0, <= 10.0)
     release_s: 0.3
+    # hold_and_return: the vacuum goes off on the way home once the tube mouth, as measured (the carriage by its transducer), is within this of where it releases, so the apple drops in the last of the return instead of after it; keep it inside the catching zone at home (in the simulator, sim.vacuum.home_radius_m). 0, or no transducer: off once the arm is home (the paper's order) (>= 0.0, <= 0.2)
+    release_zone_m: 0.04
     # when the vacuum goes on for a pick: approach (as the arm sets off: the tube draws the apple onto the mouth as it arrives, and the seal forms while the arm settles); detach (the paper's order: on once the arm is at the apple, the seal then waiting for the vacuum to build). Through-tube release keeps it on between the picks of a queue either way
     on_from: approach
   # Longest time each active state may take before it is a fault.

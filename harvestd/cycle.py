@@ -32,10 +32,11 @@ from harvestd.errors import (
     UnreachableError,
 )
 from harvestd.measure import HomeReference, judge, judge_home, take_home_reference
-from harvestd.motion import MotionResult, move_to
+from harvestd.motion import MotionResult, Zone, move_to
 from harvestd.perception.marker import MarkerNotSeen
 from harvestd.planner import PickOrder, Plan, Sighting, Target, clear_pose, plan, replan
 from harvestd.records import XYZ, Miss, PickRecord, SessionRecord
+from harvestd.tasks import owned
 from harvestd.truth import POINT_REACH_M, true_error, tube_to_apple
 from harvestd.tube import TubeWatch
 
@@ -329,7 +330,9 @@ class PickCycle:
         finally:
             record.phases_s[phase] = record.phases_s.get(phase, 0.0) + loop.time() - t0
 
-    async def _move_arm(self, target: Point, *, trace: bool = False) -> MotionResult:
+    async def _move_arm(
+        self, target: Point, *, trace: bool = False, zone: Zone | None = None
+    ) -> MotionResult:
         s = self.s
         motion = await move_to(
             s.config,
@@ -339,6 +342,7 @@ class PickCycle:
             target,
             record_trace=trace,
             counts=self.loop_counts,
+            zone=zone,
         )
         self.loop_timing = motion.timing
         return motion
@@ -352,14 +356,17 @@ class PickCycle:
         s = self.s
         tube = s.config.pick.release == "tube"
         traces = s.record_traces
-        for attempt in range(1, s.config.pick.detach.retries + 2):
+        retries = s.config.pick.detach.retries
+        for attempt in range(1, retries + 2):
             record.attempt = attempt
             await s.fire("approach")
             if attempt == 1 and not self._home_checked and self.home_reference is not None:
                 await self._timed(record, "home_check", self._check_home())
             self._home_checked = False  # the arm moves now
+            vacuum_on_s = None
             if s.config.pick.vacuum.on_from == "approach":
                 await s.robot.vacuum.set(True)
+                vacuum_on_s = asyncio.get_running_loop().time()
             motion = await self._timed(record, "approach", self._move_arm(point, trace=traces))
             record.joints_target = _joints_tuple(motion.joints_target)
             record.joints_final = _joints_tuple(motion.joints_final)
@@ -373,8 +380,13 @@ class PickCycle:
                 standoff = s.config.planner.standoff_m
                 record.tube_to_apple = tube_to_apple(s.truth, s.model, standoff, *aimed_at)
             async with TubeWatch(s.config, s.robot) if tube else contextlib.nullcontext() as watch:
-                result = await self._timed(record, "detach", detach(s.config, s.robot, s.carriage))
-                if watch is None:
+                result = await self._timed(
+                    record, "detach", detach(s.config, s.robot, s.carriage, vacuum_on_s)
+                )
+                outcome: DetachOutcome = result.outcome
+                if watch is None and outcome == "no_seal" and attempt <= retries:
+                    await s.fire("unsealed")  # nothing to carry home
+                elif watch is None:
                     outcome = await self._hold_and_return(record, result)
                 else:
                     at = motion.joints_target
@@ -404,19 +416,39 @@ class PickCycle:
         s = self.s
         await s.fire("detach_done")
         release = self._release_after(Joints(0.0, 0.0, result.carriage_m))
-        await self._timed(record, "return", self._move_arm(forward(s.model.links, release)))
+        held, off_s = await self._timed(
+            record, "return", self._return(forward(s.model.links, release))
+        )
         await s.fire("returned")
         outcome = result.outcome
-        if outcome == "detached":
-            held = await holding(s.config, s.robot)
-            outcome = "slipped" if held is False else "detached"
-        await self._timed(record, "release", self._release())
+        if outcome == "detached" and held is False:
+            outcome = "slipped"
+        await self._timed(record, "release", self._release(off_s))
         await s.fire("released")
         return outcome
 
-    async def _release(self) -> None:
+    async def _return(self, release: Point) -> tuple[bool | None, float]:
+        """The move to ``release`` with the apple at the mouth, the vacuum switched off on the
+        way once the mouth is within ``pick.vacuum.release_zone_m`` of it, else on arrival:
+        whether the tube held an apple just before (``holding``), and when it went off (loop
+        s). The mouth only comes nearer from there, so the apple drops within the zone."""
+        zone = Zone(self.s.config.pick.vacuum.release_zone_m)
+        async with owned(self._let_go(zone.entered), "harvestd-let-go") as letting_go:
+            await self._move_arm(release, zone=zone)
+            zone.entered.set()  # arrived: now at the latest
+            return await letting_go
+
+    async def _let_go(self, now: asyncio.Event) -> tuple[bool | None, float]:
+        await now.wait()
+        held = await holding(self.s.config, self.s.robot)
         await self.s.robot.vacuum.set(False)
-        await asyncio.sleep(self.s.config.pick.vacuum.release_s)
+        return held, asyncio.get_running_loop().time()
+
+    async def _release(self, off_s: float) -> None:
+        """The apple's drop: ``pick.vacuum.release_s`` from the vacuum going off at ``off_s``
+        (loop s), of which the return may have spent some or all."""
+        left = off_s + self.s.config.pick.vacuum.release_s - asyncio.get_running_loop().time()
+        await asyncio.sleep(max(0.0, left))
 
     async def _down_the_tube(
         self, record: PickRecord, watch: TubeWatch, at: Joints, result: DetachResult, last: bool

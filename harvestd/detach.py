@@ -40,14 +40,22 @@ async def _pressure(robot: Robot) -> float:
     return (await robot.vacuum.read_pressure()).vacuum_kpa
 
 
-async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> DetachResult:
+async def detach(
+    config: HarvestdConfig, robot: Robot, carriage: Carriage, vacuum_on_s: float | None = None
+) -> DetachResult:
     """Run the configured detach with the tube mouth at the apple; the vacuum is left ON on
-    ``detached`` (it holds the apple for the return) and OFF otherwise. A pressure detach that
-    sees no separation within ``hold_s`` pulls the carriage back (``carriage`` owns that move;
+    ``detached`` (it holds the apple for the return) and OFF otherwise. ``vacuum_on_s``: when
+    the vacuum went on before the detach (loop s), if it did; the wait for a seal counts from
+    then (``seal_timeout_s``, at least ``seal_least_s``). A pressure detach that sees no
+    separation within ``hold_s`` pulls the carriage back (``carriage`` owns that move;
     ``carriage_stalled`` if it does not arrive within ``control.prismatic_timeout_s``)."""
     rules = config.pick.detach
     loop = asyncio.get_running_loop()
     t0 = loop.time()
+    if vacuum_on_s is None:
+        seal_by = t0 + rules.seal_timeout_s
+    else:
+        seal_by = max(vacuum_on_s + rules.seal_timeout_s, t0 + rules.seal_least_s)
     period = config.control.period_s
     carriage_at_m = carriage.position_m if carriage.measured else carriage.setpoint_m
     await robot.vacuum.set(True)
@@ -91,7 +99,7 @@ async def detach(config: HarvestdConfig, robot: Robot, carriage: Carriage) -> De
         kpa, separated = await sample()
         if not sealed:
             sealed = kpa >= rules.seal_kpa
-            if not sealed and loop.time() - t0 > rules.seal_timeout_s:
+            if not sealed and loop.time() > seal_by:
                 await _check_running(config, robot)
                 return await result("no_seal")
         if sealed:

@@ -8,7 +8,8 @@ reference being kept (a fault that may have cost counts loses it); ``declare_hom
 present pose as home, which the operator has put the arm in by hand. After the detach a pick
 takes one of two paths: ``returning`` and ``releasing`` (hold the apple and release it at home:
 ``pick.release: hold_and_return``), or ``transiting`` (the apple goes down the tube and the arm
-pulls clear: ``pick.release: tube``).
+pulls clear: ``pick.release: tube``); holding it home, a detach that sealed nothing with an
+attempt left goes straight back to ``idle`` (``unsealed``), and the retry sets off from there.
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition("detach_done", ("detaching",), "returning"),
     Transition("returned", ("returning",), "releasing"),
     Transition("released", ("releasing",), "idle"),
+    # Nothing sealed, with an attempt left: nothing to carry home, so the retry's approach
+    # starts where the arm is.
+    Transition("unsealed", ("detaching",), "idle"),
     Transition("to_pose", ("idle",), "calibrating"),
     Transition("at_pose", ("calibrating",), "idle"),
     # Through-tube release (pick.release: tube): the apple goes down the tube while the carriage

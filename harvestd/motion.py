@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import structlog
 
@@ -46,6 +46,23 @@ class MotionResult:
     accepted: bool
     trace: Trace | None
     timing: dict[str, float]  # the control loop's tick timing over the move (LoopStats.summary)
+
+
+@dataclass(frozen=True, slots=True)
+class Zone:
+    """A sphere about a move's target (``radius_m``, metres): ``entered`` is set once the tube
+    mouth, as measured, is within it. Only a measured carriage counts (a set-point says where
+    the carriage is going, not where it is); a radius of 0 is never entered."""
+
+    radius_m: float
+    entered: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def check(self, mouth: Point, target: Point) -> None:
+        if self.entered.is_set() or self.radius_m <= 0.0:
+            return
+        offset = (mouth.x_m - target.x_m, mouth.y_m - target.y_m, mouth.z_m - target.z_m)
+        if math.hypot(*offset) <= self.radius_m:
+            self.entered.set()
 
 
 def reference_for(
@@ -109,8 +126,10 @@ async def move_to(
     law: str | None = None,
     record_trace: bool = False,
     counts: LoopCounts | None = None,
+    zone: Zone | None = None,
 ) -> MotionResult:
-    """Move the tube mouth to ``target`` (base frame) with the configured (or given) law.
+    """Move the tube mouth to ``target`` (base frame) with the configured (or given) law;
+    ``zone`` is told when the mouth comes near the target.
 
     Raises ``UnreachableError`` before anything moves if a joint limit forbids the target, and
     ``Fault`` on stale feedback, a tracking error beyond its bound or a stalled carriage.
@@ -156,6 +175,8 @@ async def move_to(
                     await robot.servos.set_velocity(command.pan_rad_s, command.tilt_rad_s)
                 carriage_done = await carriage.tick(tick.now_s, control.period_s)
                 yz_error = math.hypot(y - target.y_m, z - target.z_m)
+                if zone is not None and carriage.measured:
+                    zone.check(forward(model.links, Joints(pan, tilt, carriage.position_m)), target)
                 if trace is not None:
                     d = carriage.position_m if carriage.measured else carriage.setpoint_m
                     x = forward(model.links, Joints(pan, tilt, d)).x_m

@@ -12,11 +12,12 @@ import asyncio
 import contextlib
 from collections.abc import AsyncIterator, Coroutine
 from types import TracebackType
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, Self, TypeVar
 
 from harvestd.logs import get_logger
 
 log = get_logger("harvestd.tasks")
+T = TypeVar("T")
 
 
 def _log_failure(task: asyncio.Task[Any]) -> None:
@@ -31,7 +32,7 @@ def _report_crash(task: asyncio.Task[Any]) -> None:
         _log_failure(task)
 
 
-def _start(work: Coroutine[Any, Any, None], name: str) -> asyncio.Task[None]:
+def _start(work: Coroutine[Any, Any, T], name: str) -> asyncio.Task[T]:
     """``work`` as the task ``name``, whose crash is logged as it happens."""
     task = asyncio.create_task(work, name=name)
     task.add_done_callback(_report_crash)
@@ -52,7 +53,7 @@ async def stop_tasks(*tasks: asyncio.Task[Any], report: bool = True) -> None:
 
 
 @contextlib.asynccontextmanager
-async def owned(work: Coroutine[Any, Any, None], name: str) -> AsyncIterator[asyncio.Task[None]]:
+async def owned(work: Coroutine[Any, Any, T], name: str) -> AsyncIterator[asyncio.Task[T]]:
     """Run ``work`` as the task ``name`` for the body of the ``async with``, then stop it."""
     task = _start(work, name)
     try:

@@ -25,7 +25,21 @@ class DetachConfig(Section):
         description="open_loop: vacuum time before the return (the paper's 1.0 s); pressure: "
         "the longest wait for the separation before the carriage pulls back",
     )
-    seal_timeout_s: float = Field(0.6, gt=0.0, le=10.0, description="pressure: wait for a seal")
+    seal_timeout_s: float = Field(
+        0.6,
+        gt=0.0,
+        le=10.0,
+        description="pressure: wait for a seal, from the vacuum going on (it builds, and draws "
+        "the apple onto the mouth), but at least seal_least_s once the mouth is at the apple",
+    )
+    seal_least_s: float = Field(
+        0.25,
+        gt=0.0,
+        le=10.0,
+        description="pressure: the least wait for a seal once the mouth is at the apple, with "
+        "the vacuum running since the approach (vacuum.on_from: approach): a seal made as the "
+        "arm arrives reads seal_kpa within the hose's rise",
+    )
     seal_kpa: float = Field(6.0, gt=0.0, le=50.0, description="pressure: vacuum that means sealed")
     pull_back_m: float = Field(0.08, gt=0.0, le=0.5, description="carriage travel while pulling")
     held_kpa: float = Field(4.0, gt=0.0, le=50.0, description="pressure: vacuum while holding")
@@ -78,7 +92,17 @@ class VacuumConfig(Section):
         "is not running: a fault",
     )
     release_s: float = Field(
-        0.3, gt=0.0, le=10.0, description="vacuum off at home: time for the apple to drop"
+        0.3, gt=0.0, le=10.0, description="vacuum off: time for the apple to drop"
+    )
+    release_zone_m: float = Field(
+        0.04,
+        ge=0.0,
+        le=0.2,
+        description="hold_and_return: the vacuum goes off on the way home once the tube mouth, "
+        "as measured (the carriage by its transducer), is within this of where it releases, so "
+        "the apple drops in the last of the return instead of after it; keep it inside the "
+        "catching zone at home (in the simulator, sim.vacuum.home_radius_m). 0, or no "
+        "transducer: off once the arm is home (the paper's order)",
     )
     on_from: Literal["approach", "detach"] = Field(
         "approach",

@@ -10,6 +10,7 @@ from harvestd import clock
 from harvestd.control.kinematics import ArmModel, Point
 from harvestd.drivers.sim.scene import AppleState
 from harvestd.errors import Fault
+from harvestd.events import Event, StateEvent
 from harvestd.planner import mouth_target
 from tests.pick.pickrig import config_from, rig
 
@@ -57,20 +58,47 @@ def test_pressure_confirmed_pick_lands_the_apple_in_the_bin() -> None:
 
 
 def test_a_tube_that_finds_no_apple_is_no_seal_after_the_retries() -> None:
+    """Nothing seals: the retry sets off from the apple, not from home (there is nothing to
+    carry there), and each wait for a seal is cut short by the vacuum's running since the
+    approach. Only after the last attempt does the arm go home."""
     config = config_from(PRESSURE)
+    rules = config.pick.detach
 
-    async def main() -> tuple[str, int, str, bool]:
-        async with rig(config) as r:
+    detaching: list[float] = []
+
+    def on_event(event: Event) -> None:
+        if isinstance(event, StateEvent) and event.state == "detaching":
+            detaching.append(asyncio.get_running_loop().time())
+
+    async def main() -> tuple[str, int, str, bool, list[str], float, float]:
+        async with rig(config, on_event) as r:
             world = r.robot.world
             world.replace_apples([])  # the sighting was wrong: nothing hangs there
             from tests.pick.test_harvest import _approach_point
 
             record = await r.session.pick_at(_approach_point())
-            return record.outcome, record.attempt, r.session.state, world.trace[-1].vacuum_on
+            first, second = detaching
+            between = [s.carriage_m for s in world.trace if first <= s.t_s <= second]
+            return (
+                record.outcome,
+                record.attempt,
+                r.session.state,
+                world.trace[-1].vacuum_on,
+                r.states(),
+                min(between),
+                record.phases_s["detach"],
+            )
 
-    outcome, attempt, state, vacuum_on = clock.run(main(), realtime=False)
+    outcome, attempt, state, vacuum_on, states, lowest_m, detach_s = clock.run(
+        main(), realtime=False
+    )
     assert (outcome, attempt, state) == ("no_seal", 2, "idle")
     assert not vacuum_on
+    first_try = states[states.index("detaching") :][:3]
+    assert first_try == ["detaching", "idle", "approaching"]
+    assert lowest_m > 0.2  # the plant's carriage stayed out at the apple (0.25 m)
+    assert states[-3:] == ["returning", "releasing", "idle"]
+    assert detach_s < 2 * rules.seal_least_s + 0.1 < 2 * rules.seal_timeout_s
 
 
 def test_a_vacuum_that_does_not_run_is_a_named_fault() -> None:
