@@ -151,8 +151,8 @@ FAULTS: tuple[FaultSpec, ...] = (
         params={"duration_s": 0.3},
         kind="tolerable",
         kinds=frozenset(),
-        detected_by="a dropout while carrying the apple: at home the pressure shows no apple "
-        "(`slipped`)",
+        detected_by="a dropout while carrying the apple: as the vacuum is let go near home, the "
+        "pressure shows no apple (`slipped`)",
         reaction="the apple is retried (`pick.detach.retries`); the harvest goes on",
         recovery="none needed",
         points=("return",),
@@ -163,7 +163,7 @@ FAULTS: tuple[FaultSpec, ...] = (
         params={},
         kind="tolerable",
         kinds=frozenset(),
-        detected_by="at home the pressure shows no apple (`slipped`)",
+        detected_by="as the vacuum is let go near home, the pressure shows no apple (`slipped`)",
         reaction="the apple is retried, then left; the harvest goes on",
         recovery="none needed",
     ),
