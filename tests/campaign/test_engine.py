@@ -177,6 +177,10 @@ def _sockets() -> set[str]:
     return out
 
 
+async def _close_idle_connections(client: Client) -> None:
+    client.rpc.collect()  # on the client's loop: it schedules each close there
+
+
 def _scale(client: Client, workers: int) -> None:
     cluster = client.cluster
     assert cluster is not None
@@ -238,6 +242,10 @@ def test_a_killed_workers_runs_are_redone(
     assert any(k.startswith("run-") for k in keys)
     assert _table(result) == rows
     _scale(client, 0)
+    # The client pools its connections to the scheduler and opens one more whenever two of its
+    # calls overlap (the killing thread's beside the campaign's, likelier under load): idle
+    # ones of its own, not the workers'. They go first.
+    client.sync(_close_idle_connections, client)
     # The scheduler closes its connections to the retired workers in its own time, and some
     # only when they are collected (in reference cycles, which no allocation may collect soon).
     deadline = time.monotonic() + 30.0
