@@ -458,7 +458,7 @@ class PickCycle:
         says whether one went (``detached``) or none (``no_seal``). The vacuum stays running
         for the next pick unless ``last``. Timed as the pick's ``release`` phase."""
         s = self.s
-        watch.detach_ended(result.separated)
+        watch.detach_ended(result.outcome != "no_seal", result.separated)
         await s.fire("into_tube")
         deadline = asyncio.get_running_loop().time() + s.config.pick.tube.transit_timeout_s
         went = await self._timed(

@@ -63,9 +63,14 @@ class Opening:
 
 
 class TubeWatch:
-    """Samples the tube's pressure every control period from entry (just before the detach) to
-    exit: whether the tube was closed since, what it reads now, and (after a detach that saw
-    the separation, ``detach_ended``) whether it is opening. ``async with``."""
+    """Samples the tube's pressure every control period to exit: whether the tube was closed
+    since entry (just before the detach), what it reads now, and (after a detach that saw the
+    separation, ``detach_ended``) whether it is opening. ``async with``.
+
+    A pressure detach reads the pressure itself, and what it saw (a seal) is handed over at its
+    end: the watch samples from then, so that one reader at a time asks the sensor (two would
+    queue on the link, each read later than a control period, and may be answered out of
+    order). Behind an open-loop detach, which reads nothing, it samples from entry."""
 
     def __init__(self, config: HarvestdConfig, robot: Robot) -> None:
         self._config = config
@@ -78,8 +83,13 @@ class TubeWatch:
         self._sampled = asyncio.Event()
 
     async def __aenter__(self) -> Self:
-        self._sampler = asyncio.create_task(self._sample(), name="harvestd-tube-watch")
+        if self._config.pick.detach.mode == "open_loop":
+            self._start()
         return self
+
+    def _start(self) -> None:
+        if self._sampler is None:
+            self._sampler = asyncio.create_task(self._sample(), name="harvestd-tube-watch")
 
     async def __aexit__(
         self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
@@ -102,12 +112,15 @@ class TubeWatch:
             self._sampled.set()
             await asyncio.sleep(period)
 
-    def detach_ended(self, separated: bool) -> None:
-        """The detach has ended; if it saw the separation, watch for the tube opening from now
-        on (``Opening``). Without it the pressure may dip still, and only the open level
-        (below ``pick.detach.held_kpa``) says the tube is clear."""
+    def detach_ended(self, sealed: bool, separated: bool) -> None:
+        """The detach has ended, having seen a seal or not (the tube closed) and the separation
+        or not; sampling goes on, or begins. If it saw the separation, watch for the tube
+        opening from now on (``Opening``). Without it the pressure may dip still, and only the
+        open level (below ``pick.detach.held_kpa``) says the tube is clear."""
+        self.closed_seen = self.closed_seen or sealed
         if separated and self.opening is None:
             self.opening = Opening(self._config.pick.tube.open_drop_kpa)
+        self._start()
 
     async def _next(self) -> TubeReading:
         """The next sample's reading; the sampler's error if it failed (a lost link)."""

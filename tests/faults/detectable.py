@@ -145,9 +145,10 @@ def detectable_s(
     supervisor_period = 1.0 / config.supervisor.rate_hz
     link = config.drivers.link
     budget = link.reply_timeout_ms / 1000.0 * (1 + link.retries)
-    if spec.kind == "stop" or spec.key == "e-stop":
+    key = spec.rule_key
+    if spec.kind == "stop" or key == "e-stop":
         return inject_s
-    if spec.key == "link-loss(counter)":
+    if key == "link-loss(counter)":
         # One staleness bound for every reader of the counter (``Feedback``): a read that does
         # not come within ``feedback_timeout_periods`` control periods is stale, and one whose
         # link fails sooner (the reply budget) is lost. In a motion the next tick reads within
@@ -155,26 +156,26 @@ def detectable_s(
         stale_s = config.control.feedback_timeout_periods * period
         next_read_s = period if _in_motion(motions, inject_s) else supervisor_period
         return inject_s + next_read_s + min(budget, stale_s)
-    if spec.key == "link-loss(pulse)":
+    if key == "link-loss(pulse)":
         # Only the board can act on its own link's loss: its watchdog, from the last frame.
         last = world.pulse_board.last_frame_s
         return None if last is None else last + link.watchdog_ms / 1000.0
-    if spec.key == "camera-timeout":
+    if key == "camera-timeout":
         # The next capture: a survey's, or a pick's home check (the arm back home).
         captures = ("detect", "home_check")
         starts = [m.t_s for m in marks if is_phase(m, captures, "start") and m.t_s >= inject_s]
         return starts[0] + config.camera.capture_timeout_s if starts else None
-    if spec.key == "counter-stall":
+    if key == "counter-stall":
         return _stall_seen_s(config, inject_s, inject_counts, motions)
-    if spec.key == "vacuum-fail":
+    if key == "vacuum-fail":
         return _vacuum_fail_seen_s(config, inject_s, marks, world)
-    if spec.key == "tube-blocked":
+    if key == "tube-blocked":
         # Judged each control period from the transit's start, the detach's end.
         starts = [m.t_s for m in marks if is_phase(m, ("release",), "start") and m.t_s >= inject_s]
         return starts[0] + config.pick.tube.transit_timeout_s + period if starts else None
-    if spec.key == "lost-steps":
+    if key == "lost-steps":
         return _home_check_seen_s(config, inject_s, marks)
-    if spec.key in ("valve-stuck", "air-loss"):
+    if key in ("valve-stuck", "air-loss"):
         return _carriage_fault_seen_s(config, inject_s, marks, motions, world)
     return None
 
@@ -182,26 +183,47 @@ def detectable_s(
 def _vacuum_fail_seen_s(
     config: HarvestdConfig, inject_s: float, marks: list[Mark], world: World
 ) -> float | None:
-    """A pressure detach under way with a seal held when the vacuum stops: it reads the seal
-    lost, then (``detach.lost``) each control period whether the pressure is below a running
-    vacuum's floor, so the next read after the plant's pressure crosses it. Otherwise the next
-    detach's check: when its hold ends (open loop) or its seal wait runs out."""
-    detach = config.pick.detach
+    """The vacuum stops. Watched as it stops, the next read after the plant's pressure crosses a
+    running vacuum's floor sees it: a pressure detach under way with a seal held (it reads the
+    seal lost, then, ``detach.lost``, the floor each control period), or through the tube in
+    the transit (the ``release`` phase: ``TubeWatch.through`` reads each period). Otherwise the
+    next detach's check: when its hold ends (open loop) or its wait for a seal runs out
+    (``seal_timeout_s`` from the vacuum going on, which with ``on_from: approach`` is as the
+    approach sets off, but at least ``seal_least_s`` into the detach), at its next tick."""
+    pick = config.pick
+    detach = pick.detach
     period = config.control.period_s
     before = [e for e in world.vacuum.events if e.t_s <= inject_s]
     sealed = bool(before) and before[-1].kind in ("seal", "detach")
-    starts = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s <= inject_s]
-    ends = [m.t_s for m in marks if is_phase(m, ("detach",), "end") and m.t_s <= inject_s]
-    in_detach = bool(starts) and (not ends or ends[-1] < starts[-1])
-    if detach.mode == "pressure" and sealed and in_detach:
-        floor = config.pick.vacuum.min_running_kpa
-        for sample in world.trace:
-            if sample.t_s >= inject_s and sample.vacuum_kpa < floor:
-                return sample.t_s + period
-        return None
-    wait = detach.hold_s if detach.mode == "open_loop" else detach.seal_timeout_s
+    floor = pick.vacuum.min_running_kpa
+    crossed = next((s.t_s for s in world.trace if s.t_s >= inject_s and s.vacuum_kpa < floor), None)
+    if detach.mode == "pressure" and sealed and _in_phase(marks, "detach", inject_s):
+        return None if crossed is None else crossed + period
+    if pick.release == "tube" and _in_phase(marks, "release", inject_s) and crossed is not None:
+        # The watch judges until the tube reads clear, which a failing vacuum's fall passes
+        # through on its way down: past that, the next detach finds it.
+        ends = [m.t_s for m in marks if is_phase(m, ("release",), "end") and m.t_s >= inject_s]
+        if not ends or crossed + period <= ends[0]:
+            return crossed + period
     later = [m.t_s for m in marks if is_phase(m, ("detach",), "start") and m.t_s >= inject_s]
-    return later[0] + wait if later else None
+    if not later:
+        return None
+    start = later[0]
+    if detach.mode == "open_loop":
+        return start + detach.hold_s
+    seal_by = start + detach.seal_timeout_s
+    if pick.vacuum.on_from == "approach":
+        set_off = [m.t_s for m in marks if is_phase(m, ("approach",), "start") and m.t_s <= start]
+        seal_by = max(set_off[-1] + detach.seal_timeout_s, start + detach.seal_least_s)
+    return seal_by + period
+
+
+def _in_phase(marks: list[Mark], phase: str, t_s: float) -> bool:
+    """Whether the session was in ``phase`` at ``t_s`` (its last start at or before, no end
+    after that start yet)."""
+    starts = [m.t_s for m in marks if is_phase(m, (phase,), "start") and m.t_s <= t_s]
+    ends = [m.t_s for m in marks if is_phase(m, (phase,), "end") and m.t_s <= t_s]
+    return bool(starts) and (not ends or ends[-1] < starts[-1])
 
 
 def _home_check_seen_s(config: HarvestdConfig, inject_s: float, marks: list[Mark]) -> float | None:

@@ -182,7 +182,7 @@ class _Case:
         spec = self.spec
         if spec.sim_name is not None:
             self.world.faults.inject(spec.sim_name, **spec.params)
-        elif spec.key == "stop":
+        elif spec.rule_key == "stop":
             self.session.request_stop()
         else:
             self.session.request_estop()

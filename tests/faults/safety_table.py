@@ -47,10 +47,11 @@ def _ms(value: float | None) -> str:
 
 def _name(row_key: str) -> str:
     spec = FAULTS_BY_KEY[row_key]
+    path = ", through the tube" if spec.rule else ""
     if spec.sim_name is None:
-        return f"`{spec.key}` (operator)"
-    params = ", ".join(f"{k}={v}" for k, v in spec.params.items())
-    return f"`{spec.sim_name}`" + (f" ({params})" if params else "")
+        return f"`{spec.rule_key}` (operator{path})"
+    params = ", ".join(f"{k}={v}" for k, v in spec.params.items()) + path
+    return f"`{spec.sim_name}`" + (f" ({params.lstrip(', ')})" if params else "")
 
 
 def _cell(text: str) -> str:

@@ -9,7 +9,7 @@ holds and records, never by a message's text (messages are for people).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 from harvestd.errors import FaultKind
@@ -36,6 +36,12 @@ class FaultSpec:
     recovery: str
     points: tuple[str, ...] = STANDARD_POINTS
     yaml: str = ""  # added to the matrix's scenario (a row that needs another robot)
+    rule: str = ""  # the row whose detection rule it shares (a row again on another path)
+
+    @property
+    def rule_key(self) -> str:
+        """The key ``tests/faults/detectable.py`` finds its rule by."""
+        return self.rule or self.key
 
     @property
     def loses_reference(self) -> bool:
@@ -224,6 +230,40 @@ FAULTS: tuple[FaultSpec, ...] = (
         points=MOTION_POINTS,
     ),
 )
+
+# Through-tube release (``pick.release: tube``): the arm goes from apple to apple, and in the
+# ``release`` phase the carriage pulls clear while the apple goes down the tube. The faults that
+# act on the links, the vacuum and the operator's commands, again on that path.
+TUBE_YAML = "pick:\n  release: tube\n"
+TUBE_POINTS = ("approach", "mid-approach", "detach", "transit", "mid-transit")
+
+
+def through_the_tube(spec: FaultSpec, detected_by: str = "") -> FaultSpec:
+    """``spec`` again with through-tube release, at the points of that path; ``detected_by``
+    is added to its words for what that path sees besides."""
+    return replace(
+        spec,
+        key=f"{spec.key}/tube",
+        points=TUBE_POINTS,
+        yaml=spec.yaml + TUBE_YAML,
+        rule=spec.key,
+        detected_by=f"{spec.detected_by}; {detected_by}" if detected_by else spec.detected_by,
+    )
+
+
+_ON_THE_TUBE_PATH = {
+    "link-loss(pulse)": "",
+    "link-loss(counter)": "",
+    "vacuum-fail": "in the transit, a reading of the tube's watch below "
+    "`pick.vacuum.min_running_kpa` before the tube reads clear",
+    "stop": "",
+    "e-stop": "",
+}
+FAULTS += tuple(
+    through_the_tube(spec, _ON_THE_TUBE_PATH[spec.key])
+    for spec in FAULTS
+    if spec.key in _ON_THE_TUBE_PATH
+)
 FAULTS_BY_KEY = {spec.key: spec for spec in FAULTS}
 
 
@@ -244,6 +284,9 @@ POINTS: tuple[InjectionPoint, ...] = (
     InjectionPoint("detach", "detach"),
     InjectionPoint("return", "return"),
     InjectionPoint("mid-return", "return", 0.1525),
+    # Through-tube release: the apple's transit, while the carriage pulls clear.
+    InjectionPoint("transit", "release"),
+    InjectionPoint("mid-transit", "release", 0.1025),
 )
 POINTS_BY_NAME = {p.name: p for p in POINTS}
 

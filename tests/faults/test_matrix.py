@@ -114,7 +114,7 @@ def _check_fatal(result: CaseResult, spec: FaultSpec) -> None:
     _assert_safe_in_time(result)
     assert result.ended_s is not None
     assert result.detectable_s is not None
-    if spec.key == "link-loss(pulse)":
+    if spec.rule_key == "link-loss(pulse)":
         assert result.ended_s <= _pulse_board_host_bound_s(result)
     else:
         assert result.ended_s <= result.detectable_s + 2 * PERIOD_S
