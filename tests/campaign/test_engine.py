@@ -5,7 +5,6 @@ recomputes nothing it has."""
 from __future__ import annotations
 
 import contextlib
-import gc
 import importlib
 import os
 import signal
@@ -166,21 +165,6 @@ def test_a_run_lost_from_the_results_is_the_only_one_recomputed(
     assert _table(resumed) == rows
 
 
-def _sockets() -> set[str]:
-    """The sockets this process has open (their /proc link targets)."""
-    out = set()
-    for fd in os.listdir("/proc/self/fd"):
-        with contextlib.suppress(OSError):
-            target = os.readlink(f"/proc/self/fd/{fd}")
-            if target.startswith("socket:"):
-                out.add(target)
-    return out
-
-
-async def _close_idle_connections(client: Client) -> None:
-    client.rpc.collect()  # on the client's loop: it schedules each close there
-
-
 def _scale(client: Client, workers: int) -> None:
     cluster = client.cluster
     assert cluster is not None
@@ -207,14 +191,12 @@ def test_one_worker_gives_the_same_table(
 
 
 def test_a_killed_workers_runs_are_redone(
-    client: Client, reference: tuple[Path, list[Any]], tmp_path: Path
+    reference: tuple[Path, list[Any]], tmp_path: Path
 ) -> None:
+    """A cluster of its own, closed in the test: the one killed and its nanny's replacement go
+    with it, and so do the connections the killing thread's calls add to the client's pool
+    (which the module's client would keep past the leak check)."""
     _, rows = reference
-    sockets_before = _sockets()
-    # Last in the file: the cluster is back to 2 workers, and the nanny starts a new worker in
-    # place of the one killed; the test retires them all at its end (the leak check's due).
-    _scale(client, 2)
-    client.run(_warm)
     killed: list[tuple[str, list[str]]] = []
 
     def kill_a_busy_worker(c: Client) -> None:
@@ -232,24 +214,14 @@ def test_a_killed_workers_runs_are_redone(
 
         threading.Thread(target=kill, daemon=True).start()
 
-    result = _run(client, tmp_path, on_client=kill_a_busy_worker)
-    assert killed, "no worker was busy to be killed"
-    worker, keys = killed[0]
-    assert worker not in client.scheduler_info()["workers"]
+    with open_client(2, dashboard_address=None) as client:
+        client.run(_warm)
+        result = _run(client, tmp_path, on_client=kill_a_busy_worker)
+        assert killed, "no worker was busy to be killed"
+        worker, keys = killed[0]
+        assert worker not in client.scheduler_info()["workers"]
     assert result.failed == []
     assert result.computed == 4
     # The runs it held are in the table, the same as where no worker died.
     assert any(k.startswith("run-") for k in keys)
     assert _table(result) == rows
-    _scale(client, 0)
-    # The client pools its connections to the scheduler and opens one more whenever two of its
-    # calls overlap (the killing thread's beside the campaign's, likelier under load): idle
-    # ones of its own, not the workers'. They go first.
-    client.sync(_close_idle_connections, client)
-    # The scheduler closes its connections to the retired workers in its own time, and some
-    # only when they are collected (in reference cycles, which no allocation may collect soon).
-    deadline = time.monotonic() + 30.0
-    while _sockets() - sockets_before:
-        assert time.monotonic() < deadline, "the retired workers' connections stayed open"
-        time.sleep(0.05)
-        gc.collect()
