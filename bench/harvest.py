@@ -5,7 +5,7 @@ IV.B). Virtual time; the platform moves on when a tree section is picked clean. 
 measured is stated (the default, pressure, or the paper's open_loop with --detach).
 
     .venv/bin/python bench/harvest.py [--picks 200] [--seed 1] [--detector colour|learned]
-        [--release hold_and_return|tube] [--detach open_loop|pressure]
+        [--release hold_and_return|tube] [--detach open_loop|pressure] [--lookout on|off]
 
 Per picked apple: the harvest time over the apples in the bin (failures paid for), and the
 mean, p50 and p95 of a picked apple's own cycle (its record: every try, its share of the
@@ -60,6 +60,11 @@ def main() -> None:
     parser.add_argument(
         "--detach", choices=("open_loop", "pressure"), help="default: the built-in default's"
     )
+    parser.add_argument(
+        "--lookout",
+        choices=("on", "off"),
+        help="pick.lookout (perception beside the motion); default: the built-in default's",
+    )
     args = parser.parse_args()
     overrides: dict[str, object] = {"sim": {"seed": args.seed}}
     if args.detector:
@@ -69,6 +74,8 @@ def main() -> None:
         pick["release"] = args.release
     if args.detach:
         pick["detach"] = {"mode": args.detach}
+    if args.lookout:
+        pick["lookout"] = {"enabled": args.lookout == "on"}
     if pick:
         overrides["pick"] = pick
     config = with_overrides(HarvestdConfig(), overrides)
@@ -76,8 +83,11 @@ def main() -> None:
         db = str(Path(tmp) / "picks.db")
         summary = clock.run(run_sim(config, args.picks, db), realtime=False)
         with PickLog(db, readonly=True) as log:
-            picked = [r for r in log.picks() if r.outcome == "picked"]
+            records = log.picks()
+            picked = [r for r in records if r.outcome == "picked"]
     per_picked = Distribution.of([r.cycle_s for r in picked])
+    # A queue planned from a look (pick.lookout) charges its picks no detect time.
+    from_look = sum(r.phases_s.get("detect") == 0.0 for r in records)
     err = summary["approach_error_mm"]
     not_picked = {k: v for k, v in summary["outcomes"].items() if v and k != "picked"}
     show(
@@ -98,6 +108,7 @@ def main() -> None:
             ["approach error, measured (robot's belief), mean / p95 / max", _mm(err)],
             ["true error (plant: mouth at rest to target)", _mm(summary["true_error_mm"])],
             ["tube to apple (plant: at the detach)", _mm(summary["tube_to_apple_mm"])],
+            ["picks planned from a look (detect 0 s)", f"{from_look} of {len(records)}"],
             ["picked within 20 mm of the apple",
              f"{(summary['picked_within_20mm'] or 0) * 100:.0f} %"],
         ],
@@ -116,13 +127,16 @@ def main() -> None:
         "time (the wall time depends on the machine and its load)."
     )
     options = (args.detector, args.release if args.release != "hold_and_return" else None)
-    name = "_".join(["harvest", *(a for a in (*options, args.detach) if a)])
+    lookout = "lookout_off" if args.lookout == "off" else None
+    name = "_".join(["harvest", *(a for a in (*options, args.detach, lookout) if a)])
     payload = {
         "picks": args.picks,
+        "lookout": config.pick.lookout.enabled,
         "seed": args.seed,
         "detector": config.perception.detector,
         "release": config.pick.release,
         "detach": config.pick.detach.mode,
+        "planned_from_a_look": from_look,
         "per_picked_s": {
             "harvest": summary["harvest_s_per_picked"],
             "mean": per_picked.mean,

@@ -130,6 +130,18 @@ pick:
     open_drop_kpa: 1.5
     # from the detach's end: the tube still closed after this is a blocked tube (fault tube_blocked) (> 0.0, <= 30.0)
     transit_timeout_s: 1.5
+  # Perception beside the motion (``harvestd/lookout.py``): a frame as each detach ends,
+  lookout:
+    # look as each detach ends (false: every queue from a survey at the arm's pose, the detector on the critical path)
+    enabled: true
+    # the tube's radius (> 0.0, <= 0.3)
+    tube_radius_m: 0.03
+    # the largest apple held at the mouth (> 0.0, <= 0.2)
+    apple_radius_m: 0.045
+    # the arm's silhouette grown by this, all round (>= 0.0, <= 0.3)
+    margin_m: 0.02
+    # a target's apple seen this far from where its queue had it has moved: the approach goes to where it is now (within planner.merge_distance_m it is the same apple; none there, it is gone and passed over) (> 0.0, <= 0.5)
+    moved_m: 0.015
   # hold_and_return: home: return the whole arm home to release (paper); stay: pan and tilt go home and the carriage stays, for a bin that rides the carriage
   release_carriage: home
   # after each approach, before the detach: off; check: measure the tube mouth by the marker, record its error and fault on a mismatch with the counters; correct: check, then a final move by the marker's error (docs/marker.md)

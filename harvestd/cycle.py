@@ -31,10 +31,21 @@ from harvestd.errors import (
     ResetRefused,
     UnreachableError,
 )
+from harvestd.lookout import Look, Lookout
 from harvestd.measure import HomeReference, judge, judge_home, take_home_reference
 from harvestd.motion import MotionResult, Zone, move_to
 from harvestd.perception.marker import MarkerNotSeen
-from harvestd.planner import PickOrder, Plan, Sighting, Target, clear_pose, plan, replan
+from harvestd.planner import (
+    PickOrder,
+    Plan,
+    Rejected,
+    Sighting,
+    Target,
+    clear_pose,
+    plan,
+    replan,
+    target_for,
+)
 from harvestd.records import XYZ, Miss, PickRecord, SessionRecord
 from harvestd.tasks import owned
 from harvestd.truth import POINT_REACH_M, true_error, tube_to_apple
@@ -82,6 +93,9 @@ class PickCycle:
         self._vacuum_kept = False  # left running after a pick for the next one (tube)
         self.home_reference: HomeReference | None = None  # the marker at the declared home
         self._home_checked = False  # the home check passed since the arm last moved
+        self.lookout = Lookout(session.config, session.robot, session.locate)
+        self.seen_s = -math.inf  # when the frame of the last queue's plan was taken (loop s)
+        self._picked: list[tuple[float, XYZ]] = []  # when each apple was picked, and where
 
     # -- homing and reset -----------------------------------------------------------------------
 
@@ -203,6 +217,7 @@ class PickCycle:
         except PickLogError as exc:
             raise ResetRefused(f"cannot reset: the pick log still fails: {exc}", s.fault) from exc
         s.carriage.reset()  # the arm is homed again before it moves; so is the carriage
+        self.lookout.forget()  # the tree may have changed under the fault
         if declare_home:
             try:
                 await s.feedback.zero_at_home()
@@ -229,8 +244,10 @@ class PickCycle:
 
     # -- a survey and a pick --------------------------------------------------------------------
 
-    async def survey(self) -> Plan:
-        """Detect and plan from one frame: the pick queue and what was rejected."""
+    async def survey(self, look: Look | None = None) -> Plan:
+        """Detect and plan from one frame: the pick queue and what was rejected. Given a
+        ``look`` (``pick.lookout``), its frame is already detected: the plan is made from it,
+        less the apples picked since it was taken, and the detect phase takes no time."""
         s = self.s
         await self.ready()
         loop = asyncio.get_running_loop()
@@ -238,9 +255,14 @@ class PickCycle:
         async with s.ends_work():
             await s.fire("detect")
             t0 = loop.time()
-            sightings = await s.run_motion("detect", self._sight())
-            checked = self.last_survey_s.get("home_check", 0.0)
-            self.last_survey_s["detect"] = loop.time() - t0 - checked
+            if look is None:
+                sightings = await s.run_motion("detect", self._sight())
+                checked = self.last_survey_s.get("home_check", 0.0)
+                self.last_survey_s["detect"] = loop.time() - t0 - checked
+            else:
+                sightings = self._not_picked_since(look)
+                self.seen_s = look.taken_s
+                self.last_survey_s["detect"] = 0.0
             await s.fire("detected")
             t0 = loop.time()
             result = await s.run_motion("plan", self._plan(sightings))
@@ -254,12 +276,46 @@ class PickCycle:
         """The survey's frame, taken at home: the home check's first (``_check_home``), then
         the detector's."""
         frame = await self.s.robot.camera.capture()
+        self.seen_s = asyncio.get_running_loop().time()
         if self.home_reference is not None:
             loop = asyncio.get_running_loop()
             t0 = loop.time()
             await self._check_home(frame)
             self.last_survey_s["home_check"] = loop.time() - t0
         return await self.s.locate(frame)
+
+    def _not_picked_since(self, look: Look) -> list[Sighting]:
+        """``look``'s sightings less those of apples picked after it was taken."""
+        near = self.s.config.planner.merge_distance_m
+        gone = [where for t, where in self._picked if t > look.taken_s]
+        return [
+            s for s in look.sightings if all(math.dist(s.centre_base_m, g) >= near for g in gone)
+        ]
+
+    def _recheck(self, target: Target) -> tuple[Target, Target | None] | None:
+        """``target`` as the newest look sees it, if one came after its queue's frame: as it
+        was (seen there, or the arm hid it); re-aimed where its apple is now (moved), with the
+        queue's target for the retries (a swaying apple is seen wherever the frame caught it);
+        or None (gone, or moved out of reach: passed over)."""
+        look = self.lookout.latest
+        if look is None or look.taken_s <= self.seen_s:
+            return target, None
+        config = self.s.config
+        verdict, now = look.check(
+            target, config.pick.lookout.moved_m, config.planner.merge_distance_m
+        )
+        was = target.sighting.centre_base_m
+        if verdict == "gone":
+            log.info("target_gone", centre=was)
+            return None
+        if verdict != "moved":
+            return target, None
+        moved = target_for(config, self.s.model, now)
+        if isinstance(moved, Rejected):
+            log.info("target_moved_out_of_reach", centre=now.centre_base_m, reason=moved.reason)
+            return None
+        log.info("target_moved", was=was, now=now.centre_base_m)
+        return moved, target
 
     async def _plan(self, sightings: list[Sighting]) -> Plan:
         here = await self.s.feedback.read(asyncio.get_running_loop().time())
@@ -282,11 +338,13 @@ class PickCycle:
         target: Target | None = None,
         shared_s: Mapping[str, float] = {},
         place: QueuePlace | None = None,
+        retry: Target | None = None,
     ) -> PickRecord:
         """Pick with the tube mouth sent to ``point`` (base frame). Raises ``UnreachableError``
         before anything moves (its record written); a fault ends in ``faulted`` with a record
         written. ``shared_s``: phase times this pick is charged from a survey that served
-        several; ``place``: its place in a walked queue."""
+        several; ``place``: its place in a walked queue; ``retry``: where the retries go
+        instead (the queue's estimate of an apple a look saw elsewhere)."""
         s = self.s
         record = s.new_record("fault")
         record.target_base_m = (point.x_m, point.y_m, point.z_m)
@@ -308,7 +366,10 @@ class PickCycle:
             with structlog.contextvars.bound_contextvars(pick_id=record.pick_id):
                 async with s.ends_work(record):
                     last = place is None or place.last
-                    await self._attempts(point, record, self._aimed_at(point, target), last)
+                    aims = [(point, self._aimed_at(point, target))]
+                    if retry is not None:
+                        aims.append((retry.point, self._aimed_at(retry.point, retry)))
+                    await self._attempts(aims, record, last)
                     await s.write(record)
         finally:
             self.target_base_m = None
@@ -348,17 +409,20 @@ class PickCycle:
         return motion
 
     async def _attempts(
-        self, point: Point, record: PickRecord, aimed_at: tuple[XYZ, float], last: bool = True
+        self, aims: list[tuple[Point, tuple[XYZ, float]]], record: PickRecord, last: bool = True
     ) -> None:
-        """Approach and detach until the apple is picked or the retries are spent; ``aimed_at``:
-        the apple's estimated centre and how far off it may be (``_aimed_at``); ``last``: no
-        pick follows in the queue (through-tube release switches the vacuum off after it)."""
+        """Approach and detach until the apple is picked or the retries are spent. ``aims``:
+        where the first attempt goes, and where the retries go if they differ; each with the
+        apple's estimated centre and how far off it may be (``_aimed_at``). ``last``: no pick
+        follows in the queue (through-tube release switches the vacuum off after it)."""
         s = self.s
         tube = s.config.pick.release == "tube"
         traces = s.record_traces
         retries = s.config.pick.detach.retries
         for attempt in range(1, retries + 2):
+            point, aimed_at = aims[min(attempt, len(aims)) - 1]
             record.attempt = attempt
+            record.target_base_m = self.target_base_m = (point.x_m, point.y_m, point.z_m)
             await s.fire("approach")
             if attempt == 1 and not self._home_checked and self.home_reference is not None:
                 await self._timed(record, "home_check", self._check_home())
@@ -383,6 +447,8 @@ class PickCycle:
                 result = await self._timed(
                     record, "detach", detach(s.config, s.robot, s.carriage, vacuum_on_s)
                 )
+                q = motion.joints_final
+                self.lookout.look(Joints(q.pan_rad, q.tilt_rad, result.carriage_m))
                 outcome: DetachOutcome = result.outcome
                 if watch is None and outcome == "no_seal" and attempt <= retries:
                     await s.fire("unsealed")  # nothing to carry home
@@ -393,6 +459,7 @@ class PickCycle:
                     outcome = await self._down_the_tube(record, watch, at, result, last)
             if outcome == "detached":
                 record.outcome = "picked"
+                self._picked.append((asyncio.get_running_loop().time(), aimed_at[0]))
                 return
             record.outcome = outcome  # no_seal or slipped
             log.info("pick_retry", outcome=outcome, attempt=attempt)
@@ -416,9 +483,7 @@ class PickCycle:
         s = self.s
         await s.fire("detach_done")
         release = self._release_after(Joints(0.0, 0.0, result.carriage_m))
-        held, off_s = await self._timed(
-            record, "return", self._return(forward(s.model.links, release))
-        )
+        held, off_s = await self._timed(record, "return", self._return(release))
         await s.fire("returned")
         outcome = result.outcome
         if outcome == "detached" and held is False:
@@ -427,21 +492,24 @@ class PickCycle:
         await s.fire("released")
         return outcome
 
-    async def _return(self, release: Point) -> tuple[bool | None, float]:
-        """The move to ``release`` with the apple at the mouth, the vacuum switched off on the
-        way once the mouth is within ``pick.vacuum.release_zone_m`` of it, else on arrival:
-        whether the tube held an apple just before (``holding``), and when it went off (loop
-        s). The mouth only comes nearer from there, so the apple drops within the zone."""
+    async def _return(self, release: Joints) -> tuple[bool | None, float]:
+        """The move to joints ``release`` with the apple at the mouth, the vacuum switched off
+        on the way once the mouth is within ``pick.vacuum.release_zone_m`` of it, else on
+        arrival: whether the tube held an apple just before (``holding``), and when it went off
+        (loop s). The mouth only comes nearer from there, so the apple drops within the zone."""
         zone = Zone(self.s.config.pick.vacuum.release_zone_m)
-        async with owned(self._let_go(zone.entered), "harvestd-let-go") as letting_go:
-            await self._move_arm(release, zone=zone)
+        async with owned(self._let_go(zone, release), "harvestd-let-go") as letting_go:
+            await self._move_arm(forward(self.s.model.links, release), zone=zone)
             zone.entered.set()  # arrived: now at the latest
             return await letting_go
 
-    async def _let_go(self, now: asyncio.Event) -> tuple[bool | None, float]:
-        await now.wait()
+    async def _let_go(self, zone: Zone, release: Joints) -> tuple[bool | None, float]:
+        """Once ``zone`` is entered: the vacuum off, and a look, the arm nearly home and out of
+        most of the view (its detector is done about as the arm arrives)."""
+        await zone.entered.wait()
         held = await holding(self.s.config, self.s.robot)
         await self.s.robot.vacuum.set(False)
+        self.lookout.look(zone.at or release)
         return held, asyncio.get_running_loop().time()
 
     async def _release(self, off_s: float) -> None:
@@ -493,19 +561,23 @@ class PickCycle:
         self, queue: list[Target], share: Mapping[str, float], order: PickOrder = "detection"
     ) -> None:
         """Pick every target of ``queue`` in order (an unreachable one is recorded and passed
-        over); a fault or a stop ends the walk by raising. ``order``: the queue's (``plan``).
+        over), each checked first against the newest look (``_recheck``); a fault or a stop ends
+        the walk by raising. ``order``: the queue's (``plan``).
         With through-tube release each pick starts where the last one left the arm, so after
         a failed pick the rest is re-ordered from the arm's pose (``planner.replan``)."""
         s = self.s
         left = list(queue)
         index = 0
         while left:
-            target = left.pop(0)
+            checked = self._recheck(left.pop(0))
+            if checked is None:
+                continue
+            target, retry = checked
             index += 1
             place = QueuePlace(order, index, last=not left)
             try:
                 record = await self.pick_at(
-                    target.point, target=target, shared_s=share, place=place
+                    target.point, target=target, shared_s=share, place=place, retry=retry
                 )
             except UnreachableError as exc:
                 log.info("target_unreachable", reason=str(exc))
@@ -553,11 +625,19 @@ class PickCycle:
         section with nothing left to pick is left for the next (the platform advances once)."""
         s = self.s
         advanced = False
+        tries = s.config.pick.max_attempts_per_apple
         while s.session.picks_attempted < limit:
-            survey = await self.survey()
-            summary.rejected.extend(r.reason for r in survey.rejected)
-            tries = s.config.pick.max_attempts_per_apple
+            look = self.lookout.latest
+            if look is not None and look.taken_s <= self.seen_s:
+                look = None  # a queue was planned from it, or from a later frame
+            survey = await self.survey(look)
             fresh = [t for t in survey.queue if self._tries_at(t) < tries]
+            if not fresh and look is not None:
+                # The look saw nothing left, and the arm stood in front of part of the tree:
+                # a survey of its own sees all of it.
+                survey = await self.survey()
+                fresh = [t for t in survey.queue if self._tries_at(t) < tries]
+            summary.rejected.extend(r.reason for r in survey.rejected)
             if not fresh:
                 if s.robot.platform is None or advanced:
                     return
@@ -566,6 +646,7 @@ class PickCycle:
                     await self.home()  # the arm is where its last pick left it
                 await s.robot.platform.advance()  # what is left here cannot be picked
                 self._failed_at.clear()
+                self.lookout.forget()
                 continue
             advanced = False
             queue = fresh[: limit - s.session.picks_attempted]

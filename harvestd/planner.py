@@ -163,6 +163,17 @@ def order_queue(
     return [targets[i] for i in order]
 
 
+def target_for(config: HarvestdConfig, model: ArmModel, sighting: Sighting) -> Target | Rejected:
+    """The target for one sighting (``planner.standoff_m`` short of it), or why there is
+    none."""
+    found = mouth_target(
+        model, sighting.centre_base_m, sighting.radius_m, config.planner.standoff_m
+    )
+    if isinstance(found, str):
+        return Rejected(sighting, found)
+    return Target(sighting, found.point, found.joints)
+
+
 def plan(
     config: HarvestdConfig,
     sightings: list[Sighting],
@@ -175,11 +186,11 @@ def plan(
     queue: list[Target] = []
     rejected: list[Rejected] = []
     for s in merge_duplicates(sightings, rules.merge_distance_m):
-        found = mouth_target(model, s.centre_base_m, s.radius_m, rules.standoff_m)
-        if isinstance(found, str):
-            rejected.append(Rejected(s, found))
+        found = target_for(config, model, s)
+        if isinstance(found, Rejected):
+            rejected.append(found)
         else:
-            queue.append(Target(s, found.point, found.joints))
+            queue.append(found)
     if rules.order == "detection":
         return Plan(queue, rejected)
     ordered = order_queue(model, queue, start, release_after, rules.carriage_speed_m_s)

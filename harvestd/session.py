@@ -132,6 +132,7 @@ class PickSession:
     async def __aexit__(
         self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
     ) -> None:
+        await self.cycle.lookout.__aexit__(et, e, tb)
         await self.supervisor.__aexit__(et, e, tb)
 
     # -- the table's guards ---------------------------------------------------------------------

@@ -32,7 +32,7 @@ def _report_crash(task: asyncio.Task[Any]) -> None:
         _log_failure(task)
 
 
-def _start(work: Coroutine[Any, Any, T], name: str) -> asyncio.Task[T]:
+def start(work: Coroutine[Any, Any, T], name: str) -> asyncio.Task[T]:
     """``work`` as the task ``name``, whose crash is logged as it happens."""
     task = asyncio.create_task(work, name=name)
     task.add_done_callback(_report_crash)
@@ -55,7 +55,7 @@ async def stop_tasks(*tasks: asyncio.Task[Any], report: bool = True) -> None:
 @contextlib.asynccontextmanager
 async def owned(work: Coroutine[Any, Any, T], name: str) -> AsyncIterator[asyncio.Task[T]]:
     """Run ``work`` as the task ``name`` for the body of the ``async with``, then stop it."""
-    task = _start(work, name)
+    task = start(work, name)
     try:
         yield task
     finally:
@@ -77,7 +77,7 @@ class OwnedLoop:
         return self._task is not None and not self._task.done()
 
     async def __aenter__(self) -> Self:
-        self._task = _start(self.run(), self.task_name)
+        self._task = start(self.run(), self.task_name)
         return self
 
     async def __aexit__(

@@ -216,6 +216,36 @@ class TubeConfig(Section):
     )
 
 
+class LookoutConfig(Section):
+    """Perception beside the motion (``harvestd/lookout.py``): a frame as each detach ends,
+    detected while the arm moves on. The next queue comes from it when the last runs out, so no
+    survey waits on the detector, and each target is checked against the newest such frame
+    before its approach. The arm is in those frames; the apples it stands in front of (its
+    silhouette from its known pose: the tube, an apple held at the mouth, the marker plate,
+    each grown by ``margin_m``) are neither trusted nor checked there."""
+
+    enabled: bool = Field(
+        True,
+        description="look as each detach ends (false: every queue from a survey at the "
+        "arm's pose, the detector on the critical path)",
+    )
+    tube_radius_m: float = Field(0.03, gt=0.0, le=0.3, description="the tube's radius")
+    apple_radius_m: float = Field(
+        0.045, gt=0.0, le=0.2, description="the largest apple held at the mouth"
+    )
+    margin_m: float = Field(
+        0.02, ge=0.0, le=0.3, description="the arm's silhouette grown by this, all round"
+    )
+    moved_m: float = Field(
+        0.015,
+        gt=0.0,
+        le=0.5,
+        description="a target's apple seen this far from where its queue had it has moved: "
+        "the approach goes to where it is now (within planner.merge_distance_m it is the same "
+        "apple; none there, it is gone and passed over)",
+    )
+
+
 class PickConfig(Section):
     """The harvest loop."""
 
@@ -226,6 +256,7 @@ class PickConfig(Section):
         "apple (needs the pressure sensor)",
     )
     tube: TubeConfig = TubeConfig()
+    lookout: LookoutConfig = LookoutConfig()
     release_carriage: Literal["home", "stay"] = Field(
         "home",
         description="hold_and_return: home: return the whole arm home to release (paper); "

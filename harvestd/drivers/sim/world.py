@@ -478,6 +478,18 @@ class World:
         self._scene_k = -1
         self._candidate_cache = None
 
+    def shift_apple(self, apple_id: int, rest_m: tuple[float, float, float] | None) -> None:
+        """An apple on the tree moves to hang at ``rest_m`` (a branch knocked), or with None
+        falls to the ground (tests set up what a frame taken later must show)."""
+        apple = next(a for a in self._scene.apples if a.apple_id == apple_id)
+        if rest_m is None:
+            apple.state = AppleState.DROPPED
+        else:
+            apple.rest_m = np.array(rest_m, dtype=np.float64)
+            apple.centre_m = apple.rest_m.copy()
+        self._scene_k = -1
+        self._candidate_cache = None
+
     def next_tree(self) -> Scene:
         """The platform moves on: a new seeded tree section. An apple held in the tube stays."""
         seal = self.vacuum.seal
