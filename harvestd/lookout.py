@@ -18,8 +18,7 @@ from __future__ import annotations
 import asyncio
 import math
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Literal, Self
+from typing import Literal
 
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints
@@ -28,7 +27,7 @@ from harvestd.logs import get_logger
 from harvestd.perception.occlusion import ArmSilhouette, arm_silhouette
 from harvestd.planner import Sighting, Target
 from harvestd.ports import Locator
-from harvestd.tasks import start, stop_tasks
+from harvestd.tasks import TaskOwner, start
 
 log = get_logger(__name__)
 
@@ -65,7 +64,7 @@ class Look:
         return ("moved" if moved else "seen"), now
 
 
-class Lookout:
+class Lookout(TaskOwner):
     """The looks of one session. ``look(q)`` starts one with the arm at joints ``q``;
     ``latest`` is the newest finished. ``async with``: a look under way is stopped on exit."""
 
@@ -74,7 +73,6 @@ class Lookout:
         self._robot = robot
         self._locate = locate
         self._links = ArmModel.from_config(config.arm).links
-        self._task: asyncio.Task[None] | None = None
         self.latest: Look | None = None
 
     @property
@@ -107,16 +105,6 @@ class Lookout:
         kept = tuple(s for s in sightings if s not in behind)
         self.latest = Look(taken, kept, arm, behind)
         log.debug("looked", seen=len(sightings), behind_the_arm=len(behind))
-
-    async def __aenter__(self) -> Self:
-        return self
-
-    async def __aexit__(
-        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        task, self._task = self._task, None
-        if task is not None:
-            await stop_tasks(task, report=False)
 
 
 __all__ = ["Look", "Lookout", "Verdict"]

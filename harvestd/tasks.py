@@ -62,11 +62,26 @@ async def owned(work: Coroutine[Any, Any, T], name: str) -> AsyncIterator[asynci
         await stop_tasks(task, report=False)
 
 
-class OwnedLoop:
+class TaskOwner:
+    """Owns at most one task at a time (``_task``), stopped when its ``async with`` ends."""
+
+    _task: asyncio.Task[Any] | None = None
+
+    async def __aenter__(self) -> Self:
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        task, self._task = self._task, None
+        if task is not None:
+            await stop_tasks(task, report=False)
+
+
+class OwnedLoop(TaskOwner):
     """A loop (``run``) that runs as the task ``task_name`` while ``async with`` it lasts."""
 
     task_name: ClassVar[str]
-    _task: asyncio.Task[None] | None = None
 
     async def run(self) -> None:
         raise NotImplementedError
@@ -79,10 +94,3 @@ class OwnedLoop:
     async def __aenter__(self) -> Self:
         self._task = start(self.run(), self.task_name)
         return self
-
-    async def __aexit__(
-        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        task, self._task = self._task, None
-        if task is not None:
-            await stop_tasks(task, report=False)
