@@ -130,9 +130,9 @@ pick:
     open_drop_kpa: 1.5
     # from the detach's end: the tube still closed after this is a blocked tube (fault tube_blocked) (> 0.0, <= 30.0)
     transit_timeout_s: 1.5
-  # Perception beside the motion (``harvestd/lookout.py``): a frame as each detach ends,
+  # Perception beside the motion (``harvestd/lookout.py``): a frame as each detach begins,
   lookout:
-    # look as each detach ends (false: every queue from a survey at the arm's pose, the detector on the critical path)
+    # look as each detach begins (false: every queue from a survey at the arm's pose, the detector on the critical path)
     enabled: true
     # the tube's radius (> 0.0, <= 0.3)
     tube_radius_m: 0.03

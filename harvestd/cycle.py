@@ -444,11 +444,11 @@ class PickCycle:
                 standoff = s.config.planner.standoff_m
                 record.tube_to_apple = tube_to_apple(s.truth, s.model, standoff, *aimed_at)
             async with TubeWatch(s.config, s.robot) if tube else contextlib.nullcontext() as watch:
+                # The frame is taken while the arm stands at the apple for the detach.
+                self.lookout.look(motion.joints_final)
                 result = await self._timed(
                     record, "detach", detach(s.config, s.robot, s.carriage, vacuum_on_s)
                 )
-                q = motion.joints_final
-                self.lookout.look(Joints(q.pan_rad, q.tilt_rad, result.carriage_m))
                 outcome: DetachOutcome = result.outcome
                 if watch is None and outcome == "no_seal" and attempt <= retries:
                     await s.fire("unsealed")  # nothing to carry home
@@ -498,18 +498,15 @@ class PickCycle:
         arrival: whether the tube held an apple just before (``holding``), and when it went off
         (loop s). The mouth only comes nearer from there, so the apple drops within the zone."""
         zone = Zone(self.s.config.pick.vacuum.release_zone_m)
-        async with owned(self._let_go(zone, release), "harvestd-let-go") as letting_go:
+        async with owned(self._let_go(zone.entered), "harvestd-let-go") as letting_go:
             await self._move_arm(forward(self.s.model.links, release), zone=zone)
             zone.entered.set()  # arrived: now at the latest
             return await letting_go
 
-    async def _let_go(self, zone: Zone, release: Joints) -> tuple[bool | None, float]:
-        """Once ``zone`` is entered: the vacuum off, and a look, the arm nearly home and out of
-        most of the view (its detector is done about as the arm arrives)."""
-        await zone.entered.wait()
+    async def _let_go(self, now: asyncio.Event) -> tuple[bool | None, float]:
+        await now.wait()
         held = await holding(self.s.config, self.s.robot)
         await self.s.robot.vacuum.set(False)
-        self.lookout.look(zone.at or release)
         return held, asyncio.get_running_loop().time()
 
     async def _release(self, off_s: float) -> None:

@@ -1,9 +1,11 @@
-"""Perception beside the motion (``pick.lookout``): a frame taken as each detach ends and
-detected while the arm moves on, so that the detector is never on the pick's critical path.
+"""Perception beside the motion (``pick.lookout``): a frame taken as each detach begins, the
+arm standing at the apple, and detected while the vacuum takes it and the arm moves on, so that
+the detector is never on the pick's critical path. (Not while the arm moves: a simulated
+camera renders beside the control loop on the wall clock.)
 
 A look is a background task that captures one frame, sights the apples in it and keeps those
 the arm did not stand in front of (``perception.occlusion``: its silhouette at the pose where
-the detach left it). The cycle uses the newest finished look twice: when a queue runs out, the
+the approach left it). The cycle uses the newest finished look twice: when a queue runs out, the
 next queue is planned from it (no survey waits on the detector), and before each approach the
 target is checked against it (``Look.check``): an apple no longer there is passed over, one
 that moved is approached where it is now. One look runs at a time; a look asked for while one

@@ -48,23 +48,20 @@ class MotionResult:
     timing: dict[str, float]  # the control loop's tick timing over the move (LoopStats.summary)
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class Zone:
     """A sphere about a move's target (``radius_m``, metres): ``entered`` is set once the tube
-    mouth, as measured, is within it, and ``at`` holds the joints it was measured at then. Only
-    a measured carriage counts (a set-point says where the carriage is going, not where it
-    is); a radius of 0 is never entered."""
+    mouth, as measured, is within it. Only a measured carriage counts (a set-point says where
+    the carriage is going, not where it is); a radius of 0 is never entered."""
 
     radius_m: float
     entered: asyncio.Event = field(default_factory=asyncio.Event)
-    at: Joints | None = None
 
-    def check(self, q: Joints, mouth: Point, target: Point) -> None:
+    def check(self, mouth: Point, target: Point) -> None:
         if self.entered.is_set() or self.radius_m <= 0.0:
             return
         offset = (mouth.x_m - target.x_m, mouth.y_m - target.y_m, mouth.z_m - target.z_m)
         if math.hypot(*offset) <= self.radius_m:
-            self.at = q
             self.entered.set()
 
 
@@ -179,8 +176,7 @@ async def move_to(
                 carriage_done = await carriage.tick(tick.now_s, control.period_s)
                 yz_error = math.hypot(y - target.y_m, z - target.z_m)
                 if zone is not None and carriage.measured:
-                    q = Joints(pan, tilt, carriage.position_m)
-                    zone.check(q, forward(model.links, q), target)
+                    zone.check(forward(model.links, Joints(pan, tilt, carriage.position_m)), target)
                 if trace is not None:
                     d = carriage.position_m if carriage.measured else carriage.setpoint_m
                     x = forward(model.links, Joints(pan, tilt, d)).x_m

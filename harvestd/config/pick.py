@@ -217,7 +217,7 @@ class TubeConfig(Section):
 
 
 class LookoutConfig(Section):
-    """Perception beside the motion (``harvestd/lookout.py``): a frame as each detach ends,
+    """Perception beside the motion (``harvestd/lookout.py``): a frame as each detach begins,
     detected while the arm moves on. The next queue comes from it when the last runs out, so no
     survey waits on the detector, and each target is checked against the newest such frame
     before its approach. The arm is in those frames; the apples it stands in front of (its
@@ -226,7 +226,7 @@ class LookoutConfig(Section):
 
     enabled: bool = Field(
         True,
-        description="look as each detach ends (false: every queue from a survey at the "
+        description="look as each detach begins (false: every queue from a survey at the "
         "arm's pose, the detector on the critical path)",
     )
     tube_radius_m: float = Field(0.03, gt=0.0, le=0.3, description="the tube's radius")
