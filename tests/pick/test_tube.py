@@ -316,8 +316,13 @@ def test_a_vacuum_that_fails_in_the_detach_is_the_fault_vacuum_fail_without_wait
 def test_the_tube_is_clear_as_its_pressure_starts_to_fall_not_once_it_has() -> None:
     """Each transit ends after its apple reached the plant's bin, and within 60 ms of it:
     the fall is seen as it starts (``pick.tube.open_drop_kpa``), where the lagging pressure
-    takes about 0.1 s to reach ``detach.held_kpa``."""
-    config = config_from(TUBE_YAML)
+    takes about 0.1 s to reach ``detach.held_kpa``. Every apple's transit takes the plant's
+    0.35 s here (no spread), longer than the 0.21 s pull clear, so the tube is what the
+    transit waits for (the state ends once both are done)."""
+    config = config_from(
+        TUBE_YAML.replace("  seed: 3\n", "  seed: 3\n  vacuum: {transit_spread_s: 0.0}\n")
+    )
+    assert config.sim.vacuum.transit_spread_s == 0.0
     left_transit: list[float] = []
     states: list[str] = []
 

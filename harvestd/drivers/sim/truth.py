@@ -11,7 +11,7 @@ import math
 from harvestd.config.camera import ExtrinsicsConfig
 from harvestd.drivers import Robot
 from harvestd.drivers.sim.backend import SimRobot
-from harvestd.drivers.sim.scene import AppleState
+from harvestd.drivers.sim.scene import Apple, AppleState
 from harvestd.drivers.sim.world import World
 from harvestd.ports import PlantTruth, TrueApple
 from harvestd.records import XYZ
@@ -40,10 +40,18 @@ class WorldTruth:
     def apple_near(self, point: XYZ, within_m: float) -> TrueApple | None:
         world = self._now()
         now = world.now_s
+
+        # An apple the mouth already holds (it came off as the arm settled, the vacuum on from
+        # the approach) is where it hung.
+        def where(a: Apple) -> XYZ:
+            if a.state is AppleState.ON_TREE:
+                return world.apple_position(a, now)
+            return (float(a.rest_m[0]), float(a.rest_m[1]), float(a.rest_m[2]))
+
         on_tree = [
-            (world.apple_position(a, now), a.radius_m)
+            (where(a), a.radius_m)
             for a in world.scene.apples
-            if a.state is AppleState.ON_TREE
+            if a.state in (AppleState.ON_TREE, AppleState.HELD)
         ]
         if not on_tree:
             return None
