@@ -292,13 +292,18 @@ class PickCycle:
             s for s in look.sightings if all(math.dist(s.centre_base_m, g) >= near for g in gone)
         ]
 
+    def _newer_look(self) -> Look | None:
+        """The newest look, if it was taken after the frame of the last queue's plan."""
+        look = self.lookout.latest
+        return look if look is not None and look.taken_s > self.seen_s else None
+
     def _recheck(self, target: Target) -> tuple[Target, Target | None] | None:
         """``target`` as the newest look sees it, if one came after its queue's frame: as it
         was (seen there, or the arm hid it); re-aimed where its apple is now (moved), with the
         queue's target for the retries (a swaying apple is seen wherever the frame caught it);
         or None (gone, or moved out of reach: passed over)."""
-        look = self.lookout.latest
-        if look is None or look.taken_s <= self.seen_s:
+        look = self._newer_look()
+        if look is None:
             return target, None
         config = self.s.config
         verdict, now = look.check(
@@ -624,9 +629,7 @@ class PickCycle:
         advanced = False
         tries = s.config.pick.max_attempts_per_apple
         while s.session.picks_attempted < limit:
-            look = self.lookout.latest
-            if look is not None and look.taken_s <= self.seen_s:
-                look = None  # a queue was planned from it, or from a later frame
+            look = self._newer_look()
             survey = await self.survey(look)
             fresh = [t for t in survey.queue if self._tries_at(t) < tries]
             if not fresh and look is not None:
@@ -643,6 +646,7 @@ class PickCycle:
                     await self.home()  # the arm is where its last pick left it
                 await s.robot.platform.advance()  # what is left here cannot be picked
                 self._failed_at.clear()
+                self._picked.clear()  # only picks after a look's frame count, and none is left
                 self.lookout.forget()
                 continue
             advanced = False
