@@ -19,14 +19,13 @@ pick's seal wait then finds.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
-from types import TracebackType
 from typing import Literal, Self
 
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Robot
 from harvestd.errors import Fault, FaultKind
+from harvestd.tasks import TaskOwner, start
 
 TubeReading = Literal["closed", "clear", "off"]
 
@@ -62,7 +61,7 @@ class Opening:
         return self.seen
 
 
-class TubeWatch:
+class TubeWatch(TaskOwner):
     """Samples the tube's pressure every control period to exit: whether the tube was closed
     since entry (just before the detach), what it reads now, and (after a detach that saw the
     separation, ``detach_ended``) whether it is opening. ``async with``.
@@ -79,7 +78,6 @@ class TubeWatch:
         self.reading: TubeReading | None = None  # the latest, None before the first
         self.kpa = 0.0
         self.opening: Opening | None = None  # from a separated detach's end
-        self._sampler: asyncio.Task[None] | None = None
         self._sampled = asyncio.Event()
 
     async def __aenter__(self) -> Self:
@@ -88,16 +86,8 @@ class TubeWatch:
         return self
 
     def _start(self) -> None:
-        if self._sampler is None:
-            self._sampler = asyncio.create_task(self._sample(), name="harvestd-tube-watch")
-
-    async def __aexit__(
-        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if self._sampler is not None:
-            self._sampler.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._sampler
+        if self._task is None:
+            self._task = start(self._sample(), "harvestd-tube-watch")
 
     async def _sample(self) -> None:
         rules = self._config.pick
@@ -124,7 +114,7 @@ class TubeWatch:
 
     async def _next(self) -> TubeReading:
         """The next sample's reading; the sampler's error if it failed (a lost link)."""
-        sampler = self._sampler
+        sampler = self._task
         if sampler is None:
             raise RuntimeError("TubeWatch used outside its async with")
         self._sampled.clear()

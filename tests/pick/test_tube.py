@@ -15,12 +15,14 @@ import pytest
 from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.control.kinematics import ArmModel, Joints
+from harvestd.drivers.sim.backend import open_sim_robot
 from harvestd.drivers.sim.scene import Apple, AppleState
+from harvestd.errors import LinkLost
 from harvestd.events import Event, PhaseEvent
 from harvestd.fsm import mermaid
 from harvestd.planner import Sighting, clear_pose, order_queue, plan
 from harvestd.records import PickRecord
-from harvestd.tube import Opening
+from harvestd.tube import Opening, TubeWatch
 from tests.pick.pickrig import Rig, config_from, rig
 
 APPLES_M = ((1.00, 0.02, 0.12), (1.02, 0.22, -0.06))
@@ -278,6 +280,38 @@ def test_the_opening_is_a_fall_from_the_highest_since_the_separated_detach() -> 
     assert not opening.feed(37.0)  # 1.2 below the highest
     assert opening.feed(36.6)
     assert opening.feed(38.0)  # once open, open
+
+
+def test_a_sampler_that_failed_does_not_hide_the_error_that_ended_the_watch() -> None:
+    """The pulse board lost while the watch samples: its next reading raises the link's loss,
+    and an error the watch's body ended with (here: a fault handled above it) is the one that
+    leaves the ``async with``, the sampler stopped."""
+    config = config_from(TUBE_YAML)
+
+    class Unrelated(Exception):
+        pass
+
+    async def main() -> tuple[BaseException | None, TubeWatch]:
+        async with open_sim_robot(config) as robot:
+            await robot.vacuum.set(True)
+            await asyncio.sleep(1.0)  # the open tube's flow built up
+            watch = TubeWatch(config, robot)
+            try:
+                async with watch:
+                    watch.detach_ended(sealed=True, separated=False)
+                    assert await watch.through(math.inf)  # the tube open: clear
+                    robot.world.faults.inject("link-loss", board="pulse")
+                    with pytest.raises(LinkLost):
+                        await watch.through(math.inf)
+                    raise Unrelated("the body's own error")
+            except Unrelated as e:
+                return e, watch
+            return None, watch
+
+    error, watch = clock.run(main(), realtime=False)
+    assert isinstance(error, Unrelated)
+    with pytest.raises(RuntimeError, match="outside its async with"):
+        clock.run(watch.through(math.inf), realtime=False)
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf])
