@@ -127,6 +127,7 @@ class PickSession:
 
     async def __aenter__(self) -> Self:
         await self.supervisor.__aenter__()
+        await self.cycle.lookout.__aenter__()
         return self
 
     async def __aexit__(
