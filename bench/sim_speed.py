@@ -7,7 +7,14 @@ Virtual seconds simulated per wall second (the "speed-up") in three cases:
 - plant + 200 Hz controller: the same cycle through the sim devices on the virtual-time loop
   (each tick: read the counter, the BTL6 and the pressure, command both servos);
 - full harvest: ``harvestd sim --picks N`` (``run_sim``), the camera rendering every capture at
-  the configured 1280x720.
+  the configured 1280x720;
+- virtual-time loop alone: a 200 Hz ticker on the same loop doing nothing else (for ten times
+  as long: it is fast), the ceiling of the second case (what the event loop itself costs per
+  tick).
+
+For the full harvest the wall time is also split by where it went: the renderer (the static
+layers of a new tree apart), the apple detector, the marker finder, and the rest (the plant,
+the controller, the loop), each timed around its call.
 
 Each measurement runs in a fresh interpreter with ``PYTHONPATH`` set to the tree it measures;
 ``--against DIR`` (a checkout of another commit, e.g. ``git worktree add /tmp/base <commit>``)
@@ -23,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import importlib
 import json
 import math
 import os
@@ -46,7 +54,24 @@ from harvestd.drivers.sim.world import World
 RATE_HZ = 200.0
 CYCLE_S = 4.0  # approach 2 s (vacuum off), hold 1 s, return 1 s (vacuum on)
 ROOT = Path(__file__).resolve().parent.parent
-CASES = ("plant alone", "plant + 200 Hz controller", "full harvest, camera on")
+CASES = (
+    "plant alone",
+    "plant + 200 Hz controller",
+    "full harvest, camera on",
+    "virtual-time loop alone",
+)
+# Where a harvest's wall time goes: (label, module, class or None, function).
+STAGES = (
+    (
+        "render, static layers of a new tree",
+        "harvestd.drivers.sim.render",
+        "Renderer",
+        "_build_static",
+    ),
+    ("render (all of it)", "harvestd.drivers.sim.render", "Renderer", "render"),
+    ("apple detector", "harvestd.vision", None, "sight_apples"),
+    ("marker finder", "harvestd.vision", None, "find_tube_marker"),
+)
 
 
 def _cycle(elapsed_s: float) -> tuple[bool, float, float, float]:
@@ -108,29 +133,97 @@ def _harvest(config: HarvestdConfig, picks: int) -> float:
     return float(result["sim_time_s"])
 
 
-def measure(case: str, seconds: float, picks: int) -> dict[str, float]:
-    """One run of ``case`` in this interpreter: virtual s, wall s, speed-up."""
+def _timed_stages() -> dict[str, list[float]]:
+    """Wrap each of ``STAGES`` so that its calls add their wall seconds and count to the
+    returned {label: [seconds, calls]} (this interpreter only: each case runs in its own). A
+    stage the tree does not have (an older commit's) is left out."""
+    spent: dict[str, list[float]] = {}
+    for label, module_name, owner_name, name in STAGES:
+        module = importlib.import_module(module_name)
+        owner = getattr(module, owner_name, None) if owner_name else module
+        inner = getattr(owner, name, None)
+        if inner is None:
+            continue
+        tally = spent.setdefault(label, [0.0, 0.0])
+
+        def timed(*args: Any, _inner: Any = inner, _tally: list[float] = tally, **kw: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return _inner(*args, **kw)
+            finally:
+                _tally[0] += time.perf_counter() - t0
+                _tally[1] += 1
+
+        setattr(owner, name, timed)
+    return spent
+
+
+async def _ticker(seconds: float) -> float:
+    """Virtual seconds run: a 200 Hz deadline loop doing nothing but wait for its ticks."""
+    loop = asyncio.get_running_loop()
+    start = due = loop.time()
+    while due - start < seconds:
+        due += 1.0 / RATE_HZ
+        await asyncio.sleep(due - loop.time())
+    return loop.time() - start
+
+
+def measure(case: str, seconds: float, picks: int) -> dict[str, Any]:
+    """One run of ``case`` in this interpreter: virtual s, wall s, speed-up (and for the full
+    harvest, the stages' {label: [wall s, calls]})."""
     config = HarvestdConfig()
+    stages = _timed_stages() if case == CASES[2] else None
     t0 = time.perf_counter()
     if case == CASES[0]:
         virtual_s = _plant_alone(config, seconds)
     elif case == CASES[1]:
         virtual_s = clock.run(_controller(config, seconds), realtime=False)
-    else:
+    elif case == CASES[2]:
         virtual_s = _harvest(config, picks)
+    else:
+        # Ten times as long: at 20 virtual s it would end in a few wall ms, too short to time.
+        virtual_s = clock.run(_ticker(10 * seconds), realtime=False)
     wall_s = time.perf_counter() - t0
-    return {"virtual_s": virtual_s, "wall_s": wall_s, "speedup": virtual_s / wall_s}
+    figures: dict[str, Any] = {
+        "virtual_s": virtual_s,
+        "wall_s": wall_s,
+        "speedup": virtual_s / wall_s,
+    }
+    if stages is not None:
+        figures["stages"] = stages
+    return figures
 
 
-def _run_in(tree: Path, case: str, seconds: float, picks: int) -> dict[str, float]:
+def _run_in(tree: Path, case: str, seconds: float, picks: int) -> dict[str, Any]:
     """``measure`` in a fresh interpreter that imports harvestd from ``tree``."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
     args = ["--one", case, "--seconds", str(seconds), "--picks", str(picks)]
     out = subprocess.run(
         [sys.executable, __file__, *args], env=env, check=True, capture_output=True, text=True
     )
-    figures: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    figures: dict[str, Any] = json.loads(out.stdout.strip().splitlines()[-1])
     return figures
+
+
+def _stage_split(runs: list[dict[str, Any]]) -> dict[str, tuple[float, int]]:
+    """The median run's stages as {stage: (wall s, calls)}: the renderer apart from a new
+    tree's static layers, the detector, the marker finder, and the rest of the wall time (the
+    plant, the controller, the loop). Empty for a case without stages, or a tree without all."""
+    if len(runs[0].get("stages", {})) < len(STAGES):
+        return {}
+    run = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
+    (static_s, static_n), (render_s, render_n), detect, marker = (
+        run["stages"][label] for label, *_ in STAGES
+    )
+    split = {
+        "render, a new tree's static layers": (static_s, int(static_n)),
+        "render, each capture (the rest)": (render_s - static_s, int(render_n)),
+        "apple detector": (detect[0], int(detect[1])),
+        "marker finder": (marker[0], int(marker[1])),
+    }
+    rest = run["wall_s"] - render_s - detect[0] - marker[0]
+    split["plant, controller, loop (the rest)"] = (rest, 0)
+    return split
 
 
 def _git_head(tree: Path) -> str:
@@ -143,10 +236,12 @@ def _git_head(tree: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--seconds", type=float, default=20.0, help="virtual s, first two cases")
+    parser.add_argument(
+        "--seconds", type=float, default=20.0, help="virtual s, first two cases (x10, the last)"
+    )
     parser.add_argument("--picks", type=int, default=60, help="picks of the full harvest")
     parser.add_argument("--against", type=Path, help="another tree to measure beside this one")
-    parser.add_argument("--cases", default="0,1,2", help="which cases, by index")
+    parser.add_argument("--cases", default="0,1,2,3", help="which cases, by index")
     parser.add_argument("--one", choices=CASES, help=argparse.SUPPRESS)  # a worker's run
     args = parser.parse_args()
     if args.one is not None:
@@ -157,7 +252,7 @@ def main() -> None:
         trees["against"] = args.against.resolve()
     rows: list[dict[str, Any]] = []
     for case in (CASES[int(i)] for i in args.cases.split(",")):
-        runs: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name in trees}
         for _ in range(args.runs):
             for name, tree in trees.items():
                 runs[name].append(_run_in(tree, case, args.seconds, args.picks))
@@ -174,6 +269,7 @@ def main() -> None:
                     "speedup_median": statistics.median(speeds),
                     "speedup_min": min(speeds),
                     "speedup_max": max(speeds),
+                    "stages": _stage_split(runs[name]),
                 }
             )
     show(
@@ -193,6 +289,25 @@ def main() -> None:
             for r in rows
         ],
     )
+    split = [r for r in rows if r["stages"]]
+    if split:
+        show(
+            "Where the full harvest's wall time went (its median run), each stage timed around "
+            "its calls",
+            ["tree", "stage", "wall s", "share", "calls", "ms per call"],
+            [
+                [
+                    r["tree"],
+                    label,
+                    f"{wall_s:.2f}",
+                    f"{100 * wall_s / r['wall_s_median']:.0f} %",
+                    calls or "",
+                    f"{1e3 * wall_s / calls:.1f}" if calls else "",
+                ]
+                for r in split
+                for label, (wall_s, calls) in r["stages"].items()
+            ],
+        )
     config = HarvestdConfig()
     out = save(
         "sim_speed",
