@@ -284,8 +284,8 @@ def test_the_opening_is_a_fall_from_the_highest_since_the_separated_detach() -> 
 
 def test_a_sampler_that_failed_does_not_hide_the_error_that_ended_the_watch() -> None:
     """The pulse board lost while the watch samples: its next reading raises the link's loss,
-    and an error the watch's body ended with (here: a fault handled above it) is the one that
-    leaves the ``async with``, the sampler stopped."""
+    and an error the watch's body then ends with (here: one of the test's own) is the one that
+    leaves the ``async with``, the sampler stopped: not the link's loss again."""
     config = config_from(TUBE_YAML)
 
     class Unrelated(Exception):
