@@ -1,9 +1,11 @@
 """Background tasks with an owner: started with a name, ended by cancelling and awaiting them.
 
 Every loop that runs beside the work (the supervisor, the feedback heartbeat, the systemd
-watchdog, a serial link's heartbeat, the simulator's keep-alive) is an ``OwnedLoop`` or runs
-under ``owned``, so none outlives what started it. A loop started by either that crashes is
-logged the moment it ends; any other task that had failed is logged when it is stopped.
+watchdog, a serial link's supervisor and heartbeat, the simulator's keep-alive, the tube watch)
+is an ``OwnedLoop``, runs under ``owned``, or is started with ``start`` by an owner that stops
+it with ``stop_tasks`` when it closes, so none outlives what started it. A loop started by any
+of them that crashes is logged the moment it ends; any other task that had failed is logged
+when it is stopped.
 """
 
 from __future__ import annotations

@@ -163,6 +163,30 @@ def _stop_heartbeat(link: SerialLink) -> None:
             task.cancel()
 
 
+async def test_a_crashed_heartbeat_is_logged_as_it_happens_and_once() -> None:
+    """A bug in the link's PING (an error no driver raises) ends its heartbeat: the log says so
+    the moment it ends (the board's watchdog will trip, and this is why), not only when the
+    link is closed, and not again then."""
+    with structlog.testing.capture_logs() as logs:
+        async with pulse_link_rig(emulated_config()) as rig:
+
+            async def ping() -> None:
+                raise ZeroDivisionError("ping")
+
+            rig.link._keepalive._ping = ping  # type: ignore[method-assign]
+            await wait_for(
+                lambda: any(e["event"] == "background task had failed" for e in logs),
+                1.0,
+                "the crash logged",
+            )
+            at_once = list(logs)
+    crashes = [e for e in at_once if e["event"] == "background task had failed"]
+    assert [(e["task"], e["error"]) for e in crashes] == [
+        ("serial:pulse board:heartbeat", "ZeroDivisionError: ping")
+    ]
+    assert [e for e in logs if e["event"] == "background task had failed"] == crashes
+
+
 async def test_a_watchdog_trip_mid_motion_is_not_resumed_by_the_rearm() -> None:
     async with pulse_link_rig(emulated_config()) as rig:
         world, firmware = rig.world, rig.board.firmware

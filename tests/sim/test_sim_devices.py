@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import asyncio
 import math
+from typing import Any
 
 import pytest
+import structlog
 from sim_helpers import make_config
 
 from harvestd import clock
 from harvestd.drivers import open_robot
 from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
+from harvestd.drivers.sim.devices import HostLink
 from harvestd.drivers.sim.world import World
 from harvestd.errors import ConfigError
 
@@ -97,3 +100,31 @@ def test_the_sim_backend_refuses_a_camera_it_cannot_drive() -> None:
     with pytest.raises(ConfigError, match=r"camera\.kind: 'realsense' cannot be used") as caught:
         clock.run(main(), realtime=False)
     assert len(caught.value.errors) == 1
+
+
+def test_a_crashed_keepalive_is_logged_as_it_happens_and_once() -> None:
+    """A bug in the pulse board line's PING (an error no driver raises) ends the keep-alive: it
+    is logged the moment it ends, not when the line is released, and not again then."""
+    config = make_config()
+    period_s = config.drivers.link.heartbeat_ms / 1000.0
+
+    async def main() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        line = HostLink(World(config), config)
+
+        async def ping() -> None:
+            raise ZeroDivisionError("ping")
+
+        line.keepalive._ping = ping
+        with structlog.testing.capture_logs() as logs:
+            line.acquire()
+            await asyncio.sleep(3 * period_s)  # nothing written: the PING is due, and crashes
+            at_once = list(logs)
+            await line.release()
+        return at_once, logs
+
+    at_once, logs = clock.run(main(), realtime=False)
+    crashes = [e for e in at_once if e["event"] == "background task had failed"]
+    assert [(e["task"], e["error"]) for e in crashes] == [
+        ("sim-pulse-board-keepalive", "ZeroDivisionError: ping")
+    ]
+    assert [e for e in logs if e["event"] == "background task had failed"] == crashes

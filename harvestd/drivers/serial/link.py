@@ -36,7 +36,7 @@ from harvestd.errors import (
     LinkLost,
     WrongDevice,
 )
-from harvestd.tasks import stop_tasks
+from harvestd.tasks import start, stop_tasks
 
 log = structlog.get_logger(__name__)
 
@@ -172,10 +172,9 @@ class SerialLink:
             self._state = "closed"
             await self._close_transport()
             raise
-        loop = asyncio.get_running_loop()
         self._tasks = [
-            loop.create_task(self._supervise(), name=f"serial:{self.name}:supervisor"),
-            loop.create_task(self._keepalive.run(), name=f"serial:{self.name}:heartbeat"),
+            start(self._supervise(), f"serial:{self.name}:supervisor"),
+            start(self._keepalive.run(), f"serial:{self.name}:heartbeat"),
         ]
 
     async def close(self) -> None:
@@ -187,7 +186,7 @@ class SerialLink:
         self._reason = "closed"
         self._up_event.clear()
         tasks, self._tasks = self._tasks, []
-        await stop_tasks(*tasks)
+        await stop_tasks(*tasks, report=False)  # a crash was logged as it happened
         self._fail_pending(LinkLost(f"{self.name}: link closed"))
         await self._close_transport()
 

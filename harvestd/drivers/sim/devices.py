@@ -38,7 +38,7 @@ from harvestd.drivers.interfaces import (
 )
 from harvestd.drivers.linkpolicy import KeepAlive, ReplyBudget
 from harvestd.drivers.sim.world import World
-from harvestd.tasks import stop_tasks
+from harvestd.tasks import start, stop_tasks
 
 T = TypeVar("T")
 
@@ -78,14 +78,14 @@ class HostLink:
     def acquire(self) -> None:
         self._users += 1
         if self._task is None:
-            self._task = asyncio.create_task(self.keepalive.run(), name="sim-pulse-board-keepalive")
+            self._task = start(self.keepalive.run(), "sim-pulse-board-keepalive")
 
     async def release(self) -> None:
         self._users -= 1
         if self._users > 0 or self._task is None:
             return
         task, self._task = self._task, None
-        await stop_tasks(task)
+        await stop_tasks(task, report=False)  # a crash was logged as it happened
 
     async def _ping(self) -> None:
         now = asyncio.get_running_loop().time()
