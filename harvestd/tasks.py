@@ -1,11 +1,12 @@
 """Background tasks with an owner: started with a name, ended by cancelling and awaiting them.
 
 Every loop that runs beside the work (the supervisor, the feedback heartbeat, the systemd
-watchdog, a serial link's supervisor and heartbeat, the simulator's keep-alive, the tube watch)
-is an ``OwnedLoop``, runs under ``owned``, or is started with ``start`` by an owner that stops
-it with ``stop_tasks`` when it closes, so none outlives what started it. A loop started by any
-of them that crashes is logged the moment it ends; any other task that had failed is logged
-when it is stopped.
+watchdog, a serial link's supervisor and heartbeat, the simulator's keep-alive) is an
+``OwnedLoop``, runs under ``owned``, or is started with ``start`` by an owner that stops it with
+``stop_tasks`` when it closes, so none outlives what started it. A loop started by any of them
+that crashes is logged the moment it ends; any other task that had failed is logged when it is
+stopped. A task whose error is its result, raised to whoever waits on it (the tube watch's
+sampler), is a ``TaskOwner``'s and is not logged.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from typing import Literal, Self
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import Robot
 from harvestd.errors import Fault, FaultKind
-from harvestd.tasks import TaskOwner, start
+from harvestd.tasks import TaskOwner
 
 TubeReading = Literal["closed", "clear", "off"]
 
@@ -87,7 +87,9 @@ class TubeWatch(TaskOwner):
 
     def _start(self) -> None:
         if self._task is None:
-            self._task = start(self._sample(), "harvestd-tube-watch")
+            # Not ``tasks.start``: what ends the sampler (a lost link) is no crash but its
+            # result, which ``through`` raises to the pick; logged as a crash it would be twice.
+            self._task = asyncio.create_task(self._sample(), name="harvestd-tube-watch")
 
     async def _sample(self) -> None:
         rules = self._config.pick
