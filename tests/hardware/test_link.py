@@ -25,6 +25,7 @@ from tests.hardware.emulated_rig import (
     wait_for,
 )
 from tests.hardware.strategies import MESSAGES, SEQS
+from tests.logcheck import crashes
 
 # Paced by the wall clock: run after the others, among themselves (`make pytest`).
 pytestmark = pytest.mark.wallclock
@@ -174,17 +175,10 @@ async def test_a_crashed_heartbeat_is_logged_as_it_happens_and_once() -> None:
                 raise ZeroDivisionError("ping")
 
             rig.link._keepalive._ping = ping  # type: ignore[method-assign]
-            await wait_for(
-                lambda: any(e["event"] == "background task had failed" for e in logs),
-                1.0,
-                "the crash logged",
-            )
+            await wait_for(lambda: bool(crashes(logs)), 1.0, "the crash logged")
             at_once = list(logs)
-    crashes = [e for e in at_once if e["event"] == "background task had failed"]
-    assert [(e["task"], e["error"]) for e in crashes] == [
-        ("serial:pulse board:heartbeat", "ZeroDivisionError: ping")
-    ]
-    assert [e for e in logs if e["event"] == "background task had failed"] == crashes
+    assert crashes(at_once) == [("serial:pulse board:heartbeat", "ZeroDivisionError: ping")]
+    assert crashes(logs) == crashes(at_once)
 
 
 async def test_a_watchdog_trip_mid_motion_is_not_resumed_by_the_rearm() -> None:

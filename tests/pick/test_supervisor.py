@@ -12,6 +12,7 @@ from harvestd import clock
 from harvestd.control.kinematics import Point
 from harvestd.errors import Fault, FaultKind, HarvestdError, NotReady
 from harvestd.events import Event, StateEvent
+from tests.logcheck import crashes
 from tests.pick.pickrig import config_from, rig
 
 
@@ -172,7 +173,4 @@ def test_a_supervisor_that_breaks_faults_the_session_safe() -> None:
     assert reason is FaultKind.SUPERVISOR_FAILED
     assert not vacuum_on
     assert pulses == 0.0
-    stopped = [e for e in logs if e["event"] == "background task had failed"]
-    assert [(e["task"], e["error"]) for e in stopped] == [
-        ("harvestd-supervisor", "RuntimeError: a check broke")
-    ]
+    assert crashes(logs) == [("harvestd-supervisor", "RuntimeError: a check broke")]

@@ -26,6 +26,7 @@ from harvestd.errors import ApiError, ReplyCode
 from harvestd.notify import Notifier
 from harvestd.picklog import PickLog
 from harvestd.planner import Plan, Sighting, Target
+from tests.logcheck import crashes
 
 from .test_daemon import CONFIG as DAEMON_CONFIG
 from .test_daemon import OUT_OF_REACH
@@ -154,11 +155,8 @@ def test_a_crashed_supervisor_is_logged_at_once_and_status_says_not_ok(tmp_path:
 
     ok_before, ok_after, at_once, logs, state = clock.run(main(), realtime=False)
     assert (ok_before, ok_after, state) == (True, False, "faulted")
-    crashes = [e for e in at_once if e["event"] == "background task had failed"]
-    assert [(e["task"], e["error"]) for e in crashes] == [
-        ("harvestd-supervisor", "ZeroDivisionError: tilt gain")
-    ]
-    assert [e for e in logs if e["event"] == "background task had failed"] == crashes  # once
+    assert crashes(at_once) == [("harvestd-supervisor", "ZeroDivisionError: tilt gain")]
+    assert crashes(logs) == crashes(at_once)  # once
 
 
 BEYOND_THE_CARRIAGE = (2.5, 0.0, 0.0)  # base frame, m: past the carriage's travel

@@ -18,6 +18,7 @@ from harvestd.drivers.sim.backend import SimRobot, open_sim_robot
 from harvestd.drivers.sim.devices import HostLink
 from harvestd.drivers.sim.world import World
 from harvestd.errors import ConfigError
+from tests.logcheck import crashes
 
 
 def test_closing_the_robot_sends_the_safe_state_one_link_latency_later() -> None:
@@ -123,8 +124,5 @@ def test_a_crashed_keepalive_is_logged_as_it_happens_and_once() -> None:
         return at_once, logs
 
     at_once, logs = clock.run(main(), realtime=False)
-    crashes = [e for e in at_once if e["event"] == "background task had failed"]
-    assert [(e["task"], e["error"]) for e in crashes] == [
-        ("sim-pulse-board-keepalive", "ZeroDivisionError: ping")
-    ]
-    assert [e for e in logs if e["event"] == "background task had failed"] == crashes
+    assert crashes(at_once) == [("sim-pulse-board-keepalive", "ZeroDivisionError: ping")]
+    assert crashes(logs) == crashes(at_once)
