@@ -1,6 +1,8 @@
 """The ``harvestd`` command: parses arguments, calls the library, prints. Thin by design.
 
-Each command group lives in its own module with a ``register(subparsers)`` function.
+Each command group lives in its own module with a ``register(subparsers)`` function;
+``COMMAND_MODULES`` names the commands each adds, so a command line imports only the module of
+the command it names.
 Exit codes: 0 success; 2 bad usage or config; 3 target unreachable; 4 a fault ended the work;
 5 daemon not reachable.
 """
@@ -15,25 +17,28 @@ import re
 import signal
 import sys
 import textwrap
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from types import FrameType
 from typing import NoReturn
 
 from harvestd.suggest import did_you_mean
 
-# Modules that add subcommands, in --help order.
-COMMAND_MODULES = (
-    "harvestd.cli.config_cmd",
-    "harvestd.cli.kinematics_cmd",
-    "harvestd.cli.detect_cmd",
-    "harvestd.cli.sim_cmd",
-    "harvestd.cli.calibrate_cmd",
-    "harvestd.cli.campaign_cmd",
-    "harvestd.cli.diagram_cmd",
-    "harvestd.cli.report_cmd",
-    "harvestd.cli.daemon_cmd",
-    "harvestd.cli.client_cmd",
-)
+# Modules that add subcommands, in --help order, and the commands each adds. A command line
+# that names one of these imports that module alone: the simulator, the detector and their
+# libraries take most of two seconds to import, which ``harvestd estop`` must not wait out.
+COMMAND_MODULES: Mapping[str, tuple[str, ...]] = {
+    "harvestd.cli.config_cmd": ("check-config", "show-config"),
+    "harvestd.cli.kinematics_cmd": ("ik", "fk"),
+    "harvestd.cli.detect_cmd": ("detect",),
+    "harvestd.cli.sim_cmd": ("sim",),
+    "harvestd.cli.calibrate_cmd": ("calibrate",),
+    "harvestd.cli.campaign_cmd": ("campaign",),
+    "harvestd.cli.diagram_cmd": ("diagram",),
+    "harvestd.cli.report_cmd": ("report",),
+    "harvestd.cli.daemon_cmd": ("run",),
+    "harvestd.cli.client_cmd": ("pick", "status", "home", "measure", "stop", "estop", "reset"),
+}
+_MODULE_OF = {command: module for module, names in COMMAND_MODULES.items() for command in names}
 
 # What a shell reports for a command killed by SIGPIPE (128 + 13): stdout's reader went away.
 EXIT_PIPE_CLOSED = 141
@@ -68,8 +73,7 @@ def _stopped_before_start(signum: int, frame: FrameType | None) -> None:
 def _stop_cleanly_until_the_loop_runs(argv: Sequence[str]) -> None:
     """``harvestd run`` stopped by SIGTERM while it still imports and reads its configuration
     exits 0, as it does later (the daemon's own handler takes over once its loop runs)."""
-    words = [a for a in argv if not a.startswith("-")]
-    if words[:1] == ["run"]:
+    if command_word(argv) == "run":
         signal.signal(signal.SIGTERM, _stopped_before_start)
 
 
@@ -77,7 +81,16 @@ _HELP_WIDTH = 79
 _VERBOSE_HELP = "log more: -v info, -vv debug (default: warnings; the daemon logs info)"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_word(argv: Sequence[str]) -> str | None:
+    """The command ``argv`` names (its first word that is not an option), or None."""
+    return next((word for word in argv if not word.startswith("-")), None)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line, or, for a known ``command``, the parser of that command's
+    module alone (the same parse of its arguments; ``harvestd --help`` and a mistyped command
+    get the whole one)."""
+    module = _MODULE_OF.get(command) if command is not None else None
     parser = Parser(
         prog="harvestd",
         description=textwrap.fill(
@@ -91,15 +104,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help=_VERBOSE_HELP)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if module is None else (module,):
         importlib.import_module(name).register(sub)
     usages = []
-    for command in sub.choices.values():
+    for subcommand in sub.choices.values():
         # -v after the command as well as before it; the two counts add up.
-        command.add_argument(
+        subcommand.add_argument(
             "-v", "--verbose", dest="verbose_after", action="count", default=0, help=_VERBOSE_HELP
         )
-        usages.append(_one_usage(command))
+        usages.append(_one_usage(subcommand))
     exits = (
         "Exit codes: 0 ok, 2 bad usage or config, 3 target unreachable, 4 a fault ended the "
         "work, 5 daemon not reachable."
@@ -151,8 +164,9 @@ def _main(argv: Sequence[str] | None) -> int:
     from harvestd.errors import ConfigError, DriverError
     from harvestd.logs import configure_logging
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else argv
+    parser = build_parser(command_word(words))
+    args = parser.parse_args(words)
     default_level = getattr(args, "log_level", "WARNING")
     verbose = args.verbose + getattr(args, "verbose_after", 0)
     level = {0: default_level, 1: "INFO"}.get(verbose, "DEBUG")
