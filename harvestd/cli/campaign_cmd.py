@@ -10,14 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from harvestd.cli.common import (
-    EXIT_FAULT,
-    EXIT_OK,
-    EXIT_USAGE,
-    add_json_option,
-    at_least_one,
-    print_json,
-)
+from harvestd.cli.common import EXIT_FAULT, EXIT_OK, add_json_option, at_least_one, fail, print_json
 
 REPORT = "report"
 
@@ -60,16 +53,16 @@ def register(sub: Any) -> None:
     p.set_defaults(func=_campaign)
 
 
+_USAGE = "harvestd campaign SPEC.yaml, or harvestd campaign report DIR"
+
+
 def _campaign(args: argparse.Namespace) -> int:
-    if args.spec == REPORT and args.directory is not None:
+    if args.spec == REPORT:
+        if args.directory is None:
+            return fail("campaign report", f"which campaign? give its results directory ({_USAGE})")
         return _report(args)
     if args.directory is not None:
-        print(
-            f"harvestd campaign: unexpected argument {args.directory!r} "
-            "(harvestd campaign SPEC.yaml, or harvestd campaign report DIR)",
-            file=sys.stderr,
-        )
-        return EXIT_USAGE
+        return fail("campaign", f"unexpected argument {args.directory!r} ({_USAGE})")
     return _run(args)
 
 
@@ -88,6 +81,10 @@ def _run(args: argparse.Namespace) -> int:
     # The engine's own log (workers starting and stopping) only when it goes wrong.
     logging.getLogger("distributed").setLevel(logging.ERROR)
     out = Path(args.out) if args.out else default_out(Path(args.spec))
+    try:  # before any cluster starts: its results have to go somewhere
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return fail("campaign", f"{out}: cannot make the results directory: {exc.strerror or exc}")
     dashboard = None if args.dashboard == "none" else args.dashboard
     connect = functools.partial(open_client, args.workers, args.scheduler, dashboard)
 
@@ -143,13 +140,19 @@ def _report(args: argparse.Namespace) -> int:
     path = Path(args.directory)
     if path.is_dir():
         path = path / TABLE_FILE
+    if not path.is_file():
+        return fail("campaign report", f"{path}: no campaign results there")
     try:
         table = read_table(path)
     except (OSError, ValueError) as exc:
-        print(f"harvestd campaign report: {path}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return fail("campaign report", f"{path}: not a campaign's results table ({exc})")
     data = report_data(table)
-    plots = write_plots(table, Path(args.plots)) if args.plots else []
+    try:
+        plots = write_plots(table, Path(args.plots)) if args.plots else []
+    except OSError as exc:
+        return fail(
+            "campaign report", f"{args.plots}: cannot write the figures: {exc.strerror or exc}"
+        )
     data["plots"] = [str(p) for p in plots]
     if args.json:
         print_json(data)

@@ -20,6 +20,12 @@ EXIT_NO_DAEMON = 5
 Command = Callable[[argparse.Namespace], int]
 
 
+def fail(command: str, message: str, code: int = EXIT_USAGE) -> int:
+    """``harvestd COMMAND: MESSAGE``, one line on stderr; returns the exit code (2: bad usage)."""
+    print(f"harvestd {command}: {message}", file=sys.stderr)
+    return code
+
+
 def finite_float(text: str) -> float:
     """An argparse type: a finite number (no nan, no inf), else a usage error naming it."""
     try:

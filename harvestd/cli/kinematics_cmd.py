@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from typing import Any
 
 from harvestd.cli.common import (
@@ -13,6 +12,7 @@ from harvestd.cli.common import (
     add_config_option,
     add_json_option,
     config_from,
+    fail,
     finite_float,
     print_json,
 )
@@ -59,8 +59,7 @@ def _ik(args: argparse.Namespace) -> int:
     try:
         q = solve(model, Point(args.x, args.y, args.z))
     except UnreachableError as exc:
-        print(f"unreachable: {exc}", file=sys.stderr)
-        return EXIT_UNREACHABLE
+        return fail("ik", f"unreachable: {exc}", EXIT_UNREACHABLE)
     result = {
         "pan_deg": math.degrees(q.pan_rad),
         "tilt_deg": math.degrees(q.tilt_rad),
@@ -83,8 +82,7 @@ def _fk(args: argparse.Namespace) -> int:
         try:
             check_limits(model, q)
         except UnreachableError as exc:
-            print(f"outside the limits: {exc}", file=sys.stderr)
-            return EXIT_UNREACHABLE
+            return fail("fk", f"outside the limits: {exc}", EXIT_UNREACHABLE)
     p = forward(model.links, q)
     result = {"x_m": p.x_m, "y_m": p.y_m, "z_m": p.z_m}
     if args.json:

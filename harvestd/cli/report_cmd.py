@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from harvestd.cli.common import EXIT_OK, EXIT_USAGE, add_config_option, add_json_option, print_json
+from harvestd.cli.common import (
+    EXIT_OK,
+    add_config_option,
+    add_json_option,
+    fail,
+    print_json,
+)
 from harvestd.config import load_config
 from harvestd.config.daemon import db_path
 from harvestd.errors import NothingToPlot, PickLogError
@@ -63,8 +68,7 @@ def register(sub: Any) -> None:
 
 
 def _fail(message: str) -> int:
-    print(f"report: {message}", file=sys.stderr)
-    return EXIT_USAGE
+    return fail("report", message)
 
 
 def _unwritable(path: str, exc: OSError) -> int:

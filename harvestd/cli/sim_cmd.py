@@ -15,6 +15,7 @@ from harvestd.cli.common import (
     add_json_option,
     at_least_one,
     config_from,
+    fail,
     print_json,
 )
 from harvestd.config import HarvestdConfig
@@ -24,7 +25,7 @@ from harvestd.control.laws import LAWS
 from harvestd.cycle import HarvestSummary
 from harvestd.drivers import open_robot
 from harvestd.drivers.sim.truth import plant_truth
-from harvestd.errors import DriverError, fault_of
+from harvestd.errors import DriverError, PickLogError, fault_of
 from harvestd.records import PHASES
 from harvestd.session import PickSession
 from harvestd.summary import summarize
@@ -138,7 +139,10 @@ async def run_sim(config: HarvestdConfig, picks: int, db: str | None) -> dict[st
 
 def _sim(args: argparse.Namespace) -> int:
     config = sim_config(args)
-    result = clock.run(run_sim(config, args.picks, args.db), realtime=config.sim.realtime)
+    try:
+        result = clock.run(run_sim(config, args.picks, args.db), realtime=config.sim.realtime)
+    except PickLogError as exc:  # --db names no usable pick log: nothing has moved
+        return fail("sim", str(exc))
     if args.json:
         print_json(result)
     else:

@@ -80,3 +80,26 @@ def test_fk_refuses_joints_past_their_limits_unless_asked(
     assert "pan needs 1e+308 deg, outside its limit [-25.00, 25.00] deg" in capsys.readouterr().err
     assert main(["fk", "30", "0", "0", "--no-limits", "--json"]) == 0
     assert capsys.readouterr().out.startswith('{"x_m": ')
+
+
+def test_ik_and_fk_name_themselves_in_their_refusals(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["ik", "5", "0", "0"]) == 3
+    assert capsys.readouterr().err.startswith("harvestd ik: unreachable: prismatic needs")
+    assert main(["fk", "90", "0", "0"]) == 3
+    assert capsys.readouterr().err.startswith("harvestd fk: outside the limits: pan needs")
+
+
+def test_sim_with_an_unusable_pick_log_is_a_usage_error_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "a-file").write_text("")  # where the log's directory would have to be
+    (tmp_path / "empty.db").touch()
+    for db, says in (
+        (tmp_path / "a-file" / "picks.db", "cannot make its directory"),
+        (tmp_path / "empty.db", "not a pick log"),
+    ):
+        assert main(["sim", "--picks", "1", "--db", str(db), "--json"]) == 2
+        out, err = capsys.readouterr()
+        assert out == ""  # no harvest ran, so no summary
+        assert err.startswith(f"harvestd sim: {db}: {says}"), err
+        assert err.count("\n") == 1, err  # one line, no traceback

@@ -59,6 +59,15 @@ def test_campaign_and_its_report_print_documented_json(
         "along-control.tolerance_m.png",
         "heatmap.png",
     ]
+    (tmp_path / "a-file").write_text("")
+    unwritable = tmp_path / "a-file" / "plots"
+    refused = subprocess.run(
+        [*command, "--plots", str(unwritable)], capture_output=True, text=True, check=False
+    )
+    assert refused.returncode == 2
+    assert refused.stderr == (
+        f"harvestd campaign report: {unwritable}: cannot write the figures: Not a directory\n"
+    )
     assert undocumented(emitted(report), "`harvestd campaign report DIR --json`") == []
 
 
@@ -76,4 +85,23 @@ def test_a_report_of_no_campaign_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main(["campaign", "report", str(tmp_path)]) == 2
-    assert capsys.readouterr().err.startswith(f"harvestd campaign report: {tmp_path}/runs.parquet")
+    assert capsys.readouterr().err == (
+        f"harvestd campaign report: {tmp_path}/runs.parquet: no campaign results there\n"
+    )
+    assert main(["campaign", "report"]) == 2  # not a spec named "report"
+    assert capsys.readouterr().err.startswith(
+        "harvestd campaign report: which campaign? give its results directory"
+    )
+
+
+def test_a_results_directory_that_cannot_be_made_stops_before_any_cluster(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec_file = tmp_path / "sweep.yaml"
+    spec_file.write_text(f"base: {TINY}\npicks: 1\nseeds: [1]\n")
+    (tmp_path / "a-file").write_text("")
+    out = tmp_path / "a-file" / "sweep.campaign"
+    assert main(["campaign", str(spec_file), "--out", str(out), "--workers", "1"]) == 2
+    assert capsys.readouterr().err == (
+        f"harvestd campaign: {out}: cannot make the results directory: Not a directory\n"
+    )

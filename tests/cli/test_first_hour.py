@@ -160,7 +160,7 @@ def test_report_list_refuses_a_plot_and_a_session_it_lacks(
     assert main(["sim", "--picks", "1", "--db", str(db), "--json"]) == 0
     capsys.readouterr()
     assert main(["report", "--db", str(db), "--list", "--plot", str(tmp_path / "x.png")]) == 2
-    assert _one_line(capsys.readouterr().err).startswith("report: --list draws nothing")
+    assert _one_line(capsys.readouterr().err).startswith("harvestd report: --list draws nothing")
     assert main(["report", "--db", str(db), "--list", "--session", "nope"]) == 2
     assert "no attempts in session 'nope'" in capsys.readouterr().err
 

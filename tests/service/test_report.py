@@ -176,7 +176,9 @@ def test_a_figure_of_an_empty_log_is_exit_2_and_writes_nothing(
     out_png = tmp_path / "report.png"
     code, out, err = run_cli(["report", "--db", str(path), "--plot", str(out_png)], capsys)
     assert code == 2
-    assert err.splitlines() == [f"report: {path}: no attempts to draw, so no figure is written"]
+    assert err.splitlines() == [
+        f"harvestd report: {path}: no attempts to draw, so no figure is written"
+    ]
     assert out == ""
     assert not out_png.exists()
 
@@ -225,7 +227,7 @@ def test_a_figure_to_an_unwritable_path_is_exit_2_naming_it(
     code, out, err = run_cli([*args, "--trace", "p0"] if trace else args, capsys)
     assert code == 2
     assert err.splitlines() == [
-        f"report: {out_png}: cannot write the figure: No such file or directory"
+        f"harvestd report: {out_png}: cannot write the figure: No such file or directory"
     ]
     assert out == ""
     assert not out_png.parent.exists()
