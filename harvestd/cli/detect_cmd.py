@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 from PIL import Image, UnidentifiedImageError
 
-from harvestd.cli.common import EXIT_OK, EXIT_USAGE, add_config_option, config_from, print_json
+from harvestd.cli.common import EXIT_OK, add_config_option, config_from, fail, print_json
 from harvestd.perception.overlay import draw_detections
 from harvestd.perception.pipeline import make_detector
 
@@ -70,13 +69,11 @@ def _detect(args: argparse.Namespace) -> int:
     images = []
     for name in args.images:
         if Path(name).is_dir():
-            print(f"harvestd detect: {name}: is a directory", file=sys.stderr)
-            return EXIT_USAGE
+            return fail("detect", f"{name}: is a directory")
         try:
             images.append((name, read_rgb(name)))
         except OSError as exc:
-            print(f"harvestd detect: {exc}", file=sys.stderr)
-            return EXIT_USAGE
+            return fail("detect", str(exc))
     results = []
     overlays = overlay_paths(args.overlay, [name for name, _ in images]) if args.overlay else []
     for i, (name, rgb) in enumerate(images):
@@ -87,8 +84,7 @@ def _detect(args: argparse.Namespace) -> int:
                 overlays[i].parent.mkdir(parents=True, exist_ok=True)
                 draw_detections(rgb, found).save(overlays[i])
             except OSError as exc:
-                print(f"harvestd detect: {overlays[i]}: {exc.strerror or exc}", file=sys.stderr)
-                return EXIT_USAGE
+                return fail("detect", f"{overlays[i]}: {exc.strerror or exc}")
     if args.json:
         print_json(results)
         return EXIT_OK
