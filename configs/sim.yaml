@@ -8,7 +8,9 @@ arm:
   d2_m: 0.0889
   # pan-tilt centre to tube mouth (> 0.0, <= 3.0)
   d3_m: 0.6985
-  # Pan (phi): a 45:1 parallel-shaft gearbox. 400 deg/s is 40,000 steps/s at 800 counts per
+  # Pan (phi): a 45:1 parallel-shaft gearbox. 400 deg/s is 40,000 steps/s at 800 counts per motor
+  # turn (3000 rpm, under the servo's 4000); 1600 deg/s^2 is the gearbox's 10.02 N·m on 0.18
+  # kg·m^2, halved.
   pan:
     # lower position limit (>= -90.0, <= 90.0)
     min_deg: -25.0
@@ -24,7 +26,8 @@ arm:
     counts_per_rev: 800
     # gearbox backlash, joint side: the counted angle is corrected for it by the last drive direction (docs/control.md) (>= 0.0, <= 5.0)
     backlash_deg: 0.1
-  # Tilt (theta): an 80:1 worm gearbox. 225 deg/s is 40,000 steps/s at 800 counts per motor
+  # Tilt (theta): an 80:1 worm gearbox. 225 deg/s is 40,000 steps/s at 800 counts per motor turn;
+  # 1000 deg/s^2 is the gearbox's 10.17 N·m, less the arm's weight, on 0.20 kg·m^2, halved.
   tilt:
     # lower position limit (>= -90.0, <= 90.0)
     min_deg: -25.0
@@ -130,7 +133,12 @@ pick:
     open_drop_kpa: 1.5
     # from the detach's end: the tube still closed after this is a blocked tube (fault tube_blocked) (> 0.0, <= 30.0)
     transit_timeout_s: 1.5
-  # Perception beside the motion (``harvestd/lookout.py``): a frame as each detach begins,
+  # Perception beside the motion (`harvestd/lookout.py`): a frame as each detach begins, detected
+  # while the arm moves on. The next queue comes from it when the last runs out, so no survey waits
+  # on the detector, and each target is checked against the newest such frame before its approach.
+  # The arm is in those frames; the apples it stands in front of (its silhouette from its known
+  # pose: the tube, an apple held at the mouth, the marker plate, each grown by `margin_m`) are
+  # neither trusted nor checked there.
   lookout:
     # look as each detach begins (false: every queue from a survey at the arm's pose, the detector on the critical path)
     enabled: true
@@ -146,7 +154,8 @@ pick:
   release_carriage: home
   # after each approach, before the detach: off; check: measure the tube mouth by the marker, record its error and fault on a mismatch with the counters; correct: check, then a final move by the marker's error (docs/marker.md)
   measure: 'off'
-  # What a marker measurement takes and what it tolerates (``pick.measure``, ``harvestd
+  # What a marker measurement takes and what it tolerates (`pick.measure`, `harvestd measure`;
+  # docs/marker.md).
   marker_check:
     # frames averaged per measurement (each frame's noise is its own) (>= 1, <= 30)
     frames: 3
@@ -232,7 +241,8 @@ planner:
   order: shortest
   # mean carriage speed for the ordering's time estimate (> 0.0, <= 5.0)
   carriage_speed_m_s: 0.7
-# Checks that run beside the state machine, in every state, at ``rate_hz``; the feedback's
+# Checks that run beside the state machine, in every state, at `rate_hz`; the feedback's staleness
+# bound is the control loop's (`control.feedback_timeout_periods`).
 supervisor:
   # how often the robot is checked (>= 1.0, <= 1000.0)
   rate_hz: 50.0
@@ -309,7 +319,8 @@ camera:
     edge_hole_px: 2
     # colour noise on the end-effector's marker plate, drawn afresh each frame: standard deviation in 0-255 levels (>= 0.0, <= 50.0)
     marker_noise_std: 3.0
-# The end-effector's fiducial marker (paper, Section IV: a code on the end-effector seen
+# The end-effector's fiducial marker (paper, Section IV: a code on the end-effector seen by the
+# RGB-D camera measured the tube's true position).
 marker:
   # a marker is fixed on the end-effector
   fitted: true
@@ -327,7 +338,8 @@ marker:
   y_m: 0.0
   # plate centre above the tube axis (>= -1.0, <= 1.0)
   z_m: 0.13
-# The camera-to-base calibration from the end-effector's marker (docs/operations.md,
+# The camera-to-base calibration from the end-effector's marker (docs/operations.md, "Calibrating
+# the camera").
 calibration:
   # poses the arm visits (>= 3, <= 100)
   poses: 12
@@ -395,7 +407,9 @@ perception:
     max_size_frac: 0.5
     # touching apples: distance-transform peaks at least this fraction of the largest are separate apples (>= 0.0, <= 1.0)
     split_ratio: 0.55
-  # The learned detector: a small anchor-free network trained on real orchard tiles
+  # The learned detector: a small anchor-free network trained on real orchard tiles (AppleBBCH81)
+  # and the simulator's frames, run by ONNX Runtime in the perception worker
+  # (harvestd/perception/models/MODEL_CARD.md holds its data, recipe and measured figures).
   learned:
     # ONNX model file; null: the model shipped inside the package
     model_path: null
@@ -411,7 +425,9 @@ perception:
     threads: 2
   # assumed apple radius: the surface-to-centre correction (> 0.0, <= 0.2)
   apple_radius_m: 0.04
-  # The occlusion-robust centre (``surface`` localisation): a circle of the apple's apparent
+  # The occlusion-robust centre (`surface` localisation): a circle of the apple's apparent radius
+  # fitted to the part of the mask's outline that is the apple's own silhouette (the depth beyond
+  # it is farther than the apple), not the edge of a leaf or fruit in front.
   silhouette:
     # how far outside the mask's edge to look for something nearer than the apple (beyond the band of missing depth along depth edges) (>= 1, <= 50)
     search_px: 6
@@ -429,13 +445,17 @@ perception:
     min_silhouette_px: 10
     # the silhouette must span at least this much of the outline, degrees, or the outline in depth is tried, then the centroid (>= 0.0, <= 360.0)
     min_arc_deg: 30.0
-# On the wall clock perception runs in one worker process (the GIL would stall the control
+# On the wall clock perception runs in one worker process (the GIL would stall the control loop; a
+# survey sends one frame at a time, so more would only idle); on virtual time it runs inline and
+# the clock is charged `modeled_latency_s`.
 vision:
   # virtual time charged per frame (paper: 0.3 s) (>= 0.0, <= 10.0)
   modeled_latency_s: 0.3
   # virtual time charged per frame searched for the end-effector's marker (measured: ~0.1 s of detection and pose a 1280x720 frame on 2 shared cores) (>= 0.0, <= 10.0)
   marker_latency_s: 0.1
-# ``sim``: the in-process simulated robot; ``serial``: the boards; ``emulated``: the serial
+# `sim`: the in-process simulated robot; `serial`: the boards; `emulated`: the serial code against
+# emulated boards over pseudo-ttys; `firmware`: the serial code against the real firmware (the
+# Uno's on simavr).
 drivers:
   kind: sim
   # The Arduino Uno: step pulses, servo enables, S2 valve command, BTL6, vacuum relay.
@@ -488,7 +508,7 @@ drivers:
     zero_mv: 500.0
     # slope, 9 V over 0.61 m (> 0.0, <= 1000000.0)
     mv_per_m: 14754.0
-  # The vacuum sensor at the tube: ``vacuum_kpa = (mv - zero_mv) / mv_per_kpa``.
+  # The vacuum sensor at the tube: `vacuum_kpa = (mv - zero_mv) / mv_per_kpa`.
   pressure_sensor:
     # below this the sensor is faulted (>= -10000.0, <= 10000.0)
     valid_min_mv: 200.0
@@ -498,7 +518,7 @@ drivers:
     zero_mv: 500.0
     # slope, 4 V over 100 kPa (> 0.0, <= 100000.0)
     mv_per_kpa: 40.0
-  # The emulated boards of ``kind: emulated`` (they speak the protocol over pseudo-ttys).
+  # The emulated boards of `kind: emulated` (they speak the protocol over pseudo-ttys).
   emulator:
     # pulse board's reset-on-open until READY (a Uno: ~2 s) (>= 0.0, <= 10.0)
     boot_s: 0.3
@@ -506,7 +526,7 @@ drivers:
     tick_s: 0.001
     # pulse rate the emulated Uno reports and accepts (>= 1, <= 500000)
     max_step_rate_hz: 50000
-  # ``kind: firmware``: the Uno's own image on simavr, the counter core built for the host.
+  # `kind: firmware`: the Uno's own image on simavr, the counter core built for the host.
   firmware:
     # Uno image
     elf: firmware/build/pulse_board.elf
@@ -561,6 +581,7 @@ sim:
     # log-normal spread of the stem strength (field: 0.5) (>= 0.0, <= 3.0)
     stem_hold_sigma: 0.3
   # Timing of the simulated USB-serial links (the watchdog, heartbeat and reply timeout are
+  # `drivers.link`: the host configures the boards with them, simulated or real).
   link:
     # host write until the board acts on it (at least: with sim.disturbances.link_jitter, up to command_latency_spread_s more) (>= 0.0, <= 0.5)
     command_latency_s: 0.003
@@ -648,7 +669,9 @@ sim:
     transit_s: 0.35
     # uniform spread (+/-) of transit_s per apple (>= 0.0, <= 10.0)
     transit_spread_s: 0.1
-  # The simulated OS scheduler: how late a timer wakes its task on virtual time (a seeded
+  # The simulated OS scheduler: how late a timer wakes its task on virtual time (a seeded draw per
+  # timer). Lateness = `floor_s` + an exponential of mean `mean_s` + with probability
+  # `spike_probability` a uniform spike up to `spike_max_s`.
   scheduler:
     # the least lateness: the kernel's wake-up path (>= 0.0, <= 0.01)
     floor_s: 2.0e-05
@@ -658,7 +681,9 @@ sim:
     spike_probability: 0.003
     # longest such spike (uniform from 0) (>= 0.0, <= 0.1)
     spike_max_s: 0.003
-  # When the simulated camera's frames arrive, and where it truly is (a seeded error off
+  # When the simulated camera's frames arrive, and where it truly is (a seeded error off `mount`,
+  # else off the configured `camera.extrinsics`), with `sim.disturbances .camera_frames` and
+  # `camera_extrinsics`.
   camera:
     # exposure to the frame at the host, at least (readout, USB transfer) (>= 0.0, <= 1.0)
     frame_latency_s: 0.015
@@ -672,7 +697,8 @@ sim:
     extrinsics_sigma_deg: 0.3
     # where the camera is truly mounted, before the seeded error (null: camera.extrinsics); a calibration on the simulated robot writes the camera.extrinsics it started from here, so that the camera stays put once its result is included
     mount: null
-  # The switchboard of the seeded disturbances (docs/simulation.md, Disturbances): each
+  # The switchboard of the seeded disturbances (docs/simulation.md, Disturbances): each on by
+  # default at its realistic size; `enabled: false` turns them all off at once.
   disturbances:
     # false: every disturbance below is off
     enabled: true
@@ -686,9 +712,9 @@ sim:
     camera_extrinsics: true
     # the S2's overrun grows with the leg's travel and speed; false: always its full-speed value (s2_overrun_m + s2_overrun_per_speed_s x max_speed_m_s)
     carriage_overrun: true
-  # faults on a schedule, by name (a YAML list)
+  # faults on a schedule (a YAML list): a name alone, or a mapping of its name, start_s, duration_s and parameters (docs/simulation.md)
   faults: []
-# ``harvestd run`` and the clients that talk to it.
+# `harvestd run` and the clients that talk to it.
 daemon:
   # control socket ($HARVESTD_SOCKET comes first); default $RUNTIME_DIRECTORY/control.sock, else /run/harvestd/control.sock
   socket_path: null

@@ -6,9 +6,9 @@ positions metres, times seconds, pressures kPa below ambient.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Self, get_args
+from typing import Annotated, Any, Literal, Self, get_args
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from harvestd.config.base import Section
 from harvestd.config.camera import ExtrinsicsConfig
@@ -430,5 +430,17 @@ class SimConfig(Section):
     camera: CameraSimConfig = CameraSimConfig()
     disturbances: DisturbancesConfig = DisturbancesConfig()
     faults: tuple[FaultConfig, ...] = Field(
-        (), strict=False, description="faults on a schedule, by name (a YAML list)"
+        (),
+        strict=False,
+        description="faults on a schedule (a YAML list): a name alone, or a mapping of its name, "
+        "start_s, duration_s and parameters (docs/simulation.md)",
     )
+
+    @field_validator("faults", mode="before")
+    @classmethod
+    def _names_alone(cls, value: Any) -> Any:
+        """``[seal-leak]`` is ``[{name: seal-leak}]``: from the start, its parameters at their
+        defaults, as ``--fault seal-leak`` is."""
+        if isinstance(value, list | tuple):
+            return [{"name": item} if isinstance(item, str) else item for item in value]
+        return value

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from typing import Any
 
 import yaml
@@ -29,6 +30,18 @@ def _scalar(value: Any) -> str:
     return text.removesuffix("\n...").removesuffix("...").strip()
 
 
+# A section's comment: the first paragraph of its class's docstring, wrapped to this width.
+_WIDTH = 99
+
+
+def _section_comment(section: type[BaseModel], pad: str) -> list[str]:
+    """The section's docstring's first paragraph as comment lines (``code`` as `code`)."""
+    first = (section.__doc__ or "").strip().split("\n\n", 1)[0]
+    text = " ".join(first.split()).replace("``", "`")
+    prefix = f"{pad}# "
+    return textwrap.wrap(text, _WIDTH, initial_indent=prefix, subsequent_indent=prefix)
+
+
 def render(model: BaseModel, indent: int = 0) -> list[str]:
     """YAML lines for ``model``, each field preceded by a comment."""
     pad = "  " * indent
@@ -38,9 +51,7 @@ def render(model: BaseModel, indent: int = 0) -> list[str]:
         bounds = _bounds(info)
         note = " ".join(p for p in (info.description or "", f"({bounds})" if bounds else "") if p)
         if isinstance(value, BaseModel):
-            doc = (type(value).__doc__ or "").strip().splitlines()
-            if doc:
-                lines.append(f"{pad}# {doc[0]}")
+            lines.extend(_section_comment(type(value), pad))
             lines.append(f"{pad}{name}:")
             lines.extend(render(value, indent + 1))
             continue

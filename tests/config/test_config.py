@@ -86,6 +86,19 @@ def test_a_mistyped_name_gets_the_closest_known_one() -> None:
     assert "link-loss" in error
 
 
+def test_a_fault_named_alone_is_that_fault_from_the_start_at_its_defaults() -> None:
+    alone = parse_config("sim:\n  faults: [seal-leak, apple-sway]\n", "f.yaml").sim.faults
+    mapped = parse_config(
+        "sim:\n  faults:\n    - name: seal-leak\n    - name: apple-sway\n", "f.yaml"
+    ).sim.faults
+    assert alone == mapped
+    assert [f.name for f in alone] == ["seal-leak", "apple-sway"]
+    (error,) = _errors("sim:\n  faults:\n    - seal-leek\n")
+    assert error.startswith(
+        "bad.yaml:3: sim.faults.0: unknown 'seal-leek' (did you mean 'seal-leak'?)"
+    )
+
+
 def test_wrong_type_is_refused_not_coerced() -> None:
     (error,) = _errors('control:\n  k2_per_s: "8"\n')
     assert error.startswith("bad.yaml:2: control.k2_per_s: ")
@@ -155,6 +168,21 @@ def test_show_config_output_is_a_valid_config() -> None:
     text = render_config(HarvestdConfig(), "header")
     assert parse_config(text) == HarvestdConfig()
     assert "# pan-tilt centre to tube mouth (> 0.0, <= 3.0)" in text
+
+
+def test_show_config_gives_each_section_its_whole_first_paragraph() -> None:
+    from harvestd.config.template import render_config
+
+    lines = render_config(HarvestdConfig()).splitlines()
+    at = lines.index("  pan:")  # arm.pan, whose docstring's first paragraph takes three lines
+    comment = []
+    for line in reversed(lines[:at]):
+        if not line.lstrip().startswith("#"):
+            break
+        comment.insert(0, line.strip().removeprefix("# "))
+    doc = (type(HarvestdConfig().arm.pan).__doc__ or "").split("\n\n")[0]
+    assert len(comment) > 1
+    assert " ".join(comment) == " ".join(doc.split())
 
 
 @pytest.mark.parametrize(
