@@ -30,8 +30,9 @@ compact view of it (``harvestd.summary``). Definitions, so the numbers mean one 
   correct; the real robot's as the simulator's): the tube mouth by the camera to the target
   after the approach, before any correction; over every attempt that has it, in all, ``yz``
   and ``x``.
-- ``phases_s`` also has ``marker`` (the marker check, and the correction move) when any
-  attempt ran it.
+- ``phases_s`` also has ``home_check`` (the marker seen at home before a pick, where the arm
+  has moved since the last check) and ``marker`` (the marker check, and the correction move)
+  when any attempt ran them.
 - ``picked_within_20mm``: the share of picked attempts within the tube's ~2 cm tolerance: by
   their tube-to-apple error where it is known, else by their measured approach error.
 """
@@ -50,7 +51,7 @@ from harvestd.records import OUTCOMES, PHASES, Miss, PickRecord
 # Outcomes whose ``fault`` is a fault's reason (a refused target's or a stop's is not).
 FAULT_OUTCOMES = ("fault", "timeout")
 # Phases only some attempts run, reported when any did: the marker check (``pick.measure``).
-OPTIONAL = ("marker",)
+OPTIONAL = ("home_check", "marker")
 # The vacuum tube tolerates about 2 cm of approach error (paper, Section II).
 TUBE_TOLERANCE_M = 0.02
 

@@ -104,7 +104,11 @@ def test_sim_json_summary_has_the_documented_keys() -> None:
         assert key in summary
     assert summary["picks_attempted"] == 3
     assert summary["seed"] == 2
-    assert set(summary["phases_s"]) == {"detect", "plan", "approach", "detach", "return", "release"}
+    phases = {"detect", "plan", "approach", "detach", "return", "release"}
+    assert phases <= set(summary["phases_s"]) <= phases | {"home_check", "marker"}
+    # With the marker's home check in, the phase means add up to the cycle's: every attempt
+    # here ran every phase.
+    assert sum(summary["phases_s"].values()) == pytest.approx(summary["cycle_s"]["mean"])
     assert summary["sim_time_s"] > summary["picks_attempted"] * 1.0  # each pick takes seconds
 
 
