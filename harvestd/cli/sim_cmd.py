@@ -26,7 +26,6 @@ from harvestd.cycle import HarvestSummary
 from harvestd.drivers import open_robot
 from harvestd.drivers.sim.truth import plant_truth
 from harvestd.errors import DriverError, PickLogError, fault_of
-from harvestd.records import PHASES
 from harvestd.session import PickSession
 from harvestd.summary import summarize
 from harvestd.vision import PerceptionRunner
@@ -185,9 +184,7 @@ def format_summary(r: dict[str, Any]) -> str:
             ("    x (carriage)", _mm(figure["x"])),
         ]
     rows.append(("phases mean", ""))
-    rows += [(f"  {p}", _fmt(r["phases_s"][p], "s")) for p in r["phases_s"] if p in PHASES]
-    if r["phases_s"].get("marker") is not None:
-        rows.append(("  marker", _fmt(r["phases_s"]["marker"], "s")))
+    rows += [(f"  {phase}", _fmt(mean, "s")) for phase, mean in r["phases_s"].items()]
     rows += [
         ("final state", r["final_state"]),
         ("faults", "; ".join(r["faults"]) or "none"),

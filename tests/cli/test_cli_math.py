@@ -109,6 +109,9 @@ def test_sim_json_summary_has_the_documented_keys() -> None:
     # With the marker's home check in, the phase means add up to the cycle's: every attempt
     # here ran every phase.
     assert sum(summary["phases_s"].values()) == pytest.approx(summary["cycle_s"]["mean"])
+    text = _run("sim", "--picks", "3", "--seed", "2").stdout  # the same harvest, for a person
+    for phase, mean in summary["phases_s"].items():
+        assert re.search(rf"^  {phase} +{mean:.2f} s$", text, re.M), phase
     assert summary["sim_time_s"] > summary["picks_attempted"] * 1.0  # each pick takes seconds
 
 
