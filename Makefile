@@ -75,7 +75,7 @@ sim: $(RUN_STAMP)
 # rewrite docs/safety.md, and so does the soak, in ~30 min); BENCH="harvest sim_speed" runs just
 # those. A benchmark that fails does not stop the others; its section keeps its last figures,
 # and make fails at the end naming it.
-BENCH_QUICK := paper_table harvest loop_timing sim_speed serial_link firmware calibrate picklog_insert
+BENCH_QUICK := paper_table harvest loop_timing sim_speed serial_link firmware calibrate picklog_insert cli_start
 BENCH_ALL   := $(BENCH_QUICK) detect_real localize_sim fault_table socket_load soak campaign
 BENCH_DOC   := socket_load soak
 BENCH       ?= quick

@@ -13,6 +13,7 @@ import json
 import os
 import platform
 import shlex
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -50,6 +51,15 @@ def machine() -> dict[str, Any]:
         "load_at_start": [round(v, 2) for v in _LOAD_AT_START],
         "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
     }
+
+
+def git_head(tree: Path) -> str:
+    """The short commit a checkout is at (its path, if it is not one): what ``--against``
+    measured."""
+    out = subprocess.run(
+        ["git", "-C", str(tree), "log", "-1", "--format=%h"], capture_output=True, text=True
+    )
+    return out.stdout.strip() or str(tree)
 
 
 def command() -> str:

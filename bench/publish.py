@@ -62,6 +62,7 @@ BENCHES = (
     Bench("firmware", "virtual", quick=True),
     Bench("calibrate", "virtual", quick=True),
     Bench("picklog_insert", "wall", quick=True),
+    Bench("cli_start", "wall", quick=True),
     Bench("fault_table", "virtual", False, "safety.md#the-fault-table", _BY_SCRIPT),
     Bench("socket_load", "wall", False, "safety.md#the-control-socket-under-load", _BY_SCRIPT),
     Bench("soak", "mixed", False, "safety.md#the-soak", _BY_SCRIPT),

@@ -43,7 +43,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import save, show
+from _common import git_head, save, show
 
 from harvestd import clock
 from harvestd.cli.sim_cmd import run_sim
@@ -226,13 +226,6 @@ def _stage_split(runs: list[dict[str, Any]]) -> dict[str, tuple[float, int]]:
     return split
 
 
-def _git_head(tree: Path) -> str:
-    out = subprocess.run(
-        ["git", "-C", str(tree), "log", "-1", "--format=%h"], capture_output=True, text=True
-    )
-    return out.stdout.strip() or str(tree)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -262,7 +255,7 @@ def main() -> None:
                 {
                     "case": case,
                     "tree": name,
-                    "commit": _git_head(tree),
+                    "commit": git_head(tree),
                     "runs": args.runs,
                     "virtual_s_per_run": runs[name][0]["virtual_s"],
                     "wall_s_median": statistics.median(r["wall_s"] for r in runs[name]),
