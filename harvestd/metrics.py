@@ -29,7 +29,7 @@ from harvestd.errors import FaultKind
 from harvestd.events import Event, RecordEvent, StateEvent
 from harvestd.fsm import HALTED_STATES, STATES
 from harvestd.ports import PickLogWriter
-from harvestd.records import OUTCOMES, PHASES, PickRecord, SessionRecord
+from harvestd.records import OPTIONAL_PHASES, OUTCOMES, PHASES, PickRecord, SessionRecord
 from harvestd.report import moved
 
 if TYPE_CHECKING:
@@ -165,7 +165,7 @@ class ServiceMetrics:
         )
         for outcome in OUTCOMES:  # every series from the start: rate() needs a first zero
             self.picks.labels(outcome)
-        for phase in PHASES:
+        for phase in (*PHASES, *OPTIONAL_PHASES):
             self.phase.labels(phase)
         for kind in FaultKind:
             self.faults.labels(str(kind))

@@ -23,6 +23,9 @@ Outcome = Literal[
 ]
 
 PHASES = ("detect", "plan", "approach", "detach", "return", "release")
+# Phases only some attempts run: the marker seen at home before a pick, and the marker check
+# after the approach (``pick.marker_check``, ``pick.measure``).
+OPTIONAL_PHASES = ("home_check", "marker")
 
 XYZ = tuple[float, float, float]
 

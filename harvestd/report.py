@@ -46,12 +46,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from harvestd.records import OUTCOMES, PHASES, Miss, PickRecord
+from harvestd.records import OPTIONAL_PHASES, OUTCOMES, PHASES, Miss, PickRecord
 
 # Outcomes whose ``fault`` is a fault's reason (a refused target's or a stop's is not).
 FAULT_OUTCOMES = ("fault", "timeout")
-# Phases only some attempts run, reported when any did: the marker check (``pick.measure``).
-OPTIONAL = ("home_check", "marker")
 # The vacuum tube tolerates about 2 cm of approach error (paper, Section II).
 TUBE_TOLERANCE_M = 0.02
 
@@ -166,7 +164,7 @@ def summarize(records: Sequence[PickRecord], *, bin_mm: float = 2.0, sessions: i
     by_outcome = Counter(r.outcome for r in records)
     faults = Counter(r.fault for r in records if r.fault and r.outcome in FAULT_OUTCOMES)
     phases: dict[str, float | None] = {}
-    extra = sorted({p for r in records for p in r.phases_s if p not in PHASES and p in OPTIONAL})
+    extra = [p for p in OPTIONAL_PHASES if any(p in r.phases_s for r in records)]  # when run
     for phase in (*PHASES, *extra):
         durations = [r.phases_s[phase] for r in records if phase in r.phases_s]
         phases[phase] = float(np.mean(durations)) if durations else None

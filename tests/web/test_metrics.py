@@ -12,7 +12,7 @@ from harvestd.drivers.serial.diagnostics import LinkStats
 from harvestd.errors import FaultKind, PickLogError
 from harvestd.events import PhaseEvent, RecordEvent, StateEvent
 from harvestd.metrics import LiveReadings, ServiceMetrics
-from harvestd.records import OUTCOMES, PickRecord, SessionRecord
+from harvestd.records import OPTIONAL_PHASES, OUTCOMES, PHASES, PickRecord, SessionRecord
 from harvestd.vision import LastSight
 from tests.service.conftest import make_record
 from tests.web.metrics_text import families, samples
@@ -45,6 +45,8 @@ def test_every_outcome_and_fault_kind_has_a_series_from_the_start() -> None:
     for kind in FaultKind:
         assert s[("harvestd_faults_total", (("kind", str(kind)),))] == 0.0
     assert s[("harvestd_pick_cycle_seconds_count", NO_LABELS)] == 0.0
+    for phase in (*PHASES, *OPTIONAL_PHASES):  # the marker's phases too, run or not yet
+        assert s[("harvestd_pick_phase_seconds_count", (("phase", phase),))] == 0.0
     assert ("harvestd_camera_frame_age_seconds", NO_LABELS) not in s  # no frame yet
 
 
