@@ -2,8 +2,8 @@
 (mm) for its three validation cases x the three pan/tilt laws, over seeds, at the paper's pace
 and at "fastest", with ablations that turn one error source off at a time.
 
-The targets are FK(the paper's listed joint values) (DESIGN.md: its listed tilt values do not
-follow from eq. 2 for its listed points), so all three cases lie within the joint limits. The
+The targets are FK(the paper's listed joint values) (its listed tilt values do not follow
+from eq. 2 for its listed points), so all three cases lie within the joint limits. The
 error is the plant's truth where the mouth comes to rest (``World.rest_mouth_m``: the servos'
 lag and the gearboxes' backlash played out), not what the counter says; the robot's own
 figure (``MotionResult.error_m``) is kept beside it. A last table measures as the paper did,

@@ -1,7 +1,7 @@
 """Runs perception off the event loop: frame -> sighted apples in the camera and base frames.
 
 On the wall clock the work goes to worker processes, so the control loop never waits on the GIL
-(DESIGN.md: a thread pool costs the loop 2-6 ms p99). Pickling a 1280x720 RGB-D frame (6.4 MB)
+(measured: a thread pool costs the loop 2-6 ms p99). Pickling a 1280x720 RGB-D frame (6.4 MB)
 to a worker would itself hold the GIL for milliseconds, so frames go through a shared memory
 file instead, copied a slice at a time between control ticks; only its shape crosses the pipe.
 On virtual time a worker's wall time is invisible to the clock and would break determinism, so

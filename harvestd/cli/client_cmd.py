@@ -101,12 +101,12 @@ def register(sub: Any) -> None:
         sub,
         "home",
         "bring the arm home",
-        "Drive the arm home (from idle or stopped). With --declare, pan and tilt do not move: "
-        "they are at their home pose (put there by hand) and that pose becomes home, and the "
-        "carriage (which has its own position reading) goes home; needed after a fault that "
-        "lost the pan/tilt reference (the step counter has no absolute zero). --declare also "
-        "leaves faulted, for a fault that left the counts past a joint limit, which no reset "
-        "clears.",
+        "Drive the arm home (from unhomed, idle or stopped). With --declare, pan and tilt do "
+        "not move: they are at their home pose (put there by hand) and that pose becomes home, "
+        "and the carriage (which has its own position reading) goes home; needed after a fault "
+        "that lost the pan/tilt reference (the step counter has no absolute zero). --declare "
+        "also leaves faulted, for a fault that left the counts past a joint limit, which no "
+        "reset clears.",
     )
     home.add_argument(
         "--declare", action="store_true", help="pan and tilt are at home: declare that pose home"

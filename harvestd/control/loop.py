@@ -2,7 +2,7 @@
 
 The same code runs on virtual time (the simulator) and on the wall clock. On a real-time Linux
 loop the wake-up comes from a ``timerfd`` armed at the absolute deadline, because the selector's
-timeout is rounded to whole milliseconds (DESIGN.md: p99 ~0.9 ms with sleep, ~0.2 ms with timerfd).
+timeout is rounded to whole milliseconds (on 2 cores: p99 ~0.9 ms with sleep, ~0.2 ms with timerfd).
 """
 
 from __future__ import annotations

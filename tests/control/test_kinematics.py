@@ -49,7 +49,7 @@ def test_fk_inverts_ik_for_reachable_points(q: Joints) -> None:
 
 
 # The paper's validation targets (Section IV.A) and what eq. 2 gives for them. The paper lists
-# tilt 8.6/-23.1/8.6 deg, which eq. 2 does not produce (DESIGN.md): eq. 2 is what is tested.
+# tilt 8.6/-23.1/8.6 deg, which eq. 2 does not produce for its points: eq. 2 is what is tested.
 PAPER_CASES = [
     ((0.6876, -0.0505, 0.011), -11.51, 4.40),
     ((0.5874, -0.1483, 0.3695), -19.85, -27.76),
