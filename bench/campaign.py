@@ -1,9 +1,10 @@
 """Campaign throughput: runs per minute on 1 and 2 local Dask workers, measured side by side
 (alternating, on one warm cluster of each size), and the overhead per run against a bare
 ``harvestd sim`` (``run_sim`` in a warm process of its own, as a worker is, with no cluster in
-it: the same runs one after another). Each repeat times the three on the same seeds, fresh for
-each repeat (each campaign has a results file of its own, so nothing is cached). Medians over
-the repeats; the load is stated.
+it: the same runs one after another), and against the ``harvestd sim --config`` command run
+once a run (what a shell loop over it pays, its start-up included). Each repeat times them all
+on the same seeds, fresh for each repeat (each campaign has a results file of its own, so
+nothing is cached). Medians over the repeats; the load is stated.
 
     .venv/bin/python bench/campaign.py [--picks 20] [--runs 4] [--repeats 3]
 
@@ -17,6 +18,7 @@ import contextlib
 import json
 import logging
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -28,6 +30,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import psutil
+import yaml
 from _common import save, say, show
 from distributed import Client
 
@@ -55,6 +58,8 @@ def _tree_cpu_s() -> float:
     in none of them, so this moves far less with the load than wall time."""
     me = psutil.Process()
     total = sum(me.cpu_times()[:2])
+    ended = resource.getrusage(resource.RUSAGE_CHILDREN)  # the commands run and waited for
+    total += ended.ru_utime + ended.ru_stime
     for child in me.children(recursive=True):
         with contextlib.suppress(psutil.Error):
             times = child.cpu_times()
@@ -91,6 +96,24 @@ def _bare_s(runs: list[tuple[str, int]]) -> float:
         config = HarvestdConfig.model_validate_json(config_json)
         clock.run(run_sim(config, picks, None), realtime=False)
     return time.perf_counter() - t0
+
+
+def _commands_s(runs: list[tuple[str, int]]) -> float:
+    """Wall seconds for the runs as one ``harvestd sim --config FILE --picks N --json`` command
+    each, one after another: each a fresh interpreter, as a shell loop over the command runs."""
+    with tempfile.TemporaryDirectory() as scratch:
+        files = []
+        for i, (config_json, picks) in enumerate(runs):
+            path = Path(scratch) / f"run-{i}.yaml"
+            path.write_text(yaml.safe_dump(json.loads(config_json), sort_keys=False))
+            files.append((path, picks))
+        t0 = time.perf_counter()
+        for path, picks in files:
+            command = [sys.executable, "-m", "harvestd.cli", "sim", "--config", str(path)]
+            subprocess.run(
+                [*command, "--picks", str(picks), "--json"], check=True, stdout=subprocess.DEVNULL
+            )
+        return time.perf_counter() - t0
 
 
 class BareProcess:
@@ -165,6 +188,7 @@ def main() -> None:
         "2 workers": [],
         "bare": [],
         "2 bare at once": [],
+        "command a run": [],
     }
     cpu: dict[str, list[float]] = {k: [] for k in times}
     loads: list[float] = []
@@ -180,7 +204,7 @@ def main() -> None:
         for c in clients.values():
             c.run(_warm)
         for repeat in range(args.repeats):
-            # One set of seeds for the three, fresh each repeat: a run's time varies by 15 %
+            # One set of seeds for them all, fresh each repeat: a run's time varies by 15 %
             # from seed to seed, which would swamp the engine's overhead.
             spec = _spec(args.picks, args.runs, 1000 + repeat * args.runs)
             for name, measure in (
@@ -188,6 +212,7 @@ def main() -> None:
                 ("2 workers", lambda s: _campaign_s(clients[2], s)),
                 ("bare", bare),
                 ("2 bare at once", lambda s: _bare_pair_s((bare, second), s)),
+                ("command a run", lambda s: _commands_s(_runs(s))),
             ):
                 loads.append(os.getloadavg()[0])
                 cpu0, (stolen0, all0) = _tree_cpu_s(), _cpu_ticks()
@@ -205,7 +230,8 @@ def main() -> None:
     overhead = overhead_s / per_run["bare"]
     show(
         f"Runs per minute, {args.runs} runs of {args.picks} picks per measurement, median of "
-        f"{args.repeats} (each: 1 worker, 2 workers, bare and 2 bare processes at once in turn)",
+        f"{args.repeats} (each in turn: 1 worker, 2 workers, bare, 2 bare processes at once, "
+        "and the command once a run)",
         ["", "runs/min (median)", "all", "s per run (median)", "CPU-s per run (median)"],
         [
             [
@@ -227,6 +253,12 @@ def main() -> None:
         f"overhead per run on 1 worker against a bare run: {overhead_s:+.2f} s, "
         f"{100 * overhead:+.1f} % of a {args.picks}-pick run (goal <= 5 %)"
     )
+    against_command = per_run["1 worker"] / per_run["command a run"] - 1.0
+    say(
+        f"a run on 1 worker against `harvestd sim` run as a command once a run: "
+        f"{per_run['1 worker'] - per_run['command a run']:+.2f} s, {100 * against_command:+.1f} % "
+        "(the command's interpreter, imports and model each time: what a shell loop pays)"
+    )
     cpu_overhead = cpu_run["1 worker"] / cpu_run["bare"] - 1.0
     say(
         f"CPU per run on 1 worker against a bare run: {100 * cpu_overhead:+.1f} % (every "
@@ -247,6 +279,7 @@ def main() -> None:
         "machine_scaling": machine,
         "overhead_s_per_run": overhead_s,
         "overhead_fraction": overhead,
+        "against_command_fraction": against_command,
         "cpu_s_per_run": cpu,
         "cpu_overhead_fraction": cpu_overhead,
         "load_1min": loads,
