@@ -12,6 +12,7 @@ engine's to handle: the scheduler hands its runs to another worker (``distribute
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import dask.config
-from distributed import Client, Future, LocalCluster, as_completed
+from distributed import Client, Future, LocalCluster, WorkerPlugin, as_completed
 
 from harvestd import clock
 from harvestd.campaign.spec import CampaignSpec, Run
@@ -53,6 +54,29 @@ _LOCAL_CLUSTER_CONFIG: dict[str, object] = {
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "1s",
 }
+
+
+# A worker runs its task beside its own event loop thread, which wakes some 13 times a second
+# (heartbeats, monitors) and then waits up to the interpreter's switch interval (5 ms by
+# default) for the GIL, while the run's loop, polling for I/O thousands of times a second,
+# lets go of the GIL and takes it back at each poll, waking the waiting thread each time. That
+# cost a 20-pick run 12 % against the same run alone (docs/campaigns.md). At 0.1 ms the worker's
+# thread has its turn at once, and the run goes as fast as in a process of its own.
+WORKER_SWITCH_INTERVAL_S = 1e-4
+
+
+class RunTuning(WorkerPlugin):
+    """Installed on every worker of a campaign's cluster (``Client.register_plugin``, so on
+    workers that join later too): the switch interval above while the worker runs."""
+
+    name = "harvestd-run-tuning"
+
+    def setup(self, worker: Any) -> None:
+        self._was = sys.getswitchinterval()
+        sys.setswitchinterval(WORKER_SWITCH_INTERVAL_S)
+
+    def teardown(self, worker: Any) -> None:
+        sys.setswitchinterval(self._was)
 
 
 @cache
@@ -182,6 +206,7 @@ def _compute(
     progress: Progress | None,
 ) -> None:
     """Submit ``todo`` and keep each run as it finishes."""
+    client.register_plugin(RunTuning())
     futures: dict[Future[dict[str, Any]], str] = {
         client.submit(execute_run, run.config_json, run.picks, key=f"run-{key}", pure=False): key
         for key, run in todo.items()

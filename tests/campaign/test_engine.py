@@ -22,7 +22,13 @@ pytest.importorskip("pyarrow")
 
 from distributed import Client, Worker
 
-from harvestd.campaign.engine import RESULTS_FILE, CampaignResult, open_client, run_campaign
+from harvestd.campaign.engine import (
+    RESULTS_FILE,
+    WORKER_SWITCH_INTERVAL_S,
+    CampaignResult,
+    open_client,
+    run_campaign,
+)
 from harvestd.campaign.spec import CampaignSpec, parse_spec
 from harvestd.campaign.table import read_table
 
@@ -136,6 +142,22 @@ def test_the_table_has_one_row_per_run_with_the_summary(reference: tuple[Path, l
     # The seeds are different harvests, and the gains change the approach.
     assert rows[0]["true_error_mm.mean"] != rows[1]["true_error_mm.mean"]
     assert rows[0]["true_error_mm.mean"] != rows[2]["true_error_mm.mean"]
+
+
+def _switch_interval() -> float:
+    import sys
+
+    return sys.getswitchinterval()
+
+
+def test_the_workers_that_ran_the_campaign_take_the_gil_back_quickly(
+    client: Client, reference: tuple[Path, list[Any]]
+) -> None:
+    """The runs' workers carry ``RunTuning``: their event loop thread is not kept waiting for
+    the GIL for 5 ms at each wake-up, which slowed every run (``WORKER_SWITCH_INTERVAL_S``)."""
+    intervals = list(client.run(_switch_interval).values())
+    assert intervals == pytest.approx([WORKER_SWITCH_INTERVAL_S] * 2)  # kept in whole us
+    assert _switch_interval() == 0.005  # this process, the client's, is left as it was
 
 
 def test_a_resumed_campaign_recomputes_nothing(
