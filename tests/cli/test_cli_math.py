@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from harvestd.cli import main
+from harvestd.records import OPTIONAL_PHASES, PHASES
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -104,8 +105,7 @@ def test_sim_json_summary_has_the_documented_keys() -> None:
         assert key in summary
     assert summary["picks_attempted"] == 3
     assert summary["seed"] == 2
-    phases = {"detect", "plan", "approach", "detach", "return", "release"}
-    assert phases <= set(summary["phases_s"]) <= phases | {"home_check", "marker"}
+    assert set(PHASES) <= set(summary["phases_s"]) <= {*PHASES, *OPTIONAL_PHASES}
     # With the marker's home check in, the phase means add up to the cycle's: every attempt
     # here ran every phase.
     assert sum(summary["phases_s"].values()) == pytest.approx(summary["cycle_s"]["mean"])
