@@ -2,7 +2,8 @@
 
 Each run is one ``harvestd sim`` on virtual time (``run_sim``, the command's own code), seeded,
 in a worker process with one thread: its result depends on its configuration and the code
-alone, so it is the same on any worker of any machine. Runs already in the results file
+alone, so it is the same on any worker of any machine. A run is handed to the cluster only
+when a worker thread is free for it, so no run waits behind another while a worker is idle. Runs already in the results file
 (``ResultStore``, by key) are not submitted again; each run that finishes is written there at
 once, so a campaign stopped at any point resumes where it stopped. A worker that dies is the
 engine's to handle: the scheduler hands its runs to another worker (``distributed``'s
@@ -11,6 +12,7 @@ engine's to handle: the scheduler hands its runs to another worker (``distribute
 
 from __future__ import annotations
 
+import itertools
 import logging
 import sys
 import time
@@ -77,6 +79,17 @@ class RunTuning(WorkerPlugin):
 
     def teardown(self, worker: Any) -> None:
         sys.setswitchinterval(self._was)
+
+
+def _worker_threads(client: Client) -> int:
+    """The threads of the cluster's workers now, at least 1 (a run then waits at the scheduler
+    for a worker to join).
+
+    A campaign keeps no more runs at the workers than this. Dask hands a group of tasks no
+    larger than twice the cluster's threads to the workers as they arrive, and a worker takes
+    up to 1.1 times its threads (``worker-saturation``), so runs of uneven length would
+    otherwise queue behind each other on one worker while another stands idle."""
+    return max(1, sum(client.nthreads().values()))  # type: ignore[no-untyped-call]
 
 
 @cache
@@ -205,17 +218,29 @@ def _compute(
     result: CampaignResult,
     progress: Progress | None,
 ) -> None:
-    """Submit ``todo`` and keep each run as it finishes."""
+    """Hand ``todo`` to the workers, a run to each free worker thread, and keep each run as it
+    finishes."""
     client.register_plugin(RunTuning())
-    futures: dict[Future[dict[str, Any]], str] = {
-        client.submit(execute_run, run.config_json, run.picks, key=f"run-{key}", pure=False): key
-        for key, run in todo.items()
-    }
+    waiting = iter(todo.items())
+    futures: dict[Future[dict[str, Any]], str] = {}
+    running = as_completed(raise_errors=False)  # type: ignore[no-untyped-call]
+
+    def hand_out() -> None:
+        free = max(0, _worker_threads(client) - len(futures))  # futures: those at the workers
+        for key, run in itertools.islice(waiting, free):
+            future = client.submit(
+                execute_run, run.config_json, run.picks, key=f"run-{key}", pure=False
+            )
+            futures[future] = key
+            running.add(future)  # type: ignore[no-untyped-call]
+
+    hand_out()
     done = 0
     if progress is not None:
         progress(done, len(todo))
-    for future in as_completed(futures, raise_errors=False):  # type: ignore[no-untyped-call]
-        key = futures[future]
+    for future in running:
+        key = futures.pop(future)
+        hand_out()
         run = todo[key]
         if future.status == "error":
             exc = future.exception()

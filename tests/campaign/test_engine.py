@@ -20,7 +20,7 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
-from distributed import Client, Worker
+from distributed import Client, SchedulerPlugin, Worker
 
 from harvestd.campaign.engine import (
     RESULTS_FILE,
@@ -185,6 +185,39 @@ def test_a_run_lost_from_the_results_is_the_only_one_recomputed(
     resumed = _run(client, copy)
     assert (resumed.computed, resumed.cached) == (1, 3)
     assert _table(resumed) == rows
+
+
+class MostHeld(SchedulerPlugin):
+    """On the scheduler: the most runs any one worker has held at once."""
+
+    name = "test-most-held"
+
+    def start(self, scheduler: Any) -> None:
+        self.scheduler = scheduler
+        self.most = 0
+
+    def transition(self, key: Any, start: str, finish: str, *args: Any, **kwargs: Any) -> None:
+        if finish == "processing":
+            worker = self.scheduler.tasks[key].processing_on
+            self.most = max(self.most, len(worker.processing))
+
+
+def _most_held(dask_scheduler: Any) -> int:
+    return int(dask_scheduler.plugins[MostHeld.name].most)
+
+
+def test_each_worker_holds_one_run_at_a_time(client: Client, tmp_path: Path) -> None:
+    """Runs of uneven length are not queued behind each other on one worker while another is
+    idle: a run is handed out only when a worker thread is free, 4 runs on 2 one-thread
+    workers included (Dask alone would give each worker 2 at once)."""
+    client.register_plugin(MostHeld())
+    try:
+        result = _run(client, tmp_path)
+        most = client.run_on_scheduler(_most_held)
+    finally:
+        client.unregister_scheduler_plugin(MostHeld.name)
+    assert (result.computed, result.failed) == (4, [])
+    assert most == 1
 
 
 def _scale(client: Client, workers: int) -> None:
