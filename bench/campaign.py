@@ -2,11 +2,13 @@
 (alternating, on one warm cluster of each size), and the overhead per run against a bare
 ``harvestd sim`` (``run_sim`` in a warm process of its own, as a worker is, with no cluster in
 it: the same runs one after another), and against the ``harvestd sim --config`` command run
-once a run (what a shell loop over it pays, its start-up included). Each repeat times them all
-on the same seeds, fresh for each repeat (each campaign has a results file of its own, so
-nothing is cached). Medians over the repeats; the load is stated.
+once a run (what a shell loop over it pays, its start-up included). The machine's own scaling
+is the same runs shared by two bare processes, each taking the next run as it finishes one.
+Each repeat times them all on the same seeds, fresh for each repeat (each campaign has a
+results file of its own, so nothing is cached), each pair of a ratio back to back. The ratios
+are medians over the repeats of each repeat's ratio; the load is stated.
 
-    .venv/bin/python bench/campaign.py [--picks 20] [--runs 4] [--repeats 3]
+    .venv/bin/python bench/campaign.py [--picks 20] [--runs 8] [--repeats 3]
 
 Writes bench/results/campaign.json.
 """
@@ -18,12 +20,15 @@ import contextlib
 import json
 import logging
 import os
+import queue
 import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -153,14 +158,22 @@ class BareProcess:
 
 
 def _bare_pair_s(pair: tuple[BareProcess, BareProcess], spec: CampaignSpec) -> float:
-    """Wall seconds for the spec's runs shared between two bare processes at once: the
-    machine's own scaling for this work, with no engine in it."""
-    runs = _runs(spec)
+    """Wall seconds for the spec's runs shared between two bare processes at once, each taking
+    the next run when it has finished its last, as the campaign's workers do: the machine's own
+    scaling for this work, with no engine in it."""
+    waiting: queue.SimpleQueue[tuple[str, int]] = queue.SimpleQueue()
+    for run in _runs(spec):
+        waiting.put(run)
+
+    def drain(proc: BareProcess) -> None:
+        with contextlib.suppress(queue.Empty):
+            while True:
+                proc.start([waiting.get_nowait()])
+                proc.seconds()
+
     t0 = time.perf_counter()
-    for i, proc in enumerate(pair):
-        proc.start(runs[i::2])
-    for proc in pair:
-        proc.seconds()
+    with ThreadPoolExecutor(len(pair)) as pool:
+        list(pool.map(drain, pair))
     return time.perf_counter() - t0
 
 
@@ -174,7 +187,7 @@ def _bare_worker() -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--picks", type=int, default=20, help="attempts per run (default 20)")
-    parser.add_argument("--runs", type=int, default=4, help="runs per measurement (default 4)")
+    parser.add_argument("--runs", type=int, default=8, help="runs per measurement (default 8)")
     parser.add_argument("--repeats", type=int, default=3, help="measurements of each (default 3)")
     parser.add_argument("--bare-worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -185,8 +198,8 @@ def main() -> None:
     _warm()
     times: dict[str, list[float]] = {
         "1 worker": [],
-        "2 workers": [],
         "bare": [],
+        "2 workers": [],
         "2 bare at once": [],
         "command a run": [],
     }
@@ -207,13 +220,16 @@ def main() -> None:
             # One set of seeds for them all, fresh each repeat: a run's time varies by 15 %
             # from seed to seed, which would swamp the engine's overhead.
             spec = _spec(args.picks, args.runs, 1000 + repeat * args.runs)
-            for name, measure in (
+            measures: list[tuple[str, Callable[[CampaignSpec], float]]] = [
                 ("1 worker", lambda s: _campaign_s(clients[1], s)),
-                ("2 workers", lambda s: _campaign_s(clients[2], s)),
                 ("bare", bare),
+                ("2 workers", lambda s: _campaign_s(clients[2], s)),
                 ("2 bare at once", lambda s: _bare_pair_s((bare, second), s)),
                 ("command a run", lambda s: _commands_s(_runs(s))),
-            ):
+            ]
+            # Each pair that makes a ratio is timed back to back, and every other repeat in the
+            # reverse order, so that a load that drifts over a repeat favours neither side.
+            for name, measure in measures if repeat % 2 == 0 else reversed(measures):
                 loads.append(os.getloadavg()[0])
                 cpu0, (stolen0, all0) = _tree_cpu_s(), _cpu_ticks()
                 times[name].append(measure(spec))
@@ -224,14 +240,24 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in per_min.items()}
     per_run = {k: statistics.median(v) / args.runs for k, v in times.items()}
     cpu_run = {k: statistics.median(v) for k, v in cpu.items()}
-    scaling = med["2 workers"] / med["1 worker"]
-    machine = med["2 bare at once"] / med["bare"]
-    overhead_s = per_run["1 worker"] - per_run["bare"]
-    overhead = overhead_s / per_run["bare"]
+
+    def ratios(a: str, b: str) -> list[float]:
+        """The time of ``b`` over that of ``a`` in each repeat: what ``a`` gains on ``b``."""
+        return [tb / ta for ta, tb in zip(times[a], times[b], strict=True)]
+
+    # Each ratio is taken within a repeat, on one set of seeds, its two sides back to back:
+    # the median of those, not the ratio of two medians from different moments.
+    scalings = ratios("2 workers", "1 worker")
+    machines = ratios("2 bare at once", "bare")
+    overheads = [r - 1.0 for r in ratios("bare", "1 worker")]
+    scaling = statistics.median(scalings)
+    machine = statistics.median(machines)
+    overhead = statistics.median(overheads)
+    overhead_s = overhead * per_run["bare"]
     show(
         f"Runs per minute, {args.runs} runs of {args.picks} picks per measurement, median of "
-        f"{args.repeats} (each in turn: 1 worker, 2 workers, bare, 2 bare processes at once, "
-        "and the command once a run)",
+        f"{args.repeats} (each in turn: 1 worker, bare, 2 workers, 2 bare processes at once, "
+        "and the command once a run; every other repeat in the reverse order)",
         ["", "runs/min (median)", "all", "s per run (median)", "CPU-s per run (median)"],
         [
             [
@@ -244,14 +270,22 @@ def main() -> None:
             for k in times
         ],
     )
-    say(f"scaling: 2 workers give {scaling:.2f}x the runs per minute of 1 (goal >= 1.8x)")
+
+    def each(values: list[float], fmt: str) -> str:
+        return ", ".join(format(v, fmt) for v in values)
+
+    say(
+        f"scaling: 2 workers give {scaling:.2f}x the runs per minute of 1 (goal >= 1.8x; "
+        f"median of the repeats' {each(scalings, '.2f')})"
+    )
     say(
         f"the machine's own: 2 bare processes at once give {machine:.2f}x the runs per minute "
-        f"of 1 (no engine: the ceiling for the line above)"
+        f"of 1 (no engine: the ceiling for the line above; {each(machines, '.2f')})"
     )
     say(
         f"overhead per run on 1 worker against a bare run: {overhead_s:+.2f} s, "
-        f"{100 * overhead:+.1f} % of a {args.picks}-pick run (goal <= 5 %)"
+        f"{100 * overhead:+.1f} % of a {args.picks}-pick run (goal <= 5 %; "
+        f"{each([100 * v for v in overheads], '+.1f')} %)"
     )
     against_command = per_run["1 worker"] / per_run["command a run"] - 1.0
     say(
@@ -264,10 +298,10 @@ def main() -> None:
         f"CPU per run on 1 worker against a bare run: {100 * cpu_overhead:+.1f} % (every "
         "process of the bench counted, the idle ones too)"
     )
-    say(f"load average (1 min) at each measurement: {', '.join(f'{v:.1f}' for v in loads)}")
+    say(f"load average (1 min) at each measurement, in the order run: {each(loads, '.1f')}")
     say(
         "CPU the host took from this VM during each measurement (steal): "
-        f"{', '.join(f'{100 * v:.0f} %' for v in steal)}"
+        f"{each([100 * v for v in steal], '.0f')} %"
     )
     payload: dict[str, Any] = {
         "picks": args.picks,
@@ -276,9 +310,12 @@ def main() -> None:
         "seconds": times,
         "runs_per_min_median": med,
         "scaling": scaling,
+        "scaling_per_repeat": scalings,
         "machine_scaling": machine,
+        "machine_scaling_per_repeat": machines,
         "overhead_s_per_run": overhead_s,
         "overhead_fraction": overhead,
+        "overhead_fraction_per_repeat": overheads,
         "against_command_fraction": against_command,
         "cpu_s_per_run": cpu,
         "cpu_overhead_fraction": cpu_overhead,
