@@ -3,11 +3,11 @@
 Each run is one ``harvestd sim`` on virtual time (``run_sim``, the command's own code), seeded,
 in a worker process with one thread: its result depends on its configuration and the code
 alone, so it is the same on any worker of any machine. A run is handed to the cluster only
-when a worker thread is free for it, so no run waits behind another while a worker is idle. Runs already in the results file
-(``ResultStore``, by key) are not submitted again; each run that finishes is written there at
-once, so a campaign stopped at any point resumes where it stopped. A worker that dies is the
-engine's to handle: the scheduler hands its runs to another worker (``distributed``'s
-``allowed-failures``, 3 by default).
+when a worker thread is free for it, so no run waits behind another while a worker is idle.
+Runs already in the results file (``ResultStore``, by key) are not submitted again; each run
+that finishes is written there at once, so a campaign stopped at any point resumes where it
+stopped. A worker that dies is the engine's to handle: the scheduler hands its runs to
+another worker (``distributed``'s ``allowed-failures``, 3 by default).
 """
 
 from __future__ import annotations

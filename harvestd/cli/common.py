@@ -37,12 +37,17 @@ def finite_float(text: str) -> float:
     return value
 
 
-def at_least_one(text: str) -> int:
-    """An argparse type: a whole number >= 1, else a usage error naming it."""
+def whole_number(text: str) -> int:
+    """An argparse type: a whole number, else a usage error naming it."""
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a whole number: {text[:40]!r}") from None
+
+
+def at_least_one(text: str) -> int:
+    """An argparse type: a whole number >= 1, else a usage error naming it."""
+    value = whole_number(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value

@@ -17,6 +17,7 @@ from harvestd.cli.common import (
     config_from,
     fail,
     print_json,
+    whole_number,
 )
 from harvestd.config import HarvestdConfig
 from harvestd.config.overrides import with_overrides
@@ -44,7 +45,9 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--picks", type=at_least_one, default=20, metavar="N", help="attempts, >= 1 (default 20)"
     )
-    p.add_argument("--seed", type=int, metavar="S", help="scene and noise seed (default: config)")
+    p.add_argument(
+        "--seed", type=whole_number, metavar="S", help="scene and noise seed (default: config)"
+    )
     p.add_argument("--law", choices=LAWS, help="pan/tilt control law (default: config)")
     p.add_argument(
         "--fault",

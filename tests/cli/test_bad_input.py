@@ -62,6 +62,7 @@ def test_many_unknown_keys_list_a_bounded_number_of_errors(tmp_path: Path) -> No
         (["ik", "0.7", "nan", "0"], "Y_M: not a finite number: 'nan'"),
         (["sim", "--picks", "-1"], "--picks: must be at least 1, got -1"),
         (["sim", "--picks", "0"], "--picks: must be at least 1, got 0"),
+        (["sim", "--seed", "x"], "--seed: not a whole number: 'x'"),
     ],
 )
 def test_numbers_that_mean_nothing_are_usage_errors(
