@@ -8,10 +8,9 @@ runnable: a harvest runs as fast as the CPU allows, and the same inputs give the
 from __future__ import annotations
 
 import asyncio
+import sys
 from collections.abc import Coroutine
 from typing import Any, TypeVar
-
-import looptime
 
 T = TypeVar("T")
 
@@ -20,13 +19,17 @@ def new_loop(realtime: bool) -> asyncio.AbstractEventLoop:
     """A wall-clock loop, or a virtual-time loop starting at t = 0 s."""
     if realtime:
         return asyncio.new_event_loop()
+    # Imported here: a command on the wall clock (``harvestd estop``) need not wait for it.
+    import looptime
+
     # noop_cycles=0: advance time as soon as nothing is ready (no wall-clock grace cycles).
     return looptime.new_event_loop(start=0.0, noop_cycles=0)
 
 
 def is_virtual(loop: asyncio.AbstractEventLoop) -> bool:
     """Whether ``loop`` runs on virtual time."""
-    return isinstance(loop, looptime.LoopTimeEventLoop)
+    looptime = sys.modules.get("looptime")  # not imported: no loop of it exists
+    return looptime is not None and isinstance(loop, looptime.LoopTimeEventLoop)
 
 
 def run(main: Coroutine[Any, Any, T], *, realtime: bool) -> T:

@@ -42,7 +42,7 @@ from harvestd.cli.common import (
     finite_float,
     print_json,
 )
-from harvestd.config.daemon import SOCKET_ENV, socket_path
+from harvestd.config.daemon import SOCKET_ENV, DaemonConfig, socket_path
 from harvestd.errors import ApiError, DaemonUnreachable, ReplyCode
 from harvestd.events import Event, PhaseEvent, RecordEvent, StateEvent
 
@@ -190,8 +190,16 @@ def non_negative(text: str) -> float:
     return value
 
 
+def _socket(args: argparse.Namespace) -> Path:
+    """``--socket``, else the path the daemon section gives: of ``--config``, or the built-in
+    one (``DaemonConfig``'s defaults, with no other section loaded: ``estop`` is on its way)."""
+    if args.socket:
+        return Path(args.socket)
+    return socket_path(config_from(args).daemon if args.config else DaemonConfig())
+
+
 def _client(args: argparse.Namespace) -> int:
-    path = Path(args.socket) if args.socket else socket_path(config_from(args).daemon)
+    path = _socket(args)
     wait_s = getattr(args, "wait", 0.0)
     return clock.run(_talk(path, _request(args), args.json, wait_s), realtime=True)
 

@@ -7,9 +7,12 @@ import json
 import math
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from harvestd.config import HarvestdConfig, load_config
+from harvestd import config
+
+if TYPE_CHECKING:
+    from harvestd.config import HarvestdConfig
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -69,7 +72,9 @@ def add_json_option(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from(args: argparse.Namespace) -> HarvestdConfig:
-    return load_config(getattr(args, "config", None))
+    """The configuration ``--config`` names, else the built-in one (imported only now: a
+    command that needs none, or only its daemon section, starts without it)."""
+    return config.load_config(getattr(args, "config", None))
 
 
 def print_json(value: Any) -> None:

@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 from harvestd.cli import COMMAND_MODULES, build_parser, command_word
+from harvestd.config import load_config
+from harvestd.config.daemon import SOCKET_ENV, SOCKET_NAME, DaemonConfig
 
 
 def _registered(module: str) -> list[str]:
@@ -49,18 +52,33 @@ def test_the_command_is_the_first_word_that_is_not_an_option() -> None:
 
 
 def test_estop_imports_neither_the_simulator_nor_the_detector(tmp_path: Path) -> None:
+    """Nor the whole configuration, nor the virtual-time loop: with no --socket and no
+    --config it finds the socket from the daemon section's defaults alone."""
     # A fresh interpreter: this one has imported everything already.
     probe = (
         "import sys\n"
         "from harvestd.cli import main\n"
-        f"code = main(['estop', '--reason', 'probe', '--socket', {str(tmp_path / 'none')!r}])\n"
+        "code = main(['estop', '--reason', 'probe'])\n"
         "heavy = [m for m in ('harvestd.cli.sim_cmd', 'harvestd.drivers.sim.world', "
-        "'harvestd.perception.learned', 'onnxruntime', 'cv2', 'scipy') if m in sys.modules]\n"
+        "'harvestd.perception.learned', 'onnxruntime', 'cv2', 'scipy', 'harvestd.config.model', "
+        "'harvestd.config.loader', 'looptime') if m in sys.modules]\n"
         "print(code, heavy)\n"
     )
+    env = {k: v for k, v in os.environ.items() if k != SOCKET_ENV}
+    env["RUNTIME_DIRECTORY"] = str(tmp_path)
     done = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, check=False, timeout=60
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=60,
+        env=env,
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[0] == "5 []", done.stdout  # no daemon: exit 5
-    assert "no control socket" in done.stderr
+    assert f"{tmp_path / SOCKET_NAME}: no control socket" in done.stderr
+
+
+def test_the_built_in_configs_daemon_section_is_the_sections_defaults() -> None:
+    """What the client commands take for it when no --config is given."""
+    assert load_config(None).daemon == DaemonConfig()
