@@ -45,6 +45,12 @@ from harvestd.campaign.spec import CampaignSpec, parse_spec
 from harvestd.cli.sim_cmd import run_sim
 from harvestd.config import HarvestdConfig
 
+# Wall seconds, the process's CPU-seconds, the running thread's (``_timed_runs``).
+Timed = tuple[float, float, float]
+
+# Runs per repeat timed again for where their CPU goes (``_outside_run``).
+SPLIT_RUNS = 2
+
 
 def _spec(picks: int, runs: int, first_seed: int) -> CampaignSpec:
     seeds = ", ".join(str(first_seed + i) for i in range(runs))
@@ -93,14 +99,18 @@ def _runs(spec: CampaignSpec) -> list[tuple[str, int]]:
     return [(run.config_json, run.picks) for run in spec.runs]
 
 
-def _bare_s(runs: list[tuple[str, int]]) -> float:
-    """Wall seconds for the runs (configuration JSON, picks), one after another in this
-    process."""
-    t0 = time.perf_counter()
+def _timed_runs(runs: list[tuple[str, int]]) -> Timed:
+    """The runs (configuration JSON, picks), one after another in this process: the wall
+    seconds, the CPU-seconds of the whole process, and those of the thread that ran them."""
+    wall, cpu, thread = time.perf_counter(), time.process_time(), time.thread_time()
     for config_json, picks in runs:
         config = HarvestdConfig.model_validate_json(config_json)
         clock.run(run_sim(config, picks, None), realtime=False)
-    return time.perf_counter() - t0
+    return (
+        time.perf_counter() - wall,
+        time.process_time() - cpu,
+        time.thread_time() - thread,
+    )
 
 
 def _commands_s(runs: list[tuple[str, int]]) -> float:
@@ -139,13 +149,23 @@ class BareProcess:
         self._proc.stdin.write(json.dumps(runs) + "\n")
         self._proc.stdin.flush()
 
-    def seconds(self) -> float:
-        """The wall seconds of the runs last started, once they have finished."""
+    def timed(self) -> Timed:
+        """``_timed_runs`` of the runs last started, once they have finished."""
         assert self._proc.stdout is not None
         answer = self._proc.stdout.readline()
         if not answer:
             raise RuntimeError(f"the bare process ended (exit {self._proc.wait()})")
-        return float(answer)
+        wall, cpu, thread = json.loads(answer)
+        return wall, cpu, thread
+
+    def seconds(self) -> float:
+        """The wall seconds of the runs last started, once they have finished."""
+        return self.timed()[0]
+
+    def timed_runs(self, runs: list[tuple[str, int]]) -> Timed:
+        """``_timed_runs`` of ``runs``, run there."""
+        self.start(runs)
+        return self.timed()
 
     def __call__(self, spec: CampaignSpec) -> float:
         self.start(_runs(spec))
@@ -178,10 +198,19 @@ def _bare_pair_s(pair: tuple[BareProcess, BareProcess], spec: CampaignSpec) -> f
 
 
 def _bare_worker() -> None:
-    """``--bare-worker``: one JSON list of runs per line in, their wall seconds out."""
+    """``--bare-worker``: one JSON list of runs per line in, their ``_timed_runs`` out."""
     _warm()
     for line in sys.stdin:
-        print(_bare_s([(config, picks) for config, picks in json.loads(line)]), flush=True)
+        runs = [(config, picks) for config, picks in json.loads(line)]
+        print(json.dumps(_timed_runs(runs)), flush=True)
+
+
+def _outside_run(timed: Timed, runs: int) -> tuple[float, float]:
+    """CPU-seconds per run of the thread that ran the runs, and of the process's other threads
+    meanwhile (in a worker: its event loop, heartbeats and monitors, beside the run's own
+    helper threads that a bare process has too)."""
+    _, cpu, thread = timed
+    return thread / runs, (cpu - thread) / runs
 
 
 def main() -> None:
@@ -205,6 +234,7 @@ def main() -> None:
     }
     cpu: dict[str, list[float]] = {k: [] for k in times}
     loads: list[float] = []
+    split: dict[str, list[tuple[float, float]]] = {"1 worker": [], "bare": []}
     steal: list[float] = []
     with contextlib.ExitStack() as clusters:  # the clusters `harvestd campaign` makes
         bare = BareProcess()
@@ -236,6 +266,15 @@ def main() -> None:
                 cpu[name].append((_tree_cpu_s() - cpu0) / args.runs)
                 stolen, every = _cpu_ticks()
                 steal.append((stolen - stolen0) / max(every - all0, 1))
+            # Where a run's CPU goes, on the worker and bare: its first SPLIT_RUNS runs again,
+            # as one task on the 1-worker cluster and in the bare process.
+            first = _runs(spec)[:SPLIT_RUNS]
+            splits: list[tuple[str, Callable[[list[tuple[str, int]]], Timed]]] = [
+                ("1 worker", lambda r: clients[1].submit(_timed_runs, r, pure=False).result()),
+                ("bare", bare.timed_runs),
+            ]
+            for name, timed in splits if repeat % 2 == 0 else reversed(splits):
+                split[name].append(_outside_run(timed(first), len(first)))
     per_min = {k: [60.0 * args.runs / t for t in v] for k, v in times.items()}
     med = {k: statistics.median(v) for k, v in per_min.items()}
     per_run = {k: statistics.median(v) / args.runs for k, v in times.items()}
@@ -298,6 +337,17 @@ def main() -> None:
         f"CPU per run on 1 worker against a bare run: {100 * cpu_overhead:+.1f} % (every "
         "process of the bench counted, the idle ones too)"
     )
+    thread = {k: statistics.median(t for t, _ in v) for k, v in split.items()}
+    others = {k: statistics.median(o for _, o in v) for k, v in split.items()}
+    engine_cpu = others["1 worker"] - others["bare"]
+    say(
+        f"CPU per run in the thread that ran it: {thread['1 worker']:.2f} s on the worker, "
+        f"{thread['bare']:.2f} s bare (the same code: the gap is the host's); in the process's "
+        f"other threads: {others['1 worker']:.3f} s on the worker, {others['bare']:.3f} s bare, "
+        f"so the worker's own threads take {engine_cpu:+.3f} CPU-s a run, "
+        f"{100 * engine_cpu / thread['bare']:+.1f} % (medians of {args.repeats} x {SPLIT_RUNS} "
+        "runs, one task on the 1-worker cluster against the bare process)"
+    )
     say(f"load average (1 min) at each measurement, in the order run: {each(loads, '.1f')}")
     say(
         "CPU the host took from this VM during each measurement (steal): "
@@ -319,6 +369,8 @@ def main() -> None:
         "against_command_fraction": against_command,
         "cpu_s_per_run": cpu,
         "cpu_overhead_fraction": cpu_overhead,
+        "cpu_split_per_run": split,
+        "worker_threads_cpu_s_per_run": engine_cpu,
         "load_1min": loads,
         "steal_fraction": steal,
     }
