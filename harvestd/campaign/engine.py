@@ -2,8 +2,10 @@
 
 Each run is one ``harvestd sim`` on virtual time (``run_sim``, the command's own code), seeded,
 in a worker process with one thread: its result depends on its configuration and the code
-alone, so it is the same on any worker of any machine. A run is handed to the cluster only
-when a worker thread is free for it, so no run waits behind another while a worker is idle.
+alone, so it is the same on any worker of any machine. On a local cluster a run is handed out
+only when a worker thread is free for it, so no run waits behind another while a worker is
+idle; a scheduler of the user's gets every run at once, for its own queue (and an adaptive
+cluster's scaling) to share out.
 Runs already in the results file (``ResultStore``, by key) are not submitted again; each run
 that finishes is written there at once, so a campaign stopped at any point resumes where it
 stopped. A worker that dies is the engine's to handle: the scheduler hands its runs to
@@ -81,14 +83,17 @@ class RunTuning(WorkerPlugin):
         sys.setswitchinterval(self._was)
 
 
-def _worker_threads(client: Client) -> int:
-    """The threads of the cluster's workers now, at least 1 (a run then waits at the scheduler
-    for a worker to join).
+def _runs_to_hand_out(client: Client) -> int | None:
+    """How many runs the workers may hold at once: on a ``LocalCluster``, one per thread (at
+    least 1, a run then waiting for a worker); on another cluster, None (no limit).
 
-    A campaign keeps no more runs at the workers than this. Dask hands a group of tasks no
-    larger than twice the cluster's threads to the workers as they arrive, and a worker takes
-    up to 1.1 times its threads (``worker-saturation``), so runs of uneven length would
-    otherwise queue behind each other on one worker while another stands idle."""
+    Dask hands a group of tasks no larger than twice the cluster's threads to the workers as
+    they arrive, and a worker takes up to 1.1 times its threads (``worker-saturation``), so
+    runs of uneven length would queue behind each other on one worker while another stands
+    idle. A scheduler of the user's keeps every run, though: an adaptive cluster grows with
+    the work queued at its scheduler, which runs held back here would hide from it."""
+    if not isinstance(client.cluster, LocalCluster):
+        return None
     return max(1, sum(client.nthreads().values()))  # type: ignore[no-untyped-call]
 
 
@@ -218,15 +223,16 @@ def _compute(
     result: CampaignResult,
     progress: Progress | None,
 ) -> None:
-    """Hand ``todo`` to the workers, a run to each free worker thread, and keep each run as it
-    finishes."""
+    """Hand ``todo`` to the workers (on a local cluster, a run to each free worker thread), and
+    keep each run as it finishes."""
     client.register_plugin(RunTuning())
     waiting = iter(todo.items())
     futures: dict[Future[dict[str, Any]], str] = {}
     running = as_completed(raise_errors=False)  # type: ignore[no-untyped-call]
 
     def hand_out() -> None:
-        free = max(0, _worker_threads(client) - len(futures))  # futures: those at the workers
+        most = _runs_to_hand_out(client)
+        free = None if most is None else max(0, most - len(futures))  # futures: out now
         for key, run in itertools.islice(waiting, free):
             future = client.submit(
                 execute_run, run.config_json, run.picks, key=f"run-{key}", pure=False

@@ -40,7 +40,10 @@ def register(sub: Any) -> None:
         help="local worker processes, one thread each (default 2)",
     )
     p.add_argument(
-        "--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786)"
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a running Dask scheduler (tcp://host:8786), given every run at once to share out "
+        "among its workers (default: a local cluster, a run to each free worker)",
     )
     p.add_argument(
         "--dashboard",

@@ -187,37 +187,65 @@ def test_a_run_lost_from_the_results_is_the_only_one_recomputed(
     assert _table(resumed) == rows
 
 
+# A task's states at the scheduler from its submission until it has run.
+UNFINISHED = frozenset({"waiting", "queued", "no-worker", "processing"})
+
+
 class MostHeld(SchedulerPlugin):
-    """On the scheduler: the most runs any one worker has held at once."""
+    """On the scheduler: the most runs any one worker has held at once, and the most the
+    scheduler has had unfinished at once."""
 
     name = "test-most-held"
 
     def start(self, scheduler: Any) -> None:
         self.scheduler = scheduler
-        self.most = 0
+        self.by_worker = 0
+        self.unfinished = 0
 
     def transition(self, key: Any, start: str, finish: str, *args: Any, **kwargs: Any) -> None:
+        tasks = self.scheduler.tasks
         if finish == "processing":
-            worker = self.scheduler.tasks[key].processing_on
-            self.most = max(self.most, len(worker.processing))
+            worker = tasks[key].processing_on
+            self.by_worker = max(self.by_worker, len(worker.processing))
+        unfinished = sum(1 for ts in tasks.values() if ts.state in UNFINISHED)
+        self.unfinished = max(self.unfinished, unfinished)
 
 
-def _most_held(dask_scheduler: Any) -> int:
-    return int(dask_scheduler.plugins[MostHeld.name].most)
+def _most_held(dask_scheduler: Any) -> tuple[int, int]:
+    plugin = dask_scheduler.plugins[MostHeld.name]
+    return int(plugin.by_worker), int(plugin.unfinished)
 
 
-def test_each_worker_holds_one_run_at_a_time(client: Client, tmp_path: Path) -> None:
+def _held(client: Client, out: Path) -> tuple[CampaignResult, tuple[int, int]]:
+    """The campaign on ``client`` and ``MostHeld``'s figures for it."""
+    client.register_plugin(MostHeld())
+    try:
+        return _run(client, out), client.run_on_scheduler(_most_held)
+    finally:
+        client.unregister_scheduler_plugin(MostHeld.name)
+
+
+def test_each_local_worker_holds_one_run_at_a_time(client: Client, tmp_path: Path) -> None:
     """Runs of uneven length are not queued behind each other on one worker while another is
     idle: a run is handed out only when a worker thread is free, 4 runs on 2 one-thread
     workers included (Dask alone would give each worker 2 at once)."""
-    client.register_plugin(MostHeld())
-    try:
-        result = _run(client, tmp_path)
-        most = client.run_on_scheduler(_most_held)
-    finally:
-        client.unregister_scheduler_plugin(MostHeld.name)
+    result, (by_worker, unfinished) = _held(client, tmp_path)
     assert (result.computed, result.failed) == (4, [])
-    assert most == 1
+    assert (by_worker, unfinished) == (1, 2)
+
+
+def test_a_scheduler_of_the_users_gets_every_run_at_once(
+    client: Client, reference: tuple[Path, list[Any]], tmp_path: Path
+) -> None:
+    """Through its address (``--scheduler``), as the user's own cluster: all 4 runs are queued
+    at its scheduler from the start (an adaptive cluster scales with that queue), and the table
+    is the one the local cluster gave."""
+    _, rows = reference
+    with Client(client.scheduler.address) as theirs:  # type: ignore[no-untyped-call]
+        assert theirs.cluster is None
+        result, (_, unfinished) = _held(theirs, tmp_path)
+    assert unfinished == 4
+    assert _table(result) == rows
 
 
 def _scale(client: Client, workers: int) -> None:
