@@ -92,9 +92,14 @@ def _runs_to_hand_out(client: Client) -> int | None:
     runs of uneven length would queue behind each other on one worker while another stands
     idle. A scheduler of the user's keeps every run, though: an adaptive cluster grows with
     the work queued at its scheduler, which runs held back here would hide from it."""
-    if not isinstance(client.cluster, LocalCluster):
+    cluster = client.cluster
+    if not isinstance(cluster, LocalCluster):
         return None
-    return max(1, sum(client.nthreads().values()))  # type: ignore[no-untyped-call]
+    # The cluster's own copy of the scheduler's worker list, kept by its event loop: no call to
+    # the scheduler (each would hold one of the client's pooled connections). Copied at once,
+    # as that loop may change it meanwhile.
+    workers = tuple(cluster.scheduler_info["workers"].values())
+    return max(1, sum(int(w["nthreads"]) for w in workers))
 
 
 @cache
