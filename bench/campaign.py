@@ -158,18 +158,13 @@ class BareProcess:
         wall, cpu, thread = json.loads(answer)
         return wall, cpu, thread
 
-    def seconds(self) -> float:
-        """The wall seconds of the runs last started, once they have finished."""
-        return self.timed()[0]
-
     def timed_runs(self, runs: list[tuple[str, int]]) -> Timed:
         """``_timed_runs`` of ``runs``, run there."""
         self.start(runs)
         return self.timed()
 
     def __call__(self, spec: CampaignSpec) -> float:
-        self.start(_runs(spec))
-        return self.seconds()
+        return self.timed_runs(_runs(spec))[0]
 
     def close(self) -> None:
         assert self._proc.stdin is not None
@@ -188,8 +183,7 @@ def _bare_pair_s(pair: tuple[BareProcess, BareProcess], spec: CampaignSpec) -> f
     def drain(proc: BareProcess) -> None:
         with contextlib.suppress(queue.Empty):
             while True:
-                proc.start([waiting.get_nowait()])
-                proc.seconds()
+                proc.timed_runs([waiting.get_nowait()])
 
     t0 = time.perf_counter()
     with ThreadPoolExecutor(len(pair)) as pool:
