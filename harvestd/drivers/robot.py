@@ -13,8 +13,7 @@ from contextlib import AbstractAsyncContextManager, AsyncExitStack, asynccontext
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-import looptime
-
+from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers.interfaces import (
     Camera,
@@ -79,7 +78,7 @@ def require_wall_clock(kind: str) -> None:
     """``ConfigError`` if the running loop is on virtual time: a backend whose bytes move on the
     wall clock (a serial port, a pseudo-tty) would see every reply time out on it."""
     loop = asyncio.get_running_loop()
-    if isinstance(loop, looptime.LoopTimeEventLoop) and loop.looptime_on:
+    if clock.time_jumps(loop):
         raise ConfigError(
             [
                 f"drivers.kind: {kind} needs the wall clock (sim.realtime: true or --realtime): "

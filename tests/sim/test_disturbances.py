@@ -74,7 +74,7 @@ def test_the_control_loop_wakes_late_on_virtual_time_by_the_seeded_jitter() -> N
     late = clock.run(_ticker_lateness(make_config(), 2000), realtime=False)
     again = clock.run(_ticker_lateness(make_config(), 2000), realtime=False)
     other = clock.run(_ticker_lateness(make_config("sim: {seed: 2}\n"), 2000), realtime=False)
-    # looptime keeps whole microseconds: the lateness is the draw to 1 us.
+    # the virtual clock keeps whole microseconds: the lateness is the draw to 1 us.
     assert min(late) >= SchedulerSimConfig().floor_s - 1e-6
     assert _pct(late, 0.5) == pytest.approx(0.05e-3, abs=0.015e-3)
     assert 0.1e-3 < _pct(late, 0.99) < 0.5e-3

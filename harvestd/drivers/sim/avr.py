@@ -28,9 +28,9 @@ from contextlib import AsyncExitStack, asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import looptime
 import structlog
 
+from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
 from harvestd.drivers.robot import open_devices
@@ -280,7 +280,7 @@ class FirmwareRobot(SimRobot):
 
 def _check_realtime() -> None:
     loop = asyncio.get_running_loop()
-    if isinstance(loop, looptime.LoopTimeEventLoop) and loop.looptime_on:
+    if clock.time_jumps(loop):
         raise ConfigError(
             [
                 "drivers.kind: firmware needs the wall clock (sim.realtime: true or --realtime): "
