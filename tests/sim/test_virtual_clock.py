@@ -81,7 +81,7 @@ def test_io_between_tasks_is_served_and_takes_no_virtual_time() -> None:
     async def exchange() -> tuple[list[bytes], float]:
         loop = asyncio.get_running_loop()
         ours, theirs = socket.socketpair()
-        reader, writer = await asyncio.open_connection(sock=ours)
+        _, writer = await asyncio.open_connection(sock=ours)
         peer_reader, peer_writer = await asyncio.open_connection(sock=theirs)
         got = []
         for i in range(50):
@@ -90,7 +90,6 @@ def test_io_between_tasks_is_served_and_takes_no_virtual_time() -> None:
         for w in (writer, peer_writer):
             w.close()
             await w.wait_closed()
-        del reader
         return got, loop.time()
 
     got, elapsed = clock.run(exchange(), realtime=False)
