@@ -31,11 +31,11 @@ class _JumpingSelector(selectors.DefaultSelector):
     loop then waits for it on the wall clock, up to the timer, and the clock moves only if
     nothing arrived meanwhile. With no timer at all, the loop waits for I/O."""
 
-    def __init__(self) -> None:
+    def __init__(self, timer_due_now: Callable[[], bool]) -> None:
         super().__init__()
         self.now_ticks = 0
         self.jobs_out = 0  # executor jobs not yet done
-        self.timer_due_now: Callable[[], bool] = lambda: False  # the loop's
+        self._timer_due_now = timer_due_now
         # looptime first gave every jump one turn that polled I/O and did not move the clock;
         # only a timer due within the clock's resolution ran in it, and the next jump then came
         # without one. That turn is taken here only when it runs such a timer, so that the
@@ -44,22 +44,24 @@ class _JumpingSelector(selectors.DefaultSelector):
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         ready = super().select(0)
-        if not ready and timeout != 0:
-            if timeout is None or self.jobs_out:
-                self._idle_turn_taken = False
-                ready = super().select(timeout)
-                if ready or timeout is None:
-                    return ready
-            elif not self._idle_turn_taken and self.timer_due_now():
-                self._idle_turn_taken = True
-                return []
+        if ready:
             self._idle_turn_taken = False
-            step = round(timeout * _TICKS_PER_S)
-            if timeout < 1.0 / _TICKS_PER_S:
-                step += 1  # a delay shorter than a tick still moves the clock past its timer
-            self.now_ticks += step
-        elif ready:
+            return ready
+        if timeout == 0:
+            return ready
+        if timeout is None or self.jobs_out:
             self._idle_turn_taken = False
+            ready = super().select(timeout)
+            if ready or timeout is None:
+                return ready
+        elif not self._idle_turn_taken and self._timer_due_now():
+            self._idle_turn_taken = True
+            return ready
+        self._idle_turn_taken = False
+        step = round(timeout * _TICKS_PER_S)
+        if timeout < 1.0 / _TICKS_PER_S:
+            step += 1  # a delay shorter than a tick still moves the clock past its timer
+        self.now_ticks += step
         return ready
 
 
@@ -67,9 +69,8 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """An event loop on virtual time starting at t = 0 s (``_JumpingSelector`` moves it)."""
 
     def __init__(self) -> None:
-        self._clock = _JumpingSelector()
+        self._clock = _JumpingSelector(self._timer_due_now)
         super().__init__(self._clock)
-        self._clock.timer_due_now = self._timer_due_now
 
     def time(self) -> float:
         return self._clock.now_ticks / _TICKS_PER_S
@@ -113,9 +114,7 @@ def time_jumps(loop: asyncio.AbstractEventLoop) -> bool:
     """Whether ``loop``'s clock jumps ahead of the wall clock: a ``VirtualTimeLoop``'s always, a
     looptime loop's while its plugin compacts its time (``pytest.mark.looptime``). A backend
     paced by the wall clock (a serial port, the simulated AVR) refuses such a loop."""
-    return isinstance(loop, VirtualTimeLoop) or (
-        is_virtual(loop) and bool(getattr(loop, "looptime_on", False))
-    )
+    return isinstance(loop, VirtualTimeLoop) or bool(getattr(loop, "looptime_on", False))
 
 
 def run(main: Coroutine[Any, Any, T], *, realtime: bool) -> T:

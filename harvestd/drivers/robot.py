@@ -74,16 +74,14 @@ async def open_devices(stack: AsyncExitStack, robot: Robot) -> Robot:
     return robot
 
 
-def require_wall_clock(kind: str) -> None:
+def require_wall_clock(
+    kind: str, why: str = "its bytes arrive in real time and a virtual clock times every reply out"
+) -> None:
     """``ConfigError`` if the running loop is on virtual time: a backend whose bytes move on the
     wall clock (a serial port, a pseudo-tty) would see every reply time out on it."""
-    loop = asyncio.get_running_loop()
-    if clock.time_jumps(loop):
+    if clock.time_jumps(asyncio.get_running_loop()):
         raise ConfigError(
-            [
-                f"drivers.kind: {kind} needs the wall clock (sim.realtime: true or --realtime): "
-                "its bytes arrive in real time and a virtual clock times every reply out"
-            ]
+            [f"drivers.kind: {kind} needs the wall clock (sim.realtime: true or --realtime): {why}"]
         )
 
 

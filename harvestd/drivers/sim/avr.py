@@ -30,10 +30,9 @@ from pathlib import Path
 
 import structlog
 
-from harvestd import clock
 from harvestd.config import HarvestdConfig
 from harvestd.drivers import wire
-from harvestd.drivers.robot import open_devices
+from harvestd.drivers.robot import open_devices, require_wall_clock
 from harvestd.drivers.serial.backend import (
     BoardLinks,
     make_camera,
@@ -278,22 +277,11 @@ class FirmwareRobot(SimRobot):
     links: BoardLinks = field(kw_only=True)
 
 
-def _check_realtime() -> None:
-    loop = asyncio.get_running_loop()
-    if clock.time_jumps(loop):
-        raise ConfigError(
-            [
-                "drivers.kind: firmware needs the wall clock (sim.realtime: true or --realtime): "
-                "the simulated AVR runs paced to it"
-            ]
-        )
-
-
 @asynccontextmanager
 async def open_firmware_robot(config: HarvestdConfig) -> AsyncIterator[FirmwareRobot]:
     """The harness, a world starting now coupled to its pins, and the serial backend's devices
     opened against its two ports (plus the simulated camera and platform)."""
-    _check_realtime()
+    require_wall_clock("firmware", "the simulated AVR runs paced to it")
     async with AsyncExitStack() as stack:
         harness = await stack.enter_async_context(open_harness(config))
         world = World(config, start_s=asyncio.get_running_loop().time())
